@@ -1,0 +1,259 @@
+"""The ``rgpc`` command: design, analyze, simulate and report from a ROS 2 parameter file.
+
+Every subcommand takes ``--params FILE`` (default: the shipped ``config/paper.yaml``) and
+``--set name=value`` overrides (YAML values, e.g. ``--set gpc.n2=8``), and prints text or,
+with ``--json``, one JSON object (schema in the README).  A user's mistake exits with code 2
+and one line on stderr; no traceback.
+"""
+
+import argparse
+import json
+import os
+import sys
+import warnings
+
+import numpy as np
+import yaml
+
+from .core.config import load_yaml, validate
+from .core.design import design_all, limits_from, scenario_from
+from .core.errors import RgpcError
+from .core.laws import LAW_NAMES
+from .core.simulate import simulate, table1_metrics
+from .paths import config_path
+
+__all__ = ['main']
+
+
+class UsageError(RgpcError):
+    """Bad command line."""
+
+
+def _params(args):
+    path = args.params or config_path('paper.yaml')
+    flat = load_yaml(path)
+    for item in args.set or []:
+        if '=' not in item:
+            raise UsageError(f'--set {item!r}: expected name=value')
+        name, value = item.split('=', 1)
+        try:
+            flat[name.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise UsageError(f'--set {item!r}: value is not valid YAML') from exc
+    return validate(flat), path
+
+
+def _laws(args):
+    if not getattr(args, 'law', None):
+        return list(LAW_NAMES)
+    for name in args.law:
+        if name not in LAW_NAMES:
+            raise UsageError(f'--law {name!r}: allowed values are {", ".join(LAW_NAMES)}')
+    return list(args.law)
+
+
+def _fmt_poly(p):
+    terms = []
+    for k, c in enumerate(p):
+        terms.append(f'{c:+.6g}' + ('' if k == 0 else f' q^-{k}'))
+    return ' '.join(terms)
+
+
+def cmd_design(args, out):
+    p, _ = _params(args)
+    d = design_all(p)
+    doc = d.to_dict()
+    if args.json:
+        return doc
+    print(f'Te = {d.te} s; polynomials ascend in q^-1; S(q^-1) Δu(t) = T(q^-1) w(t+lead) − '
+          'R(q^-1) y(t)', file=out)
+    for name, law in d.laws.items():
+        ld = doc['laws'][name]
+        print(f'\n[{name}]  lead = {ld["lead"]}, runs as: {ld["runtime"]}', file=out)
+        for key in ('R', 'S', 'T'):
+            print(f'  {key} = {_fmt_poly(ld[key])}', file=out)
+        imp = ld['implemented']
+        print(f'  implemented (S u = T w − R y): orders S {len(imp["S"]) - 1}, '
+              f'R {len(imp["R"]) - 1}, T {len(imp["T"]) - 1}; cancelled '
+              f'{len(imp["cancelled_roots"])} common root(s)', file=out)
+        if 'gamma' in ld:
+            print(f'  γ = {ld["gamma"]:.6g}', file=out)
+        if name == 'hinf':
+            cg = ld.get('continuous_gamma')
+            print(f'  continuous-design γ: {cg:.6g}' if cg else
+                  f'  continuous design: {ld.get("continuous_note", "")}', file=out)
+        if 'Q' in ld:
+            q = ld['Q']
+            print(f'  Q: order {q["order"]} (full {q["order_full"]}), driven by {q["drive"]}',
+                  file=out)
+    return None
+
+
+def cmd_analyze(args, out):
+    p, _ = _params(args)
+    d = design_all(p)
+    an = d.analysis()
+    names = _laws(args)
+    doc = {'te': d.te, 'laws': {n: an[n] for n in names}}
+    if args.json:
+        return doc
+    keys = [('sd_peak', '‖Sd‖∞'), ('sd_peak_w', '  at ω [rad/s]'),
+            ('sd_peak_w_warped', '  warped ω'), ('sc_peak', '‖Sc‖∞'), ('sc_peak_w', '  at ω'),
+            ('w1sd_peak', 'max|W1·Sd|'), ('w3sc_peak', 'max|W3·Sc|'),
+            ('mixed_peak', 'mixed peak'), ('gain_margin_db', 'gain margin [dB]'),
+            ('phase_margin_deg', 'phase margin [deg]'), ('modulus_margin', 'modulus margin'),
+            ('closed_loop_pole_radius', 'closed-loop pole radius'),
+            ('max_tracking_difference', 'max|Gc − Gc0|')]
+    print(f'{"":26s}' + ''.join(f'{n:>22s}' for n in names), file=out)
+    for key, label in keys:
+        row = ''
+        for n in names:
+            v = doc['laws'][n].get(key)
+            row += f'{v:22.6g}' if isinstance(v, float) else f'{"—":>22s}'
+        print(f'{label:26s}{row}', file=out)
+    return None
+
+
+def _runs(d, names, p):
+    sc = scenario_from(p)
+    lim = limits_from(p)
+    return {n: simulate(d.laws[n], d.plant, d.te, sc, lim) for n in names}, sc
+
+
+def cmd_simulate(args, out):
+    p, _ = _params(args)
+    d = design_all(p)
+    names = _laws(args)
+    runs, sc = _runs(d, names, p)
+    metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
+    if args.csv:
+        _write_csv(args.csv, runs)
+    if args.json:
+        return {'te': d.te, 'seed': sc.seed, 'laws': metrics}
+    from .core.report import table1_markdown
+    print(table1_markdown(metrics), file=out)
+    return None
+
+
+def _write_csv(path, runs):
+    cols = ['t']
+    data = []
+    first = next(iter(runs.values()))
+    data.append(first.t)
+    cols += ['w', 'd', 'eta']
+    data += [first.w, first.d, first.eta]
+    for n, s in runs.items():
+        cols += [f'y_{n}', f'u_{n}']
+        data += [s.y, s.u]
+    try:
+        np.savetxt(path, np.column_stack(data), delimiter=',', header=','.join(cols),
+                   comments='', fmt='%.10g')
+    except OSError as exc:
+        raise UsageError(f'--csv {path}: cannot write ({exc.strerror})') from exc
+
+
+def cmd_report(args, out):
+    from .core.report import frequency_figures, table1_markdown, time_figures
+    p, path = _params(args)
+    d = design_all(p)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f'--out {args.out}: cannot create ({exc.strerror})') from exc
+    names = list(LAW_NAMES)
+    runs, sc = _runs(d, names, p)
+    metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
+    figs = frequency_figures(d, args.out) + time_figures(runs, args.out)
+    an = d.analysis()
+    md = [f'# rgpc report — {os.path.basename(path)}', '',
+          f'Te = {d.te} s, seed {sc.seed}.', '', '## Table 1', '', table1_markdown(metrics),
+          '', '## Frequency domain', '',
+          '| law | ‖Sd‖∞ | ‖Sc‖∞ | max abs(W1·Sd) | max abs(W3·Sc) | pole radius |',
+          '|---|---|---|---|---|---|']
+    for n in names:
+        a = an[n]
+        md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
+                  f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
+                  f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+    md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
+                                    for f in figs]
+    rpath = os.path.join(args.out, 'report.md')
+    with open(rpath, 'w', encoding='utf-8') as fh:
+        fh.write('\n'.join(md) + '\n')
+    if args.json:
+        return {'report': rpath, 'figures': figs, 'laws': metrics}
+    print(f'wrote {rpath} and {len(figs)} figures', file=out)
+    return None
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog='rgpc', description=__doc__.split('\n')[0])
+    sub = ap.add_subparsers(dest='cmd', required=True)
+
+    def common(sp):
+        sp.add_argument('--params', help='ROS 2 parameter YAML (default: config/paper.yaml)')
+        sp.add_argument('--set', action='append', metavar='NAME=VALUE',
+                        help='override one parameter (repeatable)')
+        sp.add_argument('--json', action='store_true', help='machine-readable output')
+        return sp
+
+    common(sub.add_parser('design', help="every law's R, S, T, γ and Q"))
+    a = common(sub.add_parser('analyze', help='peaks, margins, poles, tracking invariance'))
+    a.add_argument('--law', action='append', help='only these laws (repeatable)')
+    s = common(sub.add_parser('simulate', help="the paper's scenario and Table 1 metrics"))
+    s.add_argument('--law', action='append', help='only these laws (repeatable)')
+    s.add_argument('--csv', help='write the time series to this CSV file')
+    r = common(sub.add_parser('report', help='figures like Figs 3–6 and a markdown table'))
+    r.add_argument('--out', required=True, help='output directory')
+    from . import replay_cli
+    replay_cli.add_parser(sub)
+    return ap
+
+
+COMMANDS = {'design': cmd_design, 'analyze': cmd_analyze, 'simulate': cmd_simulate,
+            'report': cmd_report}
+
+
+def main(argv=None, out=None):
+    out = out or sys.stdout
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    warnings.filterwarnings('ignore', module='scipy.signal')
+    try:
+        fn = COMMANDS.get(args.cmd)
+        if fn is None:
+            from . import replay_cli
+            fn = replay_cli.cmd_replay
+        doc = fn(args, out)
+    except RgpcError as exc:
+        print(f'rgpc {args.cmd}: error: {exc}', file=sys.stderr)
+        return 2
+    if doc is not None:
+        json.dump(doc, out, indent=1, default=_json_default)
+        out.write('\n')
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, complex):
+        return [o.real, o.imag]
+    raise TypeError(f'not JSON serializable: {type(o).__name__}')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+
+
+def main_exit():
+    """Console-script entry point."""
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:          # e.g. `rgpc design | head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 0
+    sys.exit(code)

@@ -1,0 +1,20 @@
+"""Numerical core of rgpc_ros: GPC, H∞, Youla robustification, analysis and simulation.
+
+Pure numpy/scipy/python-control; never imports rclpy.  Conventions used everywhere:
+polynomials in q⁻¹ are ascending coefficient arrays; continuous transfer functions descend
+in s; times in s; frequencies in rad/s; the RST law is S(q⁻¹)Δu(t) = T(q⁻¹)w(t+lead) −
+R(q⁻¹)y(t).
+"""
+
+from .config import FIELDS, load_yaml, validate
+from .design import Design, design_all, limits_from, scenario_from
+from .errors import (ConfigError, DesignError, InfeasibleProblemError, RgpcError,
+                     SingularProblemError, SolverTimeoutError)
+from .laws import LAW_NAMES, Law
+from .rst import RuntimeLaw
+from .simulate import Scenario, Signals, simulate, table1_metrics
+
+__all__ = ['FIELDS', 'load_yaml', 'validate', 'Design', 'design_all', 'limits_from',
+           'scenario_from', 'ConfigError', 'DesignError', 'InfeasibleProblemError',
+           'RgpcError', 'SingularProblemError', 'SolverTimeoutError', 'LAW_NAMES', 'Law',
+           'RuntimeLaw', 'Scenario', 'Signals', 'simulate', 'table1_metrics']

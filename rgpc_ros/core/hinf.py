@@ -1,0 +1,336 @@
+"""H∞ mixed-sensitivity synthesis on slycot, with its assumptions checked first.
+
+Problem (paper Eq. 20–21, python-control ``augw`` convention, negative feedback u = K(w − y))::
+
+    min_K ‖ [W1·Sd ; W2·K·Sd ; W3·Sc] ‖∞,   Sd = 1/(1 + G K),  Sc = G K/(1 + G K)
+
+W2 is optional.  Two domains:
+
+* ``sampled`` (default): the problem of the loop that actually runs — the ZOH-sampled plant
+  mapped to the w-plane by the bilinear transform, weights read on the warped axis — solved
+  in the w-plane and mapped back.  The sampled ZOH plant is biproper in w, so the problem is
+  regular even without W2, and the resulting γ is the best any discrete law can reach.
+* ``continuous``: the textbook problem on G(s); singular without W2 (D12 = 0).
+
+The solver is slycot ``sb10ad`` in its single-γ mode (job 4) inside a bisection written
+here, so every call is a bounded computation and the whole search has a time budget
+(python-control's ``hinfsyn`` lets sb10ad scan from γ = 1e100, which can run for ever).
+"""
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from .errors import (ConfigError, InfeasibleProblemError, SingularProblemError,
+                     SolverTimeoutError)
+from .plant import ContinuousPlant
+from .polynomials import strip
+from .statespace import from_wplane, residualize_fast, to_wplane
+
+__all__ = ['Weights', 'HinfResult', 'HinfDesign', 'generalized_plant', 'check_assumptions',
+           'hinfsyn_bounded', 'design_hinf', 'check_weight', 'sampled_mixsyn',
+           'ss_to_qpoly']
+
+#: w-plane modes faster than this multiple of 2/Te are treated as spurious (they map to
+#: |z + 1| < ~2e-3, a controller mode on the unit circle) and residualized.
+FAST_MODE_FACTOR = 1e3
+
+#: An invariant zero with |Re s| ≤ this × max(1, |s|) counts as lying on the imaginary axis.
+AXIS_ZERO_RTOL = 1e-7
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Mixed-sensitivity weights as continuous transfer functions (descending powers of s)."""
+
+    w1: ContinuousPlant
+    w3: ContinuousPlant
+    w2: ContinuousPlant = None
+
+
+@dataclass(frozen=True)
+class HinfResult:
+    """Output of :func:`hinfsyn_bounded`: γ reached and the central controller (a, b, c, d)."""
+
+    gamma: float
+    controller: tuple
+    calls: int
+    seconds: float
+
+
+@dataclass
+class HinfDesign:
+    """The served discrete H∞ law K(q⁻¹) = num/den (ascending q⁻¹, den[0] = 1), u = K(w − y)."""
+
+    num: np.ndarray
+    den: np.ndarray
+    te: float
+    gamma: float                  #: γ of the problem that produced the served law
+    domain: str                   #: 'sampled' or 'continuous'
+    controller_ss: tuple          #: discrete (a, b, c, d) after residualization
+    removed_modes: list = field(default_factory=list)   #: residualized w/s-plane eigenvalues
+    continuous_gamma: float = None
+    continuous_note: str = ''
+    regularization: float = 0.0   #: ε added as W2 = ε, 0 when none was needed
+    solver_calls: int = 0
+    solver_seconds: float = 0.0
+
+
+def check_weight(name, w, pole_shift=0.0):
+    """Return the weight with poles checked; poles with Re ≥ −shift move to −shift if shift > 0.
+
+    An H∞ weight must be proper and stable: a pole on the imaginary axis (e.g. W1 = 100/s,
+    "integral weighting") makes the weighted closed loop unbounded for every controller.
+    """
+    if w.num.size > w.den.size:
+        raise ConfigError(f'hinf.{name}: improper weight (numerator degree '
+                          f'{w.num.size - 1} > denominator degree {w.den.size - 1})')
+    poles = w.poles()
+    bad = poles[poles.real >= -1e-12] if poles.size else poles
+    if bad.size == 0:
+        return w
+    if pole_shift > 0:
+        shifted = np.where(poles.real > -pole_shift, -pole_shift + 1j * poles.imag, poles)
+        den = np.real(np.poly(shifted)) * w.den[0]
+        return ContinuousPlant(w.num.copy(), den)
+    where = ', '.join(f's = {p.real:.4g}{p.imag:+.4g}j' for p in bad)
+    raise ConfigError(
+        f'hinf.{name}: pole at {where} is not in the open left half-plane; a weight must be '
+        'stable or no controller can make the weighted closed loop finite. Move the pole '
+        f'left (e.g. replace s by s + 0.001), or set hinf.weight_pole_shift: 0.001 to let '
+        'the design do it and report the shift')
+
+
+def _tf_ss(w):
+    a, b, c, d = signal.tf2ss(w.num, w.den)
+    return a, b, c, d
+
+
+def generalized_plant(g_ss, weights):
+    """Augmented plant of the mixed-sensitivity problem, python-control ``augw`` layout.
+
+    Inputs [w; u], outputs [z1 = W1 v; (z2 = W2 u); z3 = W3 G u; v = w − G u].
+    Returns (a, b, c, d) as float arrays; nmeas = ncon = 1.
+    """
+    import control as ct
+    g = ct.ss(*g_ss)
+    ws = [ct.ss(*_tf_ss(weights.w1)),
+          None if weights.w2 is None else ct.ss(*_tf_ss(weights.w2)),
+          ct.ss(*_tf_ss(weights.w3))]
+    with warnings.catch_warnings():
+        warnings.filterwarnings('ignore', message='.*connect.*', category=FutureWarning)
+        p = ct.augw(g, ws[0], ws[1], ws[2])
+    return (np.asarray(p.A, float), np.asarray(p.B, float), np.asarray(p.C, float),
+            np.asarray(p.D, float))
+
+
+def check_assumptions(a, b, c, d, nmeas=1, ncon=1, context='continuous'):
+    """Raise SingularProblemError naming the first violated standing assumption.
+
+    (A1) (A, B2) stabilizable and (C2, A) detectable; (A2) D12 full column rank and D21 full
+    row rank; (A3)/(A4) P12 and P21 have no invariant zeros on the imaginary axis.
+    """
+    n = a.shape[0]
+    nz = c.shape[0] - nmeas
+    nw = b.shape[1] - ncon
+    b1, b2 = b[:, :nw], b[:, nw:]
+    c1, c2 = c[:nz], c[nz:]
+    d12, d21 = d[:nz, nw:], d[nz:, :nw]
+    eig = np.linalg.eigvals(a) if n else np.array([])
+    scale = max(1.0, np.max(np.abs(a)) if n else 1.0)
+    for lam in eig[eig.real >= -1e-9 * scale]:
+        m = np.hstack([a - lam * np.eye(n), b2])
+        if np.linalg.svd(m, compute_uv=False)[-1] <= 1e-9 * scale:
+            raise SingularProblemError(
+                f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j cannot '
+                'be stabilized by the controller (assumption A1). It usually comes from a weight '
+                'with a pole on or right of the imaginary axis: make every weight stable')
+        m = np.vstack([a - lam * np.eye(n), c2])
+        if np.linalg.svd(m, compute_uv=False)[-1] <= 1e-9 * scale:
+            raise SingularProblemError(
+                f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j is not '
+                'seen by the measurement (assumption A1, detectability)')
+    sv12 = np.linalg.svd(d12, compute_uv=False) if d12.size else np.array([0.0])
+    if sv12.size < ncon or sv12[-1] <= 1e-8 * max(1.0, np.max(np.abs(d))):
+        raise SingularProblemError(
+            f'{context} H∞ problem is singular: D12 = {np.ravel(d12).tolist()} has not full '
+            'column rank (assumption A2) — the plant is strictly proper and no control weight '
+            'W2 penalizes u at high frequency. Remedies: give hinf.w2 (a small constant such as '
+            '0.01), set hinf.regularize: 1e-3 to let the design add W2 = ε and report it, or use '
+            "hinf.domain: sampled, which is regular for a sampled plant")
+    sv21 = np.linalg.svd(d21, compute_uv=False) if d21.size else np.array([0.0])
+    if sv21.size < nmeas or sv21[-1] <= 1e-8 * max(1.0, np.max(np.abs(d))):
+        raise SingularProblemError(
+            f'{context} H∞ problem is singular: D21 has not full row rank (assumption A2) — '
+            'the measurement carries no direct part of the exogenous input')
+    for name, sub, label in (('P12', (a, b2, c1, d12), 'A3'), ('P21', (a, b1, c2, d21), 'A4')):
+        for zero in _invariant_zeros(*sub):
+            if abs(zero.real) <= AXIS_ZERO_RTOL * max(1.0, abs(zero)):
+                raise SingularProblemError(
+                    f'{context} H∞ problem: {name} has a zero on the imaginary axis at '
+                    f's = {zero.real:.3g}{zero.imag:+.4g}j (assumption {label}); no '
+                    'controller can shape the loop there. Move the plant or weight zero off '
+                    'the axis')
+
+
+def _invariant_zeros(a, b, c, d):
+    """Invariant zeros of (A, B, C, D), also for non-square systems (slycot ab08nd)."""
+    import control as ct
+    if a.shape[0] == 0:
+        return np.array([], dtype=complex)
+    z = np.asarray(ct.ss(a, b, c, d).zeros(), dtype=complex)
+    return z[np.isfinite(z)]
+
+
+def hinfsyn_bounded(a, b, c, d, nmeas=1, ncon=1, rtol=1e-6, time_budget=5.0,
+                    context='continuous', margin=0.0):
+    """γ-bisection over sb10ad job 4 (one γ per call); bounded in calls and seconds.
+
+    Returns :class:`HinfResult` with the central controller at the smallest feasible γ found,
+    or at (1 + margin) times it when ``margin`` > 0 (a better conditioned controller).
+    Raises InfeasibleProblemError when no γ ≤ 1e8 is feasible and SolverTimeoutError when the
+    budget runs out.  Call :func:`check_assumptions` first.
+    """
+    from slycot import sb10ad
+    from slycot.exceptions import SlycotArithmeticError
+    start = time.perf_counter()
+    n, m, p = a.shape[0], b.shape[1], c.shape[0]
+    calls = 0
+
+    def attempt(gam):
+        nonlocal calls
+        calls += 1
+        if time.perf_counter() - start > time_budget:
+            raise SolverTimeoutError(
+                f'{context} H∞ synthesis: no answer within hinf.time_budget = {time_budget} s '
+                f'({calls} solver calls); the problem is badly scaled or nearly singular')
+        try:
+            out = sb10ad(n, m, p, ncon, nmeas, gam, a, b, c, d, job=4)
+        except SlycotArithmeticError as exc:
+            if getattr(exc, 'info', 6) in (1, 2, 3, 4, 5):
+                raise SingularProblemError(f'{context} H∞ problem rejected by sb10ad: '
+                                           f'{exc}') from exc
+            return None
+        except ValueError:
+            return None
+        if np.max(np.linalg.eigvals(out[5]).real) >= 0:
+            return None
+        return out
+
+    hi, out_hi = 1.0, None
+    while True:
+        out_hi = attempt(hi)
+        if out_hi is not None:
+            break
+        if hi > 1e8:
+            raise InfeasibleProblemError(f'{context} H∞ problem: no stabilizing controller '
+                                         'reaches γ ≤ 1e8; check the plant and weights')
+        hi *= 4.0
+    lo = 0.0
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        out = attempt(mid)
+        if out is None:
+            lo = mid
+        else:
+            hi, out_hi = mid, out
+    if margin > 0:
+        out = attempt(hi * (1 + margin))
+        if out is not None:
+            hi, out_hi = hi * (1 + margin), out
+    return HinfResult(gamma=hi, controller=tuple(np.asarray(x, float) for x in out_hi[1:5]),
+                      calls=calls, seconds=time.perf_counter() - start)
+
+
+def _with_w2(weights, eps):
+    return Weights(w1=weights.w1, w3=weights.w3,
+                   w2=ContinuousPlant(np.array([float(eps)]), np.array([1.0])))
+
+
+def ss_to_qpoly(a, b, c, d):
+    """Discrete SISO (a, b, c, d) → (num, den) ascending in q⁻¹ with den[0] = 1."""
+    num, den = signal.ss2tf(a, b, c, d)
+    num = np.atleast_2d(num)[0]
+    k = len(den) - len(num)
+    num = np.concatenate([np.zeros(max(k, 0)), num])
+    return strip(num / den[0]), strip(np.asarray(den) / den[0])
+
+
+def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-plane)',
+                   margin=0.0):
+    """Mixed-sensitivity H∞ design for the sampled plant qB/A (ascending q⁻¹) in the w-plane.
+
+    Returns ``(kd, result, removed)``: the discrete controller (a, b, c, d) with its spurious
+    fast modes residualized, the :class:`HinfResult` of the w-plane problem and the removed
+    w-plane eigenvalues.
+    """
+    n = max(len(qB), len(A))   # equal lengths: ascending q⁻¹ ≡ descending z
+    a, b, c, d = signal.tf2ss(np.pad(qB, (0, n - len(qB))), np.pad(A, (0, n - len(A))))
+    gw = to_wplane(a, b, c, d, te)
+    pw = generalized_plant(gw, weights)
+    check_assumptions(*pw, context=context)
+    res = hinfsyn_bounded(*pw, time_budget=time_budget, context=context, margin=margin)
+    ak, bk, ck, dk, removed = residualize_fast(*res.controller, FAST_MODE_FACTOR * 2.0 / te)
+    return from_wplane(ak, bk, ck, dk, te), res, removed
+
+
+def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_budget=5.0):
+    """Design the discrete H∞ law for the sampled loop.
+
+    Parameters
+    ----------
+    plant : ContinuousPlant
+        True plant G(s).
+    model : SampledModel
+        Its exact ZOH sample q⁻¹B/A (the plant the law runs against).
+    weights : Weights
+        Continuous weights; in the sampled domain they are read on the warped axis.
+    domain : {'sampled', 'continuous'}
+        Which problem produces the served law (see module docstring).
+    regularize : float
+        ε ≥ 0: when the continuous problem is singular for lack of W2, add W2 = ε.
+    time_budget : float
+        Seconds allowed to each bisection.
+    """
+    te = model.te
+    if domain not in ('sampled', 'continuous'):
+        raise ConfigError(f"hinf.domain: expected 'sampled' or 'continuous', got {domain!r}")
+    # Continuous problem: solved when regular (or regularized), for the record or to serve.
+    cont_w = weights
+    eps_used = 0.0
+    if weights.w2 is None and regularize > 0:
+        cont_w, eps_used = _with_w2(weights, regularize), float(regularize)
+    cont_gamma, cont_note, cont_res = None, '', None
+    g_ss = signal.tf2ss(plant.num, plant.den)
+    try:
+        pc = generalized_plant(g_ss, cont_w)
+        check_assumptions(*pc, context='continuous')
+        cont_res = hinfsyn_bounded(*pc, time_budget=time_budget, context='continuous')
+        cont_gamma = cont_res.gamma
+        if eps_used:
+            cont_note = f'regularized with W2 = {eps_used:g}'
+    except SingularProblemError as exc:
+        if domain == 'continuous':
+            raise
+        cont_note = str(exc)
+        eps_used = 0.0
+
+    if domain == 'continuous':
+        res = cont_res
+        k = res.controller
+        thr = FAST_MODE_FACTOR * 2.0 / te
+        ak, bk, ck, dk, removed = residualize_fast(*k, thr)
+        kd = from_wplane(ak, bk, ck, dk, te)
+        gamma = res.gamma
+    else:
+        kd, res, removed = sampled_mixsyn(model.qB, model.A, te, weights, time_budget)
+        gamma = res.gamma
+    num, den = ss_to_qpoly(*kd)
+    return HinfDesign(num=num, den=den, te=te, gamma=float(gamma), domain=domain,
+                      controller_ss=kd, removed_modes=[complex(x) for x in removed],
+                      continuous_gamma=cont_gamma, continuous_note=cont_note,
+                      regularization=eps_used if domain == 'continuous' or cont_gamma else 0.0,
+                      solver_calls=res.calls, solver_seconds=res.seconds)

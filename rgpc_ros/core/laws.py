@@ -1,0 +1,139 @@
+"""Designed control laws: their polynomials, frequency responses and runtime form.
+
+Every law is described in the paper's convention (ascending powers of q⁻¹, sample time te)::
+
+    S(q⁻¹) Δu(t) = T(q⁻¹) w(t + lead) − R(q⁻¹) y(t)
+
+and, as ``implemented``, in the minimal u-form S'(q⁻¹) u(t) = T'(q⁻¹) w(t + lead) − R'(q⁻¹) y(t)
+with common factors of (S·Δ, R, T) cancelled.  The feedback part is K = R/(ΔS), the
+reference part F = T·z^lead/(ΔS), so that u = F w − K y.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .polynomials import DELTA, common_roots, deflate_roots, evaluate, pmul, roots, strip
+from .rst import RuntimeLaw
+
+__all__ = ['Law', 'LAW_NAMES', 'minimal_form']
+
+#: Names of the laws a design produces, in presentation order.
+LAW_NAMES = ('primary', 'robustified', 'robustified_integral', 'hinf')
+
+
+def minimal_form(S_u, R, T, tol=1e-6):
+    """Cancel the common roots of (S_u, R, T); return (S', R', T', cancelled_roots).
+
+    Roots are matched within ``tol`` (relative); the quotients are normalised so S'[0] = 1.
+    """
+    S_u, R, T = (strip(np.asarray(p, float), 1e-15) for p in (S_u, R, T))
+    com = common_roots([S_u, R, T], tol)
+    if com.size:
+        S_u, R, T = (deflate_roots(p, com) for p in (S_u, R, T))
+    k = S_u[0]
+    return S_u / k, R / k, T / k, com
+
+
+@dataclass
+class Law:
+    """One designed law (see module docstring).
+
+    ``kind`` is ``'rst'`` (runs its minimal polynomials) or ``'youla'`` (runs the primary
+    RST plus the Youla filter ``q`` on the plant residual, with ``A``, ``B`` the plant).
+    """
+
+    name: str
+    te: float
+    R: np.ndarray
+    S: np.ndarray
+    T: np.ndarray
+    lead: int
+    kind: str = 'rst'
+    base: tuple = None          #: (R0, S0, T0) of the primary law for kind 'youla'
+    A: np.ndarray = None
+    B: np.ndarray = None
+    q: object = None            #: QParameter for kind 'youla'
+    info: dict = field(default_factory=dict)
+    implemented: tuple = None   #: (S', R', T') u-form, minimal
+    cancelled: np.ndarray = None
+
+    def __post_init__(self):
+        if self.implemented is None:
+            S_u = pmul(self.S, DELTA)
+            s, r, t, com = minimal_form(S_u, self.R, self.T)
+            self.implemented = (s, r, t)
+            self.cancelled = com
+
+    # -- frequency domain -------------------------------------------------------------------
+    def feedback(self, z):
+        """K(z) with u = F w − K y."""
+        z = np.asarray(z, dtype=complex)
+        if self.kind == 'youla':
+            R0, S0, _ = self.base
+            Q = self.q.freqresp(z)
+            num = evaluate(R0, z) + (1 - 1 / z) * Q * evaluate(self.A, z)
+            den = (1 - 1 / z) * (evaluate(S0, z) - Q * evaluate(self.B, z) / z)
+            return num / den
+        s, r, _ = self.implemented
+        return evaluate(r, z) / evaluate(s, z)
+
+    def reference(self, z):
+        """F(z) with u = F w − K y (includes the preview z^lead)."""
+        z = np.asarray(z, dtype=complex)
+        if self.kind == 'youla':
+            _, S0, T0 = self.base
+            Q = self.q.freqresp(z)
+            den = (1 - 1 / z) * (evaluate(S0, z) - Q * evaluate(self.B, z) / z)
+            return evaluate(T0, z) * z ** self.lead / den
+        s, _, t = self.implemented
+        return evaluate(t, z) * z ** self.lead / evaluate(s, z)
+
+    # -- runtime ------------------------------------------------------------------------------
+    def runtime(self, u_min=-np.inf, u_max=np.inf, du_max=np.inf):
+        """A fresh :class:`RuntimeLaw` for this law."""
+        if self.kind == 'youla':
+            R0, S0, T0 = self.base
+            return RuntimeLaw(pmul(S0, DELTA), R0, T0, self.lead, q_ss=self.q.ss,
+                              q_drive=self.q.drive, A=self.A, B=self.B, u_min=u_min,
+                              u_max=u_max, du_max=du_max, name=self.name)
+        s, r, t = self.implemented
+        return RuntimeLaw(s, r, t, self.lead, u_min=u_min, u_max=u_max, du_max=du_max,
+                          name=self.name)
+
+    def runtime_poles(self):
+        """Poles (in z) of the law as it runs: roots of S' and, for Youla, the Q poles."""
+        if self.kind == 'youla':
+            _, S0, _ = self.base
+            p = np.concatenate([roots(pmul(S0, DELTA)), np.asarray(self.q.poles)])
+            return p
+        return roots(self.implemented[0])
+
+    def to_dict(self):
+        """JSON-ready description (see the README's schema)."""
+        s, r, t = self.implemented
+        out = {'R': _lst(self.R), 'S': _lst(self.S), 'T': _lst(self.T), 'lead': int(self.lead),
+               'implemented': {'R': _lst(r), 'S': _lst(s), 'T': _lst(t),
+                               'cancelled_roots': _cplx(self.cancelled)},
+               'runtime': self.kind}
+        if self.q is not None:
+            qn, qd = self.q.polys()
+            out['Q'] = {'num': _lst(qn), 'den': _lst(qd), 'order': int(self.q.order),
+                        'order_full': int(self.q.order_full), 'drive': self.q.drive,
+                        'zeros': _cplx(self.q.zeros), 'poles': _cplx(self.q.poles),
+                        'pole_radius': self.q.pole_radius()}
+            R0, S0, T0 = self.base
+            out['youla'] = {'R0': _lst(R0), 'S0': _lst(S0), 'T0': _lst(T0),
+                            'A': _lst(self.A), 'B': _lst(self.B)}
+        out.update(self.info)
+        return out
+
+
+def _lst(p):
+    return [float(v) for v in np.asarray(p, float)]
+
+
+def _cplx(r):
+    if r is None:
+        return []
+    return [[float(np.real(v)), float(np.imag(v))] for v in np.asarray(r)]

@@ -1,0 +1,156 @@
+"""Continuous plant, its sampled models and an exact zero-order-hold simulator.
+
+Conventions
+-----------
+* Continuous transfer functions are given as ``num``, ``den`` in **descending powers of s**
+  (the python-control / scipy.signal convention), time in seconds.
+* Sampled models are returned as polynomials in **ascending powers of q⁻¹** (see
+  :mod:`rgpc_ros.core.polynomials`) in the CARIMA form of the paper, Eq. (1) with C = 1::
+
+      A(q⁻¹) y(t) = B(q⁻¹) u(t − 1)        i.e.  G(q⁻¹) = q⁻¹ B(q⁻¹) / A(q⁻¹)
+
+  so ``B[0]`` multiplies u(t − 1).  Extra sample delays of a model appear as leading zeros
+  of B.  ``A[0] = 1``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+from .errors import ConfigError
+from .polynomials import as_poly, pshift, strip
+
+__all__ = ['ContinuousPlant', 'SampledModel', 'discretize', 'ZOHSimulator']
+
+_METHODS = ('zoh', 'foh', 'tustin', 'bilinear', 'impulse', 'euler', 'backward_diff')
+
+
+@dataclass(frozen=True)
+class ContinuousPlant:
+    """A continuous SISO transfer function num(s)/den(s), descending powers of s."""
+
+    num: np.ndarray
+    den: np.ndarray
+
+    @classmethod
+    def from_lists(cls, num, den, name='plant'):
+        """Validate and build; the plant must be proper with a non-zero denominator."""
+        num = np.trim_zeros(as_poly(num, f'{name}.num'), 'f')
+        den = np.trim_zeros(as_poly(den, f'{name}.den'), 'f')
+        if den.size == 0:
+            raise ConfigError(f'{name}.den: the denominator is zero')
+        if num.size == 0:
+            raise ConfigError(f'{name}.num: the numerator is zero (the plant has no gain)')
+        if num.size > den.size:
+            raise ConfigError(f'{name}: improper transfer function (numerator degree '
+                              f'{num.size - 1} > denominator degree {den.size - 1})')
+        return cls(num / den[0], den / den[0])
+
+    @property
+    def strictly_proper(self):
+        return self.num.size < self.den.size
+
+    def freqresp(self, w):
+        """Complex response at s = jω for w in rad/s."""
+        s = 1j * np.asarray(w, dtype=float)
+        return np.polyval(self.num, s) / np.polyval(self.den, s)
+
+    def poles(self):
+        return np.roots(self.den)
+
+
+@dataclass(frozen=True)
+class SampledModel:
+    """q⁻¹·B/A with A monic, both ascending powers of q⁻¹, sample time te in s."""
+
+    A: np.ndarray
+    B: np.ndarray
+    te: float
+
+    @property
+    def delay(self):
+        """Total input delay in samples (1 + number of leading zeros of B)."""
+        nz = np.flatnonzero(self.B)
+        return 1 + (int(nz[0]) if nz.size else 0)
+
+    @property
+    def qB(self):
+        """Numerator q⁻¹·B as one polynomial."""
+        return pshift(self.B, 1)
+
+
+def discretize(plant, te, method='zoh', extra_delay=0):
+    """Sample a continuous plant into the CARIMA form q⁻¹B/A.
+
+    Parameters
+    ----------
+    plant : ContinuousPlant
+    te : float
+        Sample time in s (> 0).
+    method : str
+        Any method of :func:`scipy.signal.cont2discrete`; ``'zoh'`` is exact for a plant
+        driven through a zero-order hold.
+    extra_delay : int
+        Additional whole-sample input delays (≥ 0) put in front of the sampled numerator.
+
+    Raises
+    ------
+    ConfigError
+        When the sampled model has a direct feed-through (q⁰ term) and ``extra_delay`` is 0:
+        a law that uses y(t) to compute u(t) cannot run on such a model.
+    """
+    if not (np.isfinite(te) and te > 0):
+        raise ConfigError(f'plant.te: sample time must be > 0 s, got {te!r}')
+    if method not in _METHODS:
+        raise ConfigError(f'model.discretization: unknown method {method!r}; '
+                          f'allowed: {", ".join(_METHODS)}')
+    if int(extra_delay) != extra_delay or extra_delay < 0:
+        raise ConfigError(f'model.extra_delay: expected an integer ≥ 0, got {extra_delay!r}')
+    numd, dend, _ = signal.cont2discrete((plant.num, plant.den), te, method=method)
+    numd = np.atleast_2d(numd)[0]
+    n = len(dend)
+    numq = np.zeros(n)
+    numq[n - len(numd):] = numd        # same length: descending z ≡ ascending q⁻¹
+    a = np.asarray(dend, dtype=float)
+    numq, a = numq / a[0], a / a[0]
+    numq = pshift(numq, int(extra_delay))
+    if abs(numq[0]) > 1e-14 * max(1.0, np.max(np.abs(numq))):
+        raise ConfigError(
+            f'the {method} model has a direct feed-through ({numq[0]:.4g} u(t)); a law that '
+            'reads y(t) to compute u(t) needs at least one sample of delay: use '
+            "method 'zoh' or set model.extra_delay ≥ 1")
+    return SampledModel(A=strip(a), B=strip(numq[1:]), te=float(te))
+
+
+class ZOHSimulator:
+    """Exact zero-order-hold simulation of a continuous plant, one sample at a time.
+
+    The state advances as x(k+1) = Ad x(k) + Bd u(k) with u held over [k·te, (k+1)·te);
+    the output y(k) = Cd x(k) is read before u(k) is applied (strictly proper plant).
+    """
+
+    def __init__(self, plant, te):
+        if not plant.strictly_proper:
+            raise ConfigError('plant: a sampled loop needs a strictly proper plant '
+                              '(numerator degree < denominator degree)')
+        a, b, c, d = signal.tf2ss(plant.num, plant.den)
+        ad, bd, cd, _, _ = signal.cont2discrete((a, b, c, d), te, method='zoh')
+        self.ad, self.bd, self.cd = ad, bd[:, 0], cd[0]
+        self.te = float(te)
+        self.x = np.zeros(ad.shape[0])
+
+    def reset(self, x0=None):
+        self.x = np.zeros_like(self.x) if x0 is None else np.array(x0, dtype=float)
+
+    def output(self):
+        """Plant output y(k) for the current state (before the disturbance)."""
+        return float(self.cd @ self.x)
+
+    def advance(self, u):
+        """Apply u over one sample and move to the next sample instant."""
+        self.x = self.ad @ self.x + self.bd * float(u)
+
+    def state_space(self):
+        """(Ad, Bd, Cd) of the sampled plant."""
+        return self.ad, self.bd, self.cd

@@ -1,0 +1,193 @@
+"""The runtime control law: one sample in, one command out.
+
+A law runs in the u-form of the RST structure, optionally with a Youla correction::
+
+    S(q⁻¹) u(t) = T(q⁻¹) w(t + lead) − R(q⁻¹) y(t) − v(t)
+    v(t) = Qf(q⁻¹) x(t),   x = ε or Δε,   ε(t) = A(q⁻¹) y(t) − B(q⁻¹) u(t − 1)
+
+Polynomials ascend in q⁻¹; S[0] ≠ 0.  For the primary GPC S = S0·Δ; for the robustified laws
+(S, R, T) = (S0Δ, R0, T0) and Q carries the robustification (the Youla form: tracking is the
+primary law's by construction and no high-order polynomial products are formed).
+
+Actuator limits: the command is clipped to [u_min, u_max] and its rate to |Δu| ≤ du_max per
+sample; the law's memory holds the *applied* command (the realizable-form anti-windup), so the
+integrator cannot wind up while the actuator is saturated.
+
+State lives in plain Python lists for speed (one update is a few µs).
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ['RuntimeLaw']
+
+
+class _StateSpaceFilter:
+    """Discrete SISO filter x⁺ = a x + b u, y = c x + d u, one sample at a time."""
+
+    def __init__(self, ss):
+        a, b, c, d = (np.asarray(v, dtype=float) for v in ss)
+        self.a, self.b, self.c = a, b.reshape(-1), c.reshape(-1)
+        self.d = float(np.asarray(d).reshape(-1)[0]) if np.size(d) else 0.0
+        self.reset()
+
+    def reset(self):
+        self.x = np.zeros(self.a.shape[0])
+
+    def step(self, u):
+        x = self.x
+        y = float(self.c @ x) + self.d * u
+        self.x = self.a @ x + self.b * u
+        return y
+
+
+class RuntimeLaw:
+    """Run a designed law sample by sample (see module docstring for the equations).
+
+    Parameters
+    ----------
+    S, R, T : array-like
+        u-form polynomials, ascending powers of q⁻¹.
+    lead : int
+        T acts on w(t + lead − k); the caller passes w(t + lead) to :meth:`step`.
+    q_ss, q_drive, A, B : optional
+        Youla filter as a discrete state space (a, b, c, d), what drives it ('eps' or 'delta_eps'), and the
+        plant polynomials of ε = A y − B u(t−1).
+    u_min, u_max, du_max : float
+        Actuator limits (±inf for none).
+    """
+
+    def __init__(self, S, R, T, lead=0, q_ss=None, q_drive=None, A=None, B=None,
+                 u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law'):
+        self.name = name
+        self.S = [float(v) for v in S]
+        self.R = [float(v) for v in R]
+        self.T = [float(v) for v in T]
+        self.lead = int(lead)
+        if self.S[0] == 0:
+            raise ValueError('RuntimeLaw: S[0] must be non-zero')
+        self.q = _StateSpaceFilter(q_ss) if q_ss is not None else None
+        self.q_drive = q_drive
+        self.A = [float(v) for v in A] if A is not None else [1.0]
+        self.B = [float(v) for v in B] if B is not None else [0.0]
+        self.u_min, self.u_max, self.du_max = float(u_min), float(u_max), float(du_max)
+        ny = max(len(self.R), len(self.A) if self.q else 1)
+        nu = max(len(self.S), (len(self.B) + 1) if self.q else 1)
+        self._y = [0.0] * ny            # y(t), y(t−1), …  (index 0 = newest)
+        self._u = [0.0] * nu            # u(t−1), u(t−2), …  (index 0 = newest)
+        self._w = [0.0] * len(self.T)   # w(t+lead), w(t+lead−1), …
+        self._eps_prev = 0.0
+        self.saturated = False
+
+    # -- memory ---------------------------------------------------------------------------
+    @property
+    def history_needed(self):
+        """Samples of u, y, w history :meth:`seed` needs for an exact start (Q transients
+        aside, which decay with the Q poles)."""
+        return max(len(self._y), len(self._u), len(self._w))
+
+    def seed(self, u_hist, y_hist, w_hist):
+        """Initialise the memory from past signals, oldest first, ending at t − 1.
+
+        ``u_hist`` are applied commands u(…, t−1); ``y_hist`` measurements y(…, t−1);
+        ``w_hist`` the references the law saw, w(…, t−1+lead).  Shorter histories are
+        padded with their oldest value; the Youla filter is re-run over the whole history.
+        """
+        u_hist = [float(v) for v in u_hist]
+        y_hist = [float(v) for v in y_hist]
+        w_hist = [float(v) for v in w_hist]
+        n = max(len(u_hist), len(y_hist))
+        if self.q is not None:
+            self.q.reset()
+            self._eps_prev = 0.0
+            pad_u = [u_hist[0] if u_hist else 0.0] * (n - len(u_hist)) + u_hist
+            pad_y = [y_hist[0] if y_hist else 0.0] * (n - len(y_hist)) + y_hist
+            for t in range(n):
+                eps = 0.0
+                for i, a in enumerate(self.A):
+                    if t - i >= 0:
+                        eps += a * pad_y[t - i]
+                    else:
+                        eps += a * pad_y[0]
+                for i, b in enumerate(self.B):
+                    k = t - 1 - i
+                    eps -= b * (pad_u[k] if k >= 0 else pad_u[0])
+                self._drive_q(eps)
+        self._u = _fill(self._u, u_hist)
+        self._y = _fill(self._y, y_hist)
+        self._w = _fill(self._w, w_hist)
+
+    def _drive_q(self, eps):
+        if self.q_drive == 'eps':
+            x = eps
+        else:
+            x = eps - self._eps_prev
+        self._eps_prev = eps
+        return self.q.step(x)
+
+    # -- one sample ------------------------------------------------------------------------
+    def step(self, y, w_lead):
+        """Compute and return u(t) from y(t) and w(t + lead); updates the memory."""
+        ys = self._y
+        ys.insert(0, float(y))
+        ys.pop()
+        ws = self._w
+        ws.insert(0, float(w_lead))
+        ws.pop()
+        us = self._u
+        acc = 0.0
+        for c, w in zip(self.T, ws):
+            acc += c * w
+        for c, yy in zip(self.R, ys):
+            acc -= c * yy
+        for c, uu in zip(self.S[1:], us):
+            acc -= c * uu
+        if self.q is not None:
+            eps = 0.0
+            for c, yy in zip(self.A, ys):
+                eps += c * yy
+            for c, uu in zip(self.B, us):
+                eps -= c * uu
+            acc -= self._drive_q(eps)
+        u = acc / self.S[0]
+        return self._apply_limits(u)
+
+    def _apply_limits(self, u):
+        prev = self._u[0]
+        lim = u
+        if lim - prev > self.du_max:
+            lim = prev + self.du_max
+        elif prev - lim > self.du_max:
+            lim = prev - self.du_max
+        if lim > self.u_max:
+            lim = self.u_max
+        elif lim < self.u_min:
+            lim = self.u_min
+        self.saturated = lim != u
+        us = self._u
+        us.insert(0, lim)
+        us.pop()
+        return lim
+
+    def hold(self, u):
+        """Advance one sample with ``u`` applied and no new measurement (y, w repeated).
+
+        Used while the measurement is bad: the memory stays consistent with what the
+        actuator really received, so the law resumes without a bump.
+        """
+        self.step(self._y[0], self._w[0])
+        self._u[0] = float(u)
+        return float(u)
+
+    @property
+    def last_u(self):
+        return self._u[0]
+
+
+def _fill(buf, hist):
+    """Newest-first buffer of len(buf) from an oldest-first history (padded with its oldest)."""
+    n = len(buf)
+    rev = list(reversed(hist))[:n]
+    pad = rev[-1] if rev else 0.0
+    return rev + [pad] * (n - len(rev))

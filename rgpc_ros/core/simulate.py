@@ -1,0 +1,127 @@
+"""Closed-loop simulation of the paper's scenario and its Table 1 metrics.
+
+Sample k is at time t = k·Te (s).  At each sample: the plant output y(k) = Cx(k) + d(k)
+(load disturbance d on the plant output), the measurement y_m(k) = y(k) + η(k), the law
+computes u(k) from y_m(k) and w(k + lead), and u(k) is held over [kTe, (k+1)Te).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .plant import ZOHSimulator
+
+__all__ = ['Scenario', 'Signals', 'simulate', 'table1_metrics']
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Time-domain experiment (paper §5): reference step, load step on y, noise on y_m.
+
+    Times in s.  ``noise_variance`` is the variance of η (the paper's 0.001); η is drawn
+    from ``numpy.random.default_rng(seed)`` for the whole run (zero before noise_start), so a
+    run is reproducible from its seed.
+    """
+
+    duration: float = 5.0
+    reference_amplitude: float = 1.0
+    reference_time: float = 0.0
+    disturbance_amplitude: float = 0.35
+    disturbance_time: float = 1.5
+    noise_variance: float = 0.001
+    noise_start: float = 2.5
+    seed: int = 0
+
+    def n_samples(self, te):
+        return int(round(self.duration / te)) + 1
+
+    def reference(self, t):
+        """w(t), vectorized."""
+        t = np.asarray(t, float)
+        return np.where(t >= self.reference_time - 1e-12, self.reference_amplitude, 0.0)
+
+    def disturbance(self, t):
+        t = np.asarray(t, float)
+        return np.where(t >= self.disturbance_time - 1e-12, self.disturbance_amplitude, 0.0)
+
+    def noise(self, te):
+        """η for every sample of the run."""
+        n = self.n_samples(te)
+        t = np.arange(n) * te
+        rng = np.random.default_rng(self.seed)
+        eta = rng.normal(0.0, np.sqrt(self.noise_variance), n)
+        return np.where(t >= self.noise_start - 1e-12, eta, 0.0)
+
+
+@dataclass
+class Signals:
+    """Sampled signals of a run (arrays of equal length)."""
+
+    t: np.ndarray
+    w: np.ndarray     #: reference w(t)
+    y: np.ndarray     #: plant output incl. load disturbance
+    ym: np.ndarray    #: measurement y + η
+    u: np.ndarray     #: applied command
+    d: np.ndarray
+    eta: np.ndarray
+
+
+def simulate(law, plant, te, scenario, limits=None):
+    """Run ``law`` (a :class:`~rgpc_ros.core.laws.Law`) on the exact ZOH plant; return Signals."""
+    limits = limits or {}
+    rt = law.runtime(**limits)
+    sim = ZOHSimulator(plant, te)
+    n = scenario.n_samples(te)
+    t = np.arange(n) * te
+    w = scenario.reference(t)
+    w_lead = scenario.reference(t + law.lead * te)
+    d = scenario.disturbance(t)
+    eta = scenario.noise(te)
+    # memory at rest: past references as the law would have seen them
+    hist = scenario.reference((np.arange(-rt.history_needed, 0) + law.lead) * te)
+    rt.seed([0.0] * rt.history_needed, [0.0] * rt.history_needed, hist)
+    y = np.empty(n)
+    u = np.empty(n)
+    for k in range(n):
+        y[k] = sim.output() + d[k]
+        u[k] = rt.step(y[k] + eta[k], w_lead[k])
+        sim.advance(u[k])
+    return Signals(t=t, w=w, y=y, ym=y + eta, u=u, d=d, eta=eta)
+
+
+def table1_metrics(sig, scenario):
+    """Table 1 of the paper from a run: control energy, noise band, steady errors (%).
+
+    * ``max_u2``: max u²(t) over the run (the paper's "maximum control energy").
+    * ``max_u2_transient``: max u² before the noise starts.
+    * ``band_min``/``band_max``: range of the plant output y once the noise is on.
+    * ``error_before_load_pct``: |w − y|/|w| in % just before the load step.
+    * ``error_after_load_pct``: same, just before the noise starts (load rejection).
+    * ``overshoot_pct``: peak of y above w before the load step, in %.
+    """
+    t, y, u, w = sig.t, sig.y, sig.u, sig.w
+    te = t[1] - t[0]
+
+    def at(time):
+        k = int(np.clip(round(time / te) - 1, 0, len(t) - 1))
+        return k
+
+    amp = scenario.reference_amplitude or 1.0
+    kb = at(scenario.disturbance_time)
+    ka = at(scenario.noise_start)
+    noisy = t >= scenario.noise_start - 1e-12
+    before_noise = ~noisy
+    pre_load = t < scenario.disturbance_time - 1e-12
+    out = {
+        'max_u2': float(np.max(u ** 2)),
+        'max_u2_transient': float(np.max(u[before_noise] ** 2)) if before_noise.any() else None,
+        'band_min': float(np.min(y[noisy])) if noisy.any() else None,
+        'band_max': float(np.max(y[noisy])) if noisy.any() else None,
+        'error_before_load_pct': float(abs(w[kb] - y[kb]) / abs(amp) * 100),
+        'error_after_load_pct': float(abs(w[ka] - y[ka]) / abs(amp) * 100),
+        'overshoot_pct': float(max(0.0, (np.max(y[pre_load]) - amp) / abs(amp) * 100))
+        if pre_load.any() else None,
+        'rms_u_noise': float(np.sqrt(np.mean((u[noisy] - np.mean(u[noisy])) ** 2)))
+        if noisy.any() else None,
+    }
+    return out

@@ -1,0 +1,88 @@
+"""State-space helpers: the bilinear (Tustin) map both ways and fast-mode residualization.
+
+The bilinear map used here has no pre-warping: z = (1 + w·Te/2)/(1 − w·Te/2), so the unit
+circle z = e^(jωTe) maps onto the imaginary w-axis at the warped frequency
+ν = (2/Te)·tan(ωTe/2).  H∞ norms are invariant under the map.
+"""
+
+import numpy as np
+from scipy import linalg, signal
+
+from .errors import DesignError
+
+__all__ = ['to_wplane', 'from_wplane', 'warp', 'residualize_fast', 'ss_freqresp']
+
+
+def warp(w, te):
+    """Warped frequency ν = (2/Te)·tan(ωTe/2) in rad/s of a discrete frequency ω."""
+    return 2.0 / te * np.tan(np.asarray(w, dtype=float) * te / 2.0)
+
+
+def to_wplane(a, b, c, d, te):
+    """Continuous (w-plane) realization of a discrete system under the bilinear map.
+
+    Inverse of ``scipy.signal.cont2discrete(..., method='bilinear')``.  Needs no discrete pole
+    at z = −1.
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
+    n = a.shape[0]
+    api = a + np.eye(n)
+    if n and np.linalg.cond(api) > 1e13:
+        raise DesignError('bilinear map: the discrete system has a pole at z = −1 '
+                          '(the Nyquist frequency), which has no w-plane image')
+    inv = np.linalg.inv(api) if n else api
+    aw = 2.0 / te * (a - np.eye(n)) @ inv
+    bw = 2.0 / te * inv @ b
+    cw = 2.0 * c @ inv
+    dw = d - c @ inv @ b
+    return aw, bw, cw, dw
+
+
+def from_wplane(a, b, c, d, te):
+    """Discrete realization of a w-plane system (Tustin, no pre-warping)."""
+    ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='bilinear')
+    return ad, bd, cd, dd
+
+
+def residualize_fast(a, b, c, d, threshold):
+    """Remove the modes with |λ| > threshold by singular perturbation (keep their DC gain).
+
+    The state matrix is brought to ordered real Schur form (slow modes first), the fast block
+    is decoupled with a Sylvester solve, and its static gain −C₂A₂₂⁻¹B₂ is folded into D.
+    Returns ``(a, b, c, d, removed_eigenvalues)``.
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
+    eig = np.linalg.eigvals(a)
+    fast = np.abs(eig) > threshold
+    if not np.any(fast):
+        return a, b, c, d, np.array([], dtype=complex)
+    t, u, sdim = linalg.schur(a, output='real',
+                              sort=lambda re, im: abs(complex(re, im)) <= threshold)
+    k = sdim
+    bt, ct = u.T @ b, c @ u
+    t11, t12, t22 = t[:k, :k], t[:k, k:], t[k:, k:]
+    # Block-diagonalize: x = [[I, X], [0, I]] ξ with T11 X − X T22 = −T12.
+    x = linalg.solve_sylvester(t11, -t22, -t12)
+    b1 = bt[:k] - x @ bt[k:]
+    b2 = bt[k:]
+    c1 = ct[:, :k]
+    c2 = ct[:, :k] @ x + ct[:, k:]
+    d_new = d - c2 @ np.linalg.solve(t22, b2)
+    return t11, b1, c1, d_new, eig[fast]
+
+
+def ss_freqresp(a, b, c, d, s):
+    """Frequency response C (sI − A)⁻¹ B + D at complex points s (SISO; returns 1-D array)."""
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
+    s = np.atleast_1d(np.asarray(s, dtype=complex))
+    n = a.shape[0]
+    if n == 0:
+        return np.full(s.shape, d[0, 0], dtype=complex)
+    # Hessenberg form makes the per-frequency solve cheap and well conditioned.
+    h, q = linalg.hessenberg(a, calc_q=True)
+    bh, ch = q.T @ b[:, 0], c[0] @ q
+    out = np.empty(s.shape, dtype=complex)
+    eye = np.eye(n)
+    for i, si in enumerate(s):
+        out[i] = ch @ np.linalg.solve(si * eye - h, bh) + d[0, 0]
+    return out
