@@ -105,8 +105,11 @@ def check_weight(name, w, pole_shift=0.0):
 
 
 def _tf_ss(w):
-    a, b, c, d = signal.tf2ss(w.num, w.den)
-    return a, b, c, d
+    """State space of a weight; a static gain gets no states (scipy would give one at s = 0)."""
+    if len(w.den) == 1:
+        return (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)),
+                np.array([[w.num[-1] / w.den[0]]]))
+    return signal.tf2ss(w.num, w.den)
 
 
 def generalized_plant(g_ss, weights):
@@ -140,16 +143,17 @@ def check_assumptions(a, b, c, d, nmeas=1, ncon=1, context='continuous'):
     c1, c2 = c[:nz], c[nz:]
     d12, d21 = d[:nz, nw:], d[nz:, :nw]
     eig = np.linalg.eigvals(a) if n else np.array([])
-    scale = max(1.0, np.max(np.abs(a)) if n else 1.0)
-    for lam in eig[eig.real >= -1e-9 * scale]:
+    for lam in eig[eig.real >= -1e-9 * np.maximum(1.0, np.abs(eig))]:
         m = np.hstack([a - lam * np.eye(n), b2])
-        if np.linalg.svd(m, compute_uv=False)[-1] <= 1e-9 * scale:
+        sv = np.linalg.svd(m, compute_uv=False)
+        if sv[-1] <= 1e-9 * max(1.0, sv[0]):
             raise SingularProblemError(
                 f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j cannot '
                 'be stabilized by the controller (assumption A1). It usually comes from a weight '
                 'with a pole on or right of the imaginary axis: make every weight stable')
         m = np.vstack([a - lam * np.eye(n), c2])
-        if np.linalg.svd(m, compute_uv=False)[-1] <= 1e-9 * scale:
+        sv = np.linalg.svd(m, compute_uv=False)
+        if sv[-1] <= 1e-9 * max(1.0, sv[0]):
             raise SingularProblemError(
                 f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j is not '
                 'seen by the measurement (assumption A1, detectability)')
@@ -268,7 +272,8 @@ def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-pla
     w-plane eigenvalues.
     """
     n = max(len(qB), len(A))   # equal lengths: ascending q⁻¹ ≡ descending z
-    a, b, c, d = signal.tf2ss(np.pad(qB, (0, n - len(qB))), np.pad(A, (0, n - len(A))))
+    num = np.trim_zeros(np.pad(qB, (0, n - len(qB))), 'f')   # leading zeros: same polynomial
+    a, b, c, d = signal.tf2ss(num, np.pad(A, (0, n - len(A))))
     gw = to_wplane(a, b, c, d, te)
     pw = generalized_plant(gw, weights)
     check_assumptions(*pw, context=context)

@@ -149,7 +149,7 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
 
     With Pc = AΔS0 + q⁻¹BR0 and M = q⁻¹ABΔ/Pc, Eq. (17)/(19) give Sd1 = Sd0 − MQ and
     Sc1 = Sc0 + MQ, so Eq. (22) is min over stable Q of ‖[W1(Sd0 − MQ); W3(Sc0 + MQ)]‖∞
-    (plus W2·K·Sd when W2 is given).  Inside the design only, Δ in M is replaced by
+    (Eq. 22 as printed: a W2 given for the H∞ law is not part of it).  Inside the design only, Δ in M is replaced by
     Δ′ = 1 − ρq⁻¹: Δ's zero at z = 1 lies on the unit circle, which the Riccati solution
     rejects.  The law keeps the exact Δ, and any stable Q keeps the loop stable.
 
@@ -161,27 +161,15 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
         Nf = q⁻¹B,  Df = AΔ′/Pc,  Xf = R0/Pc,  Yf = ΔS0/Δ′,   Df·Yf + Nf·Xf = 1
 
     the plant Gf = Nf/Df = q⁻¹B·Pc/(AΔ′) has, for Kf = (Xf + DfQ)/(Yf − NfQ),
-    Sd = DfYf − DfNfQ = Sd0 − M′Q.  W2 becomes W2·Pc/Δ′ on the fictitious control.  Kf comes
+    Sd = DfYf − DfNfQ = Sd0 − M′Q.  Kf comes
     from the sampled w-plane design, and Q = (KfYf − Xf)/(Df + NfKf) =
     (Kn·ΔS0·Pc − R0·Kd·Δ′) / (Δ′·(AΔ′Kd + q⁻¹B·Pc·Kn)) is stable because Kf stabilizes Gf.
     Q is reduced by balanced truncation to ``order`` states (0 = keep all).
     """
     from .hinf import Weights, sampled_mixsyn
-    from .plant import ContinuousPlant
     dl = np.array([1.0, -rho])
     Pc = padd(pmul(A, DELTA, S0), pshift(pmul(B, R0), 1))
-    w2 = weights.w2
-    if w2 is not None:
-        # W2·Pc/Δ′ read in the w-plane: multiply W2 by the w-plane image of Pc/Δ′
-        import control as ct
-        n = len(Pc)
-        pcd = ct.tf(Pc, np.pad(dl, (0, n - 2)), te)
-        a_, b_, c_, d_ = (np.asarray(x, float) for x in (ct.ss(pcd).A, ct.ss(pcd).B,
-                                                         ct.ss(pcd).C, ct.ss(pcd).D))
-        pw = ct.tf(ct.ss(*to_wplane(a_, b_, c_, d_, te)))
-        w2t = ct.tf(w2.num, w2.den) * pw
-        w2 = ContinuousPlant(np.asarray(w2t.num[0][0], float), np.asarray(w2t.den[0][0], float))
-    wts = Weights(w1=weights.w1, w3=weights.w3, w2=w2)
+    wts = Weights(w1=weights.w1, w3=weights.w3)   # Eq. (22) as printed: W1 and W3
     kd, res, removed = sampled_mixsyn(pshift(pmul(B, Pc), 1), pmul(A, dl), te, wts,
                                       time_budget,
                                       context='robustified_integral (Eq. 22, w-plane)',
@@ -189,6 +177,7 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
     ss = _q_from_fictitious(kd, R0, S0, A, B, Pc, dl, te)
     full = ss[0].shape[0]
     report = {'gamma': float(res.gamma), 'order_full': int(full), 'rho': rho,
+              'w2_ignored': weights.w2 is not None,
               'removed_modes': [[float(x.real), float(x.imag)] for x in removed],
               'solver_calls': res.calls, 'solver_seconds': res.seconds}
     ss = _balance(ss, te, order)

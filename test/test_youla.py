@@ -1,0 +1,113 @@
+"""The two robustified laws against the paper's claims and the design notes' figures."""
+
+import numpy as np
+import pytest
+
+from rgpc_ros.core.analysis import frequency_grid, loop_responses
+from rgpc_ros.core.config import validate
+from rgpc_ros.core.design import design_all, scenario_from
+from rgpc_ros.core.simulate import Scenario, simulate, table1_metrics
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_primary_peaks_match_paper(paper_analysis):
+    # Reference: the paper §5 and design notes §1 (6.86 / 5.93 at 158.7 rad/s; the paper's
+    # 202.6 rad/s is the Tustin-warped value).
+    a = paper_analysis['primary']
+    assert a['sd_peak'] == pytest.approx(6.86, rel=0.01)
+    assert a['sc_peak'] == pytest.approx(5.93, rel=0.01)
+    assert a['sd_peak_w'] == pytest.approx(158.7, rel=0.01)
+    assert a['sc_peak_w'] == pytest.approx(158.7, rel=0.01)
+    assert a['sd_peak_w_warped'] == pytest.approx(202.6, rel=0.01)
+    assert not a['w3sc_below_1_everywhere']       # the paper: robust stability violated
+
+
+def test_robustified_keeps_tracking(paper_design):
+    a = paper_design.analysis()['robustified']
+    assert a['max_tracking_difference'] < 1e-9
+
+
+def test_robustified_equals_hinf_sensitivities(paper_design):
+    w = frequency_grid(paper_design.te, 800)
+    r1 = loop_responses(paper_design.laws['robustified'], paper_design.model, w)
+    rh = loop_responses(paper_design.laws['hinf'], paper_design.model, w)
+    np.testing.assert_allclose(r1['Sd'], rh['Sd'], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(r1['Sc'], rh['Sc'], rtol=1e-6, atol=1e-9)
+
+
+def test_robustified_meets_weights_everywhere(paper_analysis):
+    a = paper_analysis['robustified']
+    assert a['w1sd_below_1_everywhere'] and a['w3sc_below_1_everywhere']
+
+
+def test_robustified_runtime_has_only_the_integrator_on_the_circle(paper_design):
+    law = paper_design.laws['robustified']
+    p = law.runtime_poles()
+    on = np.abs(p) >= 1 - 1e-9
+    assert np.all(np.abs(p[on] - 1.0) < 1e-9)      # only z = 1, the intended integrator
+    assert np.sum(on) == 1
+    # the paper's Q has its pole at z = 1: so does ours (drive 'eps' = Q′/Δ)
+    assert law.q.drive == 'eps' and law.q.pole_radius() < 1
+
+
+def test_robustified_implemented_law_cancels_delta(paper_design):
+    law = paper_design.laws['robustified']
+    assert any(abs(c - 1.0) < 1e-6 for c in law.cancelled)
+
+
+def test_robustified_loses_integral_action_like_the_paper(paper_design, paper_params):
+    sc = Scenario(duration=4.0, noise_variance=0.0)
+    sig = simulate(paper_design.laws['robustified'], paper_design.plant, paper_design.te, sc)
+    sig0 = simulate(paper_design.laws['primary'], paper_design.plant, paper_design.te, sc)
+    before = sig.t < sc.disturbance_time
+    # tracking identical to the primary law's, sample for sample (Youla invariance)
+    assert np.max(np.abs(sig.y[before] - sig0.y[before])) < 1e-9
+    m = table1_metrics(sig, sc)
+    assert m['error_before_load_pct'] < 1e-3
+    assert m['error_after_load_pct'] > 0.1          # a steady error remains after the load
+
+
+def test_integral_law_meets_weights_and_design_notes_peak(paper_analysis):
+    # Reference: design notes §2, exact loop peak 0.720 for the stable-Q route.
+    a = paper_analysis['robustified_integral']
+    assert a['w1sd_below_1_everywhere'] and a['w3sc_below_1_everywhere']
+    assert a['mixed_peak'] <= 1.02 * 0.720
+    assert a['max_tracking_difference'] < 1e-9
+    assert a['sd_at_w_min'] < 2e-4                   # integral action: |Sd| → 0 at low ω
+
+
+def test_integral_law_has_zero_steady_error_after_load(paper_design):
+    sc = Scenario(duration=60.0, noise_variance=0.0)
+    sig = simulate(paper_design.laws['robustified_integral'], paper_design.plant,
+                   paper_design.te, sc)
+    assert abs(sig.w[-1] - sig.y[-1]) < 1e-4
+    # and the paper's law keeps its offset over the same horizon
+    sig_p = simulate(paper_design.laws['robustified'], paper_design.plant, paper_design.te, sc)
+    assert abs(sig_p.w[-1] - sig_p.y[-1]) > 1e-3
+
+
+def test_q_reduction_reported(paper_design):
+    rep = paper_design.q_report
+    assert rep['order'] <= rep['order_full']
+    assert rep['order'] == paper_design.params['youla.q_order']
+
+
+def test_paper_time_domain_claims(paper_design, paper_params):
+    sc = scenario_from(paper_params)
+    m = {n: table1_metrics(simulate(law, paper_design.plant, paper_design.te, sc), sc)
+         for n, law in paper_design.laws.items()}
+    # tracking identical before the load step (Youla); noise band narrower; energy lower
+    assert m['robustified']['overshoot_pct'] == pytest.approx(m['primary']['overshoot_pct'])
+    for n in ('robustified', 'robustified_integral'):
+        assert (m[n]['band_max'] - m[n]['band_min']) < 0.5 * (
+            m['primary']['band_max'] - m['primary']['band_min'])
+        assert m[n]['max_u2'] < 0.2 * m['primary']['max_u2']
+
+
+def test_default_config_designs_every_law():
+    d = design_all(validate({}))
+    an = d.analysis()
+    for name in ('robustified', 'robustified_integral'):
+        assert an[name]['max_tracking_difference'] < 1e-9
+        assert an[name]['stable']
