@@ -92,14 +92,25 @@ class Law:
     # -- runtime ------------------------------------------------------------------------------
     def runtime(self, u_min=-np.inf, u_max=np.inf, du_max=np.inf):
         """A fresh :class:`RuntimeLaw` for this law."""
+        return RuntimeLaw.from_spec(self.runtime_spec(), u_min=u_min, u_max=u_max,
+                                    du_max=du_max, name=self.name)
+
+    def runtime_spec(self):
+        """Plain arrays that rebuild the runtime law anywhere (what the design service sends):
+        ``kind``, ``lead``, ``S``, ``R``, ``T`` (u-form as run) and, for 'youla', ``A``,
+        ``B``, ``q_a``, ``q_b``, ``q_c``, ``q_d`` (flattened, row-major), ``q_n``, ``q_drive``."""
+        spec = {'kind': self.kind, 'lead': int(self.lead), 'te': float(self.te)}
         if self.kind == 'youla':
             R0, S0, T0 = self.base
-            return RuntimeLaw(pmul(S0, DELTA), R0, T0, self.lead, q_ss=self.q.ss,
-                              q_drive=self.q.drive, A=self.A, B=self.B, u_min=u_min,
-                              u_max=u_max, du_max=du_max, name=self.name)
-        s, r, t = self.implemented
-        return RuntimeLaw(s, r, t, self.lead, u_min=u_min, u_max=u_max, du_max=du_max,
-                          name=self.name)
+            spec.update(S=_lst(pmul(S0, DELTA)), R=_lst(R0), T=_lst(T0), A=_lst(self.A),
+                        B=_lst(self.B), q_drive=self.q.drive)
+            a, b, c, d = self.q.ss
+            spec.update(q_n=int(a.shape[0]), q_a=_lst(np.ravel(a)), q_b=_lst(np.ravel(b)),
+                        q_c=_lst(np.ravel(c)), q_d=_lst(np.ravel(d)))
+        else:
+            s, r, t = self.implemented
+            spec.update(S=_lst(s), R=_lst(r), T=_lst(t))
+        return spec
 
     def runtime_poles(self):
         """Poles (in z) of the law as it runs: roots of S' and, for Youla, the Q poles."""

@@ -80,6 +80,20 @@ class RuntimeLaw:
         self._eps_prev = 0.0
         self.saturated = False
 
+    @classmethod
+    def from_spec(cls, spec, u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law'):
+        """Build from :meth:`rgpc_ros.core.laws.Law.runtime_spec` (plain lists)."""
+        q_ss = None
+        if spec['kind'] == 'youla':
+            n = int(spec['q_n'])
+            q_ss = (np.reshape(spec['q_a'], (n, n)), np.reshape(spec['q_b'], (n, 1)),
+                    np.reshape(spec['q_c'], (1, n)), np.reshape(spec['q_d'], (1, 1)))
+        elif spec['kind'] != 'rst':
+            raise ValueError(f"unknown law kind {spec['kind']!r}")
+        return cls(spec['S'], spec['R'], spec['T'], spec['lead'], q_ss=q_ss,
+                   q_drive=spec.get('q_drive'), A=spec.get('A'), B=spec.get('B'),
+                   u_min=u_min, u_max=u_max, du_max=du_max, name=name)
+
     # -- memory ---------------------------------------------------------------------------
     @property
     def history_needed(self):

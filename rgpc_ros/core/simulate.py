@@ -11,7 +11,8 @@ import numpy as np
 
 from .plant import ZOHSimulator
 
-__all__ = ['Scenario', 'Signals', 'simulate', 'table1_metrics']
+__all__ = ['Scenario', 'Signals', 'NoiseStream', 'simulate', 'seed_at_rest',
+           'table1_metrics']
 
 
 @dataclass(frozen=True)
@@ -44,13 +45,33 @@ class Scenario:
         t = np.asarray(t, float)
         return np.where(t >= self.disturbance_time - 1e-12, self.disturbance_amplitude, 0.0)
 
-    def noise(self, te):
-        """η for every sample of the run."""
-        n = self.n_samples(te)
-        t = np.arange(n) * te
-        rng = np.random.default_rng(self.seed)
-        eta = rng.normal(0.0, np.sqrt(self.noise_variance), n)
-        return np.where(t >= self.noise_start - 1e-12, eta, 0.0)
+    def noise(self, te, n=None):
+        """η for samples 0 … n−1 (default: the whole run)."""
+        return NoiseStream(self, te).take(self.n_samples(te) if n is None else n)
+
+    def reference_preview(self, k, te, lead):
+        """w(k·Te + lead·Te): the reference a law with preview ``lead`` sees at sample k."""
+        return self.reference(np.asarray(k) * te + lead * te)
+
+
+class NoiseStream:
+    """η(k), k = 0, 1, … drawn in order from ``default_rng(seed)``; any chunking of the
+    draws gives the same sequence, so a node producing η sample by sample matches
+    :func:`simulate` exactly."""
+
+    def __init__(self, scenario, te):
+        self.scenario = scenario
+        self.te = te
+        self.rng = np.random.default_rng(scenario.seed)
+        self.k = 0
+        self.sigma = float(np.sqrt(scenario.noise_variance))
+
+    def take(self, n):
+        """The next n samples."""
+        eta = self.rng.normal(0.0, self.sigma, n)
+        t = (self.k + np.arange(n)) * self.te
+        self.k += n
+        return np.where(t >= self.scenario.noise_start - 1e-12, eta, 0.0)
 
 
 @dataclass
@@ -74,12 +95,11 @@ def simulate(law, plant, te, scenario, limits=None):
     n = scenario.n_samples(te)
     t = np.arange(n) * te
     w = scenario.reference(t)
-    w_lead = scenario.reference(t + law.lead * te)
+    w_lead = scenario.reference_preview(np.arange(n), te, law.lead)
     d = scenario.disturbance(t)
     eta = scenario.noise(te)
     # memory at rest: past references as the law would have seen them
-    hist = scenario.reference((np.arange(-rt.history_needed, 0) + law.lead) * te)
-    rt.seed([0.0] * rt.history_needed, [0.0] * rt.history_needed, hist)
+    seed_at_rest(rt, scenario, te, law.lead)
     y = np.empty(n)
     u = np.empty(n)
     for k in range(n):
@@ -87,6 +107,13 @@ def simulate(law, plant, te, scenario, limits=None):
         u[k] = rt.step(y[k] + eta[k], w_lead[k])
         sim.advance(u[k])
     return Signals(t=t, w=w, y=y, ym=y + eta, u=u, d=d, eta=eta)
+
+
+def seed_at_rest(rt, scenario, te, lead):
+    """Initial memory of a runtime law for a plant at rest at t = 0: past u, y zero, past
+    references as the law would have seen them."""
+    h = rt.history_needed
+    rt.seed([0.0] * h, [0.0] * h, scenario.reference_preview(np.arange(-h, 0), te, lead))
 
 
 def table1_metrics(sig, scenario):

@@ -1,0 +1,158 @@
+"""What every rgpc node shares: local-only discovery, QoS by name, topic names, parameter
+declaration from the one table in :mod:`rgpc_ros.core.config`, message helpers and the
+``main`` wrapper."""
+
+import math
+import os
+
+#: Domain used by the node entry points when ROS_DOMAIN_ID is not set (README: "Domains").
+DEFAULT_DOMAIN_ID = '42'
+
+
+def ensure_local_discovery():
+    """Keep DDS discovery on this machine unless the user explicitly chose otherwise.
+
+    Must run before ``rclpy.init``.  ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST and
+    ROS_DOMAIN_ID to :data:`DEFAULT_DOMAIN_ID`; values already in the environment win (that is
+    how a multi-machine user opts out, see the README).
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID)
+
+
+ensure_local_discovery()
+
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,  # noqa: E402
+                                ParameterDescriptor, ParameterType)
+
+from ..core.config import FIELD_BY_NAME  # noqa: E402
+
+# -- topics and services (README: "Topics, services, parameters") ---------------------------
+MEASUREMENT = '/rgpc/measurement'     #: sensor_msgs/JointState, plant → controller
+COMMAND = '/rgpc/command'             #: sensor_msgs/JointState, controller → plant
+DISTURBANCE = '/rgpc/disturbance'     #: sensor_msgs/JointState, disturbance → plant
+TICK = '/rgpc/tick'                   #: std_msgs/Header, plant → disturbance (sample clock)
+DIAGNOSTICS = '/rgpc/diagnostics'     #: diagnostic_msgs/DiagnosticArray
+DESIGN = '/rgpc/design'               #: std_msgs/String (JSON summary), latched
+GET_LAW = '/rgpc/get_law'             #: rcl_interfaces/srv/GetParameters
+REDESIGN = '/rgpc/redesign'           #: std_srvs/Trigger
+
+#: joint names inside the JointState messages
+Y_MEASURED, Y_TRUE, ACTUATOR = 'actuator_measured', 'actuator_true', 'actuator'
+D_NAME, ETA_NAME = 'load_disturbance', 'measurement_noise'
+
+# -- QoS, defined once by name ---------------------------------------------------------------
+#: Samples of a lock-step loop: nothing may be dropped, a little slack for bursts.
+LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+#: Disturbance samples are published ahead of the loop in windows: deep reliable queue.
+WINDOW_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+#: The current design: late joiners must get the last one.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_TYPES = {'double': Parameter.Type.DOUBLE, 'integer': Parameter.Type.INTEGER,
+          'string': Parameter.Type.STRING, 'bool': Parameter.Type.BOOL,
+          'double_array': Parameter.Type.DOUBLE_ARRAY}
+
+
+def descriptor(field, read_only=False):
+    """ParameterDescriptor carrying the field's meaning and range (rclpy enforces ranges)."""
+    desc = ParameterDescriptor(name=field.name, description=field.description,
+                               read_only=read_only)
+    desc.type = {'double': ParameterType.PARAMETER_DOUBLE,
+                 'integer': ParameterType.PARAMETER_INTEGER,
+                 'string': ParameterType.PARAMETER_STRING,
+                 'bool': ParameterType.PARAMETER_BOOL,
+                 'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}[field.kind]
+    if field.kind == 'double' and field.lo is not None and math.isfinite(field.lo) \
+            and math.isfinite(field.hi):
+        desc.floating_point_range = [FloatingPointRange(from_value=float(field.lo),
+                                                        to_value=float(field.hi), step=0.0)]
+    if field.kind == 'integer' and field.lo is not None:
+        desc.integer_range = [IntegerRange(from_value=int(field.lo), to_value=int(field.hi),
+                                           step=1)]
+    if field.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(field.choices)
+    return desc
+
+
+def declare_fields(node, names, read_only=False):
+    """Declare the shared parameters ``names`` (from core.config.FIELDS) on ``node``."""
+    for name in names:
+        f = FIELD_BY_NAME[name]
+        if f.kind == 'double_array' and not f.default:
+            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY,
+                                   descriptor(f, read_only))
+        else:
+            node.declare_parameter(name, f.default, descriptor(f, read_only))
+
+
+def flat_params(node, names):
+    """Current values of ``names`` as a flat dict (unset arrays → [])."""
+    from rclpy.exceptions import ParameterUninitializedException
+    out = {}
+    for name in names:
+        try:
+            v = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            v = None
+        if v is None:
+            v = []
+        elif isinstance(v, (list, tuple)) or type(v).__name__ == 'array':
+            v = [float(x) for x in v]
+        out[name] = v
+    return out
+
+
+def fields_with_prefix(*prefixes):
+    return [n for n in FIELD_BY_NAME if any(n.startswith(p) for p in prefixes)]
+
+
+def stamp_of(k, te):
+    """builtin_interfaces/Time of sample k (exact in nanoseconds)."""
+    from builtin_interfaces.msg import Time
+    ns = int(round(k * te * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def sample_of(stamp, te):
+    """Sample index of a stamp."""
+    return int(round((stamp.sec + stamp.nanosec * 1e-9) / te))
+
+
+def make_executor(kind='events'):
+    """The executor the loop runs on: rclpy's EventsExecutor (fastest here) or single-threaded."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def run(node_factories, args=None, executor='events'):
+    """Start rclpy, build the nodes, spin until Ctrl-C/SIGTERM, then shut down cleanly."""
+    import rclpy
+    rclpy.init(args=args)
+    nodes = []
+    try:
+        nodes = [f() for f in node_factories]
+        ex = make_executor(executor)
+        for n in nodes:
+            ex.add_node(n)
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for n in nodes:
+            close = getattr(n, 'close', None)
+            if close:
+                close()
+            n.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,147 @@
+"""design_server: computes every law from its parameters and serves them.
+
+* Designs at start and again whenever its parameters are changed through the standard
+  parameter services (``ros2 param set /design_server gpc.n2 8``).  A change whose design
+  fails is refused through SetParametersResult with the reason; the laws already served stay.
+* ``/rgpc/get_law`` (rcl_interfaces/srv/GetParameters) serves the laws as typed values:
+  names ``version``, ``laws`` and ``<law>.<key>`` with keys from
+  :meth:`rgpc_ros.core.laws.Law.runtime_spec` (``kind``, ``lead``, ``te``, ``S``, ``R``,
+  ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
+  ``<law>.gamma``.  Unknown names come back as PARAMETER_NOT_SET.
+* ``/rgpc/redesign`` (std_srvs/Trigger) re-runs the design: success and message.
+* ``/rgpc/design`` (std_msgs/String, latched) announces each design: JSON with version,
+  laws, γ and the design time.
+"""
+
+import json
+import time
+
+from . import common
+from .common import DESIGN, GET_LAW, LATCHED_QOS, REDESIGN
+
+from rclpy.node import Node  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult  # noqa: E402
+from rcl_interfaces.srv import GetParameters  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from ..core.config import validate  # noqa: E402
+from ..core.design import design_all  # noqa: E402
+from ..core.errors import RgpcError  # noqa: E402
+
+__all__ = ['DesignServer', 'to_parameter_value', 'main']
+
+DESIGN_FIELDS = common.fields_with_prefix('plant.', 'model.', 'gpc.', 'hinf.', 'youla.')
+
+
+def to_parameter_value(v):
+    """Python value → rcl_interfaces/ParameterValue (typed arrays for lists)."""
+    pv = ParameterValue()
+    if isinstance(v, bool):
+        pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, v
+    elif isinstance(v, int):
+        pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, v
+    elif isinstance(v, float):
+        pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, v
+    elif isinstance(v, str):
+        pv.type, pv.string_value = ParameterType.PARAMETER_STRING, v
+    elif isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v) and v:
+        pv.type, pv.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, list(v)
+    elif isinstance(v, (list, tuple)):
+        pv.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        pv.double_array_value = [float(x) for x in v]
+    return pv
+
+
+class DesignServer(Node):
+    """See module docstring.  Constructor kwargs go to ``Node``."""
+
+    def __init__(self, name='design_server', **kwargs):
+        super().__init__(name, **kwargs)
+        self._ready = False
+        self.add_on_set_parameters_callback(self._on_set)
+        common.declare_fields(self, DESIGN_FIELDS)
+        self.version = 0
+        self.values = {}               # name → python value served
+        self.last_error = ''
+        self.design = None
+        self.pub = self.create_publisher(String, DESIGN, LATCHED_QOS)
+        self.create_service(GetParameters, GET_LAW, self._on_get)
+        self.create_service(Trigger, REDESIGN, self._on_redesign)
+        self._ready = True
+        try:
+            self._commit(self._design(common.flat_params(self, DESIGN_FIELDS)))
+        except RgpcError as exc:
+            self.last_error = str(exc)
+            self.get_logger().error(f'initial design failed, nothing served: {exc}')
+
+    def _design(self, flat):
+        t0 = time.perf_counter()
+        d = design_all(validate(flat, strict=False))
+        d.seconds['wall'] = time.perf_counter() - t0
+        return d
+
+    def _commit(self, d):
+        values = {}
+        for name, law in d.laws.items():
+            spec = law.runtime_spec()
+            for key, v in spec.items():
+                values[f'{name}.{key}'] = v
+            values[f'{name}.paper.R'] = [float(x) for x in law.R]
+            values[f'{name}.paper.S'] = [float(x) for x in law.S]
+            values[f'{name}.paper.T'] = [float(x) for x in law.T]
+            g = law.info.get('gamma')
+            if g is not None:
+                values[f'{name}.gamma'] = float(g)
+        self.version += 1
+        values['version'] = self.version
+        values['laws'] = list(d.laws)
+        self.values = values
+        self.design = d
+        self.last_error = ''
+        summary = {'version': self.version, 'laws': list(d.laws),
+                   'gamma': {n: law.info.get('gamma') for n, law in d.laws.items()},
+                   'seconds': round(d.seconds.get('wall', 0.0), 4)}
+        self.pub.publish(String(data=json.dumps(summary)))
+        self.get_logger().info(f'design {self.version} served in {summary["seconds"]} s')
+
+    def _on_set(self, params):
+        if not self._ready:
+            return SetParametersResult(successful=True)
+        flat = common.flat_params(self, DESIGN_FIELDS)
+        for prm in params:
+            if prm.name not in DESIGN_FIELDS:
+                continue
+            v = prm.value
+            flat[prm.name] = [float(x) for x in v] if hasattr(v, '__len__') and \
+                not isinstance(v, str) else v
+        try:
+            d = self._design(flat)
+        except RgpcError as exc:
+            self.last_error = str(exc)
+            self.get_logger().warning(f'parameter change refused: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._commit(d)
+        return SetParametersResult(successful=True)
+
+    def _on_get(self, request, response):
+        response.values = [to_parameter_value(self.values[n]) if n in self.values
+                           else ParameterValue() for n in request.names]
+        return response
+
+    def _on_redesign(self, request, response):
+        try:
+            self._commit(self._design(common.flat_params(self, DESIGN_FIELDS)))
+            response.success, response.message = True, f'design {self.version}'
+        except RgpcError as exc:
+            self.last_error = str(exc)
+            response.success, response.message = False, str(exc)
+        return response
+
+
+def main(args=None):
+    common.run([DesignServer], args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,76 @@
+"""rgpc_loop: the whole loop in one process and one executor (plant, disturbance, design
+server, controller, and the recorder when it is asked for).
+
+``rgpc_loop --ros-args --params-file config/paper.yaml`` runs the paper's experiment in
+lock-step and exits when the plant has run ``scenario.duration``; ``-p plant.mode:=real_time``
+… see the README.
+"""
+
+import sys
+
+from . import common
+
+import rclpy  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+
+__all__ = ['build_loop', 'spin_until_done', 'main']
+
+
+def build_loop(context=None, overrides=None, recorder=None):
+    """The four loop nodes (and a recorder when ``recorder`` is a dict of its options)."""
+    from .controller import ControllerNode
+    from .design_server import DesignServer
+    from .disturbance import DisturbanceNode
+    from .plant import PlantNode
+    kw = {'context': context} if context is not None else {}
+    ov = overrides or {}
+    nodes = {'design_server': DesignServer(parameter_overrides=ov.get('design_server', []), **kw),
+             'disturbance': DisturbanceNode(parameter_overrides=ov.get('disturbance', []), **kw),
+             'controller': ControllerNode(parameter_overrides=ov.get('controller', []), **kw),
+             'plant': PlantNode(parameter_overrides=ov.get('plant', []), **kw)}
+    if recorder is not None:
+        from .recorder import RecorderNode
+        nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
+                                         **recorder)
+    return nodes
+
+
+def spin_until_done(executor, nodes, timeout=None):
+    """Spin until the plant has finished its run (or ``timeout`` wall seconds)."""
+    import time
+    t0 = time.monotonic()
+    plant = nodes['plant']
+    while not plant.done:
+        executor.spin_once(timeout_sec=0.1)
+        if timeout is not None and time.monotonic() - t0 > timeout:
+            return False
+    return True
+
+
+def main(args=None):
+    rclpy.init(args=args if args is not None else sys.argv)
+    nodes = {}
+    try:
+        nodes = build_loop()
+        ex = common.make_executor()
+        for n in nodes.values():
+            ex.add_node(n)
+        plant = nodes['plant']
+        if plant.n_steps < 0:
+            ex.spin()
+        else:
+            spin_until_done(ex, nodes)
+            nodes['controller'].publish_diagnostics()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for n in nodes.values():
+            close = getattr(n, 'close', None)
+            if close:
+                close()
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,223 @@
+"""plant_node: the hydraulic actuator, simulated exactly under zero-order hold at Te.
+
+Lock-step (default): sample k is published only when the command for sample k − 1 has been
+applied, and the loop's time goes out on /clock; the run is deterministic and equals
+``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
+a command that has not arrived by the next sample instant is counted late and the last one
+is held.
+"""
+
+import math
+import time
+from collections import deque
+
+from . import common
+from .common import (COMMAND, DISTURBANCE, LOOP_QOS, MEASUREMENT, TICK, WINDOW_QOS, D_NAME,
+                     ETA_NAME, Y_MEASURED, Y_TRUE)
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+
+from ..core.config import validate  # noqa: E402
+from ..core.plant import ContinuousPlant, ZOHSimulator  # noqa: E402
+
+__all__ = ['PlantNode', 'main']
+
+_SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration']
+
+
+class PlantNode(Node):
+    """Plant simulator; see module docstring.  Constructor kwargs go to ``Node``."""
+
+    def __init__(self, name='plant', **kwargs):
+        super().__init__(name, **kwargs)
+        common.declare_fields(self, _SHARED, read_only=True)
+        self.declare_parameter('mode', 'lock_step', ParameterDescriptor(
+            description='lock_step or real_time', additional_constraints='one of: lock_step, '
+            'real_time', read_only=True))
+        self.declare_parameter('steps', 0, ParameterDescriptor(
+            description='samples to run; 0 = scenario.duration/Te + 1, −1 = for ever',
+            read_only=True))
+        self.declare_parameter('use_disturbance', True, ParameterDescriptor(
+            description='wait for d, η from disturbance_node (false: d = η = 0)',
+            read_only=True))
+        self.declare_parameter('command_timeout', 0.0, ParameterDescriptor(
+            description='lock-step: wall seconds to wait for a command before holding the '
+            'last one and going on (0 = wait for ever)', read_only=True))
+        p = validate(common.flat_params(self, _SHARED), strict=False)
+        self.mode = self.get_parameter('mode').value
+        if self.mode not in ('lock_step', 'real_time'):
+            raise ValueError(f"mode = {self.mode!r}: allowed values are lock_step, real_time")
+        self.te = p['plant.te']
+        steps = self.get_parameter('steps').value
+        self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
+        self.use_dist = self.get_parameter('use_disturbance').value
+        self.command_timeout = self.get_parameter('command_timeout').value
+        self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
+                                self.te)
+
+        self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
+        self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
+        self.pub_clock = self.create_publisher(Clock, '/clock', LOOP_QOS)
+        self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
+        self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
+
+        self.k = 0
+        self.u = 0.0                 # command held by the actuator
+        self.dist = {}               # sample → (d, η)
+        self.state = 'starting'      # starting | await_disturbance | await_command | done
+        self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
+        self.stats = {'late_commands': 0, 'missed_commands': 0, 'bad_commands': 0,
+                      'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
+        self._pending_y = None
+        self._latest_cmd = None      # (k, u) received in real time
+        self._last_cmd_wall = time.monotonic()
+        if self.mode == 'lock_step':
+            self._start_timer = self.create_timer(0.02, self._try_start)
+            if self.command_timeout > 0:
+                self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
+        else:
+            self._t_prev = None
+            self.create_timer(self.te, self._real_time_sample)
+        self._last_wait_log = time.monotonic()
+
+    # -- lock-step -----------------------------------------------------------------------------
+    def peers_ready(self):
+        ok = (self.pub_meas.get_subscription_count() > 0
+              and self.count_publishers(COMMAND) > 0)
+        if self.use_dist:
+            ok = ok and self.count_publishers(DISTURBANCE) > 0 \
+                and self.pub_tick.get_subscription_count() > 0
+        return ok
+
+    def _try_start(self):
+        if self.state != 'starting':
+            return
+        if not self.peers_ready():
+            if time.monotonic() - self._last_wait_log > 2.0:
+                self._last_wait_log = time.monotonic()
+                self.get_logger().info('waiting for controller' +
+                                       (' and disturbance node' if self.use_dist else ''))
+            return
+        self._start_timer.cancel()
+        self._begin_sample()
+
+    def _begin_sample(self):
+        stamp = common.stamp_of(self.k, self.te)
+        self.pub_clock.publish(Clock(clock=stamp))
+        self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
+        self.state = 'await_disturbance'
+        self._maybe_measure()
+
+    def _maybe_measure(self):
+        if self.state != 'await_disturbance':
+            return
+        if self.use_dist and self.k not in self.dist:
+            return
+        d, eta = self.dist.pop(self.k, (0.0, 0.0))
+        self._publish_measurement(d, eta)
+        self.state = 'await_command'
+        self._last_cmd_wall = time.monotonic()
+
+    def _publish_measurement(self, d, eta):
+        y = self.sim.output() + d
+        ym = y + eta
+        self._pending_y = (ym, y)
+        msg = JointState()
+        msg.header.stamp = common.stamp_of(self.k, self.te)
+        msg.header.frame_id = 'actuator'
+        msg.name = [Y_MEASURED, Y_TRUE]
+        msg.position = [ym, y]
+        msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
+        self.pub_meas.publish(msg)
+
+    def _on_disturbance(self, msg):
+        try:
+            k = common.sample_of(msg.header.stamp, self.te)
+            vals = dict(zip(msg.name, msg.position))
+            self.dist[k] = (float(vals.get(D_NAME, 0.0)), float(vals.get(ETA_NAME, 0.0)))
+        except (TypeError, ValueError):
+            return
+        if self.mode == 'lock_step':
+            self._maybe_measure()
+
+    def _command_value(self, msg):
+        u = float(msg.effort[0]) if len(msg.effort) else math.nan
+        if not math.isfinite(u):
+            self.stats['bad_commands'] += 1
+            return self.u
+        return u
+
+    def _on_command(self, msg):
+        k = common.sample_of(msg.header.stamp, self.te)
+        if self.mode == 'real_time':
+            self._latest_cmd = (k, self._command_value(msg))
+            return
+        if self.state != 'await_command' or k != self.k:
+            return                        # stale or duplicate
+        self._apply_and_advance(self._command_value(msg))
+
+    def _apply_and_advance(self, u):
+        self.u = u
+        ym, y = self._pending_y
+        self.log.append((self.k, ym, y, u))
+        self.sim.advance(u)
+        self.k += 1
+        if 0 <= self.n_steps <= self.k:
+            self.state = 'done'
+            self.get_logger().info(f'run complete: {self.k} samples')
+            return
+        self._begin_sample()
+
+    def _check_timeout(self):
+        if self.state == 'await_command' and \
+                time.monotonic() - self._last_cmd_wall > self.command_timeout:
+            self.stats['missed_commands'] += 1
+            self.get_logger().warning(f'no command for sample {self.k} within '
+                                      f'{self.command_timeout} s: holding u = {self.u:.4g}')
+            self._apply_and_advance(self.u)
+
+    # -- real time -----------------------------------------------------------------------------
+    def _real_time_sample(self):
+        now = time.monotonic()
+        if self._t_prev is not None:
+            self.stats['periods'].append(now - self._t_prev)
+        self._t_prev = now
+        if self.k > 0:
+            cmd = self._latest_cmd
+            if cmd is not None and cmd[0] == self.k - 1:
+                self.u = cmd[1]
+            else:
+                self.stats['late_commands'] += 1
+            ym, y = self._pending_y
+            self.log.append((self.k - 1, ym, y, self.u))
+            self.sim.advance(self.u)
+        if 0 <= self.n_steps <= self.k:
+            self.state = 'done'
+            return
+        stamp = common.stamp_of(self.k, self.te)
+        self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
+        d, eta = (0.0, 0.0)
+        if self.use_dist:
+            if self.k in self.dist:
+                d, eta = self.dist.pop(self.k)
+            else:
+                self.stats['missing_disturbance'] += 1
+        self._publish_measurement(d, eta)
+        self.k += 1
+
+    @property
+    def done(self):
+        return self.state == 'done'
+
+
+def main(args=None):
+    common.run([PlantNode], args)
+
+
+if __name__ == '__main__':
+    main()
