@@ -9,8 +9,9 @@ def config_dir():
     """share/rgpc_ros/config of an installed package, else the source tree's config/."""
     here = os.path.dirname(os.path.abspath(__file__))
     src = os.path.join(os.path.dirname(here), 'config')
-    if os.path.isdir(src):
-        return src
+    if os.path.isfile(os.path.join(src, 'paper.yaml')) and \
+            os.path.isfile(os.path.join(os.path.dirname(here), 'package.xml')):
+        return src                       # source tree or editable install
     try:
         from ament_index_python.packages import get_package_share_directory
         return os.path.join(get_package_share_directory('rgpc_ros'), 'config')

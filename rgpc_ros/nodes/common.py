@@ -136,17 +136,29 @@ def make_executor(kind='events'):
     return SingleThreadedExecutor()
 
 
+def spin_while_ok(executor, until=None, context=None):
+    """Spin until the context shuts down (Ctrl-C, SIGTERM) or ``until()`` is true.
+
+    rclpy's EventsExecutor.spin() does not return after shutdown on Jazzy (it keeps one core
+    busy and ignores SIGTERM, seen here), so every node spins with bounded spin_once calls.
+    """
+    import rclpy
+    while rclpy.ok(context=context) and not (until and until()):
+        executor.spin_once(timeout_sec=0.1)
+
+
 def run(node_factories, args=None, executor='events'):
     """Start rclpy, build the nodes, spin until Ctrl-C/SIGTERM, then shut down cleanly."""
     import rclpy
     rclpy.init(args=args)
     nodes = []
+    ex = None
     try:
         nodes = [f() for f in node_factories]
         ex = make_executor(executor)
         for n in nodes:
             ex.add_node(n)
-        ex.spin()
+        spin_while_ok(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -155,4 +167,6 @@ def run(node_factories, args=None, executor='events'):
             if close:
                 close()
             n.destroy_node()
+        if ex is not None:
+            ex.shutdown()
         rclpy.try_shutdown()

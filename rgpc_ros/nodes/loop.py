@@ -41,7 +41,7 @@ def spin_until_done(executor, nodes, timeout=None):
     t0 = time.monotonic()
     plant = nodes['plant']
     while not plant.done:
-        executor.spin_once(timeout_sec=0.1)
+        executor.spin_once(timeout_sec=0.05)
         if timeout is not None and time.monotonic() - t0 > timeout:
             return False
     return True
@@ -50,17 +50,15 @@ def spin_until_done(executor, nodes, timeout=None):
 def main(args=None):
     rclpy.init(args=args if args is not None else sys.argv)
     nodes = {}
+    ex = None
     try:
         nodes = build_loop()
         ex = common.make_executor()
         for n in nodes.values():
             ex.add_node(n)
         plant = nodes['plant']
-        if plant.n_steps < 0:
-            ex.spin()
-        else:
-            spin_until_done(ex, nodes)
-            nodes['controller'].publish_diagnostics()
+        common.spin_while_ok(ex, until=lambda: plant.done)
+        nodes['controller'].publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -69,6 +67,8 @@ def main(args=None):
             if close:
                 close()
             n.destroy_node()
+        if ex is not None:
+            ex.shutdown()
         rclpy.try_shutdown()
 
 

@@ -76,13 +76,10 @@ class PlantNode(Node):
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
-        if self.mode == 'lock_step':
-            self._start_timer = self.create_timer(0.02, self._try_start)
-            if self.command_timeout > 0:
-                self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
-        else:
-            self._t_prev = None
-            self.create_timer(self.te, self._real_time_sample)
+        self._t_prev = None
+        self._start_timer = self.create_timer(0.02, self._try_start)
+        if self.mode == 'lock_step' and self.command_timeout > 0:
+            self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
 
     # -- lock-step -----------------------------------------------------------------------------
@@ -104,7 +101,10 @@ class PlantNode(Node):
                                        (' and disturbance node' if self.use_dist else ''))
             return
         self._start_timer.cancel()
-        self._begin_sample()
+        if self.mode == 'lock_step':
+            self._begin_sample()
+        else:
+            self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
         stamp = common.stamp_of(self.k, self.te)
