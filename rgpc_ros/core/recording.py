@@ -1,0 +1,315 @@
+"""MCAP recordings in the ROS 2 conventions rosbag2 and Foxglove read — no rclpy needed.
+
+Files are written with the ``mcap`` package: profile ``ros2``, schemas ``ros2msg`` carrying the
+complete message definition (nested types after 80-'=' delimiters and ``MSG: pkg/msg/Type``
+lines, as rosbag2 writes them), messages ``cdr``, zstd-compressed chunks with message indexes,
+each channel's ``offered_qos_profiles`` in rosbag2's YAML with integer enums, a ``rosbag2``
+metadata record (``serialized_metadata``, version 8, and ``ROS_DISTRO``) and an ``rgpc``
+metadata record with the run's parameters.  :func:`write_bag_metadata` writes the same
+metadata as ``metadata.yaml`` beside the file, so ``ros2 bag info DIR`` works too.
+
+Reading (:func:`read_messages`) goes through the summary and index when the file is complete,
+and falls back to a record-by-record scan when it is not (a recorder killed with SIGKILL): every
+complete chunk is recovered and the reader says how much.  Times are in nanoseconds.
+"""
+
+import json
+import os
+import struct
+import sys
+from dataclasses import dataclass, field
+
+import yaml
+
+from .errors import RgpcError
+
+__all__ = ['RecordingError', 'message_definition', 'qos_yaml', 'McapRecorder',
+           'read_messages', 'ReadResult', 'write_bag_metadata', 'stamp_ns_of_cdr']
+
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
+_PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
+               'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+
+
+class RecordingError(RgpcError, OSError):
+    """A recording cannot be written or read; the message says which file and why."""
+
+
+def _share_dirs():
+    dirs = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    dirs.append(sys.prefix)
+    return [os.path.join(d, 'share') for d in dirs]
+
+
+def _msg_text(pkg, name):
+    for share in _share_dirs():
+        path = os.path.join(share, pkg, 'msg', name + '.msg')
+        if os.path.isfile(path):
+            with open(path, encoding='utf-8') as fh:
+                return fh.read()
+    raise RecordingError(f'message definition {pkg}/msg/{name} not found in '
+                         f'{", ".join(_share_dirs())}')
+
+
+def _deps(pkg, text):
+    out = []
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        if len(parts) < 2 or '=' in parts[1] or (len(parts) > 2 and parts[2].startswith('=')):
+            continue                                 # constant
+        typ = parts[0].split('[', 1)[0].split('<=', 1)[0]
+        if typ in _PRIMITIVES:
+            continue
+        if '/' in typ:
+            bits = typ.split('/')
+            out.append((bits[0], bits[-1]))
+        elif typ == 'Header':
+            out.append(('std_msgs', 'Header'))
+        else:
+            out.append((pkg, typ))
+    return out
+
+
+def message_definition(type_name):
+    """Complete ros2msg definition of ``pkg/msg/Type`` (rosbag2's concatenation)."""
+    pkg, _, name = type_name.split('/')
+    top = _msg_text(pkg, name)
+    seen, order = {(pkg, name)}, []
+    stack = list(reversed(_deps(pkg, top)))
+    while stack:
+        dep = stack.pop()
+        if dep in seen:
+            continue
+        seen.add(dep)
+        text = _msg_text(*dep)
+        order.append((dep, text))
+        stack.extend(reversed(_deps(dep[0], text)))
+    parts = [top]
+    for (p, n), text in order:
+        parts.append('\n' + '=' * 80 + '\n' + f'MSG: {p}/msg/{n}\n' + text)
+    return ''.join(parts)
+
+
+def qos_yaml(reliable=True, transient_local=False, depth=10):
+    """One offered QoS profile in rosbag2's YAML (metadata version 8: integer enums)."""
+    prof = [{'history': 1, 'depth': depth, 'reliability': 1 if reliable else 2,
+             'durability': 1 if transient_local else 2, 'deadline': dict(INFINITE),
+             'lifespan': dict(INFINITE), 'liveliness': 1,
+             'liveliness_lease_duration': dict(INFINITE),
+             'avoid_ros_namespace_conventions': False}]
+    return yaml.safe_dump(prof, sort_keys=False)
+
+
+def stamp_ns_of_cdr(data):
+    """Time stamp of a CDR message whose first field is a builtin_interfaces/Time (a Header,
+    Clock, ParameterEvent …): little-endian int32 sec, uint32 nanosec after the 4-byte
+    encapsulation header.  Returns None for big-endian or short data."""
+    if len(data) < 12 or data[1] != 1:
+        return None
+    sec, nsec = struct.unpack_from('<iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+@dataclass
+class _Topic:
+    channel_id: int
+    type_name: str
+    qos: str = ''
+    count: int = 0
+
+
+class McapRecorder:
+    """Append-only MCAP writer; open fails at once with a RecordingError naming the reason."""
+
+    def __init__(self, path, metadata=None, chunk_size=32 * 1024):
+        from mcap.writer import CompressionType, Writer
+        self.path = path
+        try:
+            d = os.path.dirname(os.path.abspath(path))
+            os.makedirs(d, exist_ok=True)
+            self._fh = open(path, 'wb')
+        except OSError as exc:
+            raise RecordingError(f'cannot write recording {path}: {exc.strerror}') from exc
+        self._writer = Writer(self._fh, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile='ros2', library='rgpc_ros')
+        self._schemas = {}
+        self.topics = {}
+        self.first_ns = None
+        self.last_ns = None
+        self.closed = False
+        self.error = None
+        if metadata:
+            self._writer.add_metadata('rgpc', {k: str(v) for k, v in metadata.items()})
+
+    def add_topic(self, topic, type_name, qos):
+        """Register a channel (schema from the installed .msg files)."""
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding='ros2msg',
+                data=message_definition(type_name).encode('utf-8'))
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding='cdr', schema_id=self._schemas[type_name],
+            metadata={'offered_qos_profiles': qos, 'topic_type_hash': ''})
+        self.topics[topic] = _Topic(cid, type_name, qos)
+
+    def write(self, topic, data, log_ns, publish_ns=None):
+        """One serialized (CDR) message; raises RecordingError when the disk refuses it."""
+        t = self.topics[topic]
+        try:
+            self._writer.add_message(channel_id=t.channel_id, log_time=log_ns, data=data,
+                                     publish_time=publish_ns if publish_ns is not None
+                                     else log_ns, sequence=t.count)
+        except OSError as exc:
+            self.error = f'cannot write recording {self.path}: {exc.strerror}'
+            raise RecordingError(self.error) from exc
+        t.count += 1
+        if self.first_ns is None:
+            self.first_ns = log_ns
+        self.last_ns = log_ns
+
+    def flush(self):
+        """Push what Python buffers to the OS (so a SIGKILL loses at most the open chunk)."""
+        try:
+            self._fh.flush()
+        except OSError as exc:
+            self.error = f'cannot write recording {self.path}: {exc.strerror}'
+            raise RecordingError(self.error) from exc
+
+    def close(self):
+        """Finish the file (summary, indexes, rosbag2 metadata) and write metadata.yaml."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.add_metadata('rosbag2', {
+                'serialized_metadata': yaml.safe_dump(self.bag_metadata(), sort_keys=False),
+                'ROS_DISTRO': 'jazzy'})
+            self._writer.finish()
+            self._fh.close()
+            write_bag_metadata(self.path, self.bag_metadata())
+        except OSError as exc:
+            self.error = f'cannot finish recording {self.path}: {exc.strerror}'
+            raise RecordingError(self.error) from exc
+
+    def bag_metadata(self):
+        first = self.first_ns or 0
+        last = self.last_ns or first
+        topics = []
+        for name, t in self.topics.items():
+            topics.append({'topic_metadata': {
+                'name': name, 'type': t.type_name, 'serialization_format': 'cdr',
+                'offered_qos_profiles': t.qos, 'type_description_hash': ''},
+                'message_count': t.count})
+        total = sum(t.count for t in self.topics.values())
+        return {'rosbag2_bagfile_information': {
+            'version': 8, 'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': last - first},
+            'starting_time': {'nanoseconds_since_epoch': first},
+            'message_count': total, 'topics_with_message_count': topics,
+            'compression_format': '', 'compression_mode': '',
+            'relative_file_paths': [os.path.basename(self.path)],
+            'files': [{'path': os.path.basename(self.path),
+                       'starting_time': {'nanoseconds_since_epoch': first},
+                       'duration': {'nanoseconds': last - first}, 'message_count': total}],
+            'custom_data': {}, 'ros_distro': 'jazzy'}}
+
+
+def write_bag_metadata(path, meta):
+    """metadata.yaml beside ``path`` (rosbag2 reads a directory through it)."""
+    with open(os.path.join(os.path.dirname(os.path.abspath(path)), 'metadata.yaml'), 'w',
+              encoding='utf-8') as fh:
+        yaml.safe_dump(meta, fh, sort_keys=False)
+
+
+@dataclass
+class ReadResult:
+    """Messages read from a file: (topic, schema name, log_ns, publish_ns, cdr bytes)."""
+
+    messages: list
+    schemas: dict            #: schema name → ros2msg text
+    metadata: dict           #: metadata records by name
+    complete: bool           #: False when the file was truncated and recovered
+    note: str = ''
+    channels: dict = field(default_factory=dict)   #: topic → (schema name, channel metadata)
+
+
+def read_messages(path):
+    """Read every message of an MCAP file, recovering a truncated one; RecordingError if the
+    file is not MCAP at all."""
+    from mcap.exceptions import McapError
+    try:
+        fh = open(path, 'rb')
+    except OSError as exc:
+        raise RecordingError(f'cannot read recording {path}: {exc.strerror}') from exc
+    with fh:
+        magic = fh.read(8)
+        if magic != b'\x89MCAP0\r\n':
+            raise RecordingError(f'{path}: not an MCAP file (bad magic bytes)')
+        fh.seek(0)
+        try:
+            return _read_indexed(fh)
+        except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
+                OSError):
+            fh.seek(0)
+            return _read_stream(fh, path)
+
+
+def _read_indexed(fh):
+    from mcap.reader import make_reader
+    reader = make_reader(fh)
+    summary = reader.get_summary()
+    if summary is None:
+        raise ValueError('no summary')
+    msgs = []
+    schemas = {s.name: s.data.decode('utf-8') for s in summary.schemas.values()}
+    chans = {c.topic: (summary.schemas[c.schema_id].name, dict(c.metadata))
+             for c in summary.channels.values()}
+    for schema, channel, message in reader.iter_messages(log_time_order=True):
+        msgs.append((channel.topic, schema.name, message.log_time, message.publish_time,
+                     bytes(message.data)))
+    meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return ReadResult(msgs, schemas, meta, True, channels=chans)
+
+
+def _read_stream(fh, path):
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    schemas, channels, msgs, meta = {}, {}, [], {}
+    note = ''
+    try:
+        for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    continue
+                msgs.append((ch.topic, schemas[ch.schema_id].name, rec.log_time,
+                             rec.publish_time, bytes(rec.data)))
+            elif isinstance(rec, Metadata):
+                meta[rec.name] = dict(rec.metadata)
+    except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
+            OSError) as exc:
+        note = f'{type(exc).__name__}: {exc}'
+    if not schemas and not msgs:
+        raise RecordingError(f'{path}: no readable MCAP records ({note or "empty"})')
+    msgs.sort(key=lambda m: m[2])
+    return ReadResult(msgs, {s.name: s.data.decode('utf-8') for s in schemas.values()}, meta,
+                      False, note=f'truncated file: recovered {len(msgs)} messages from the '
+                      f'complete chunks ({note})',
+                      channels={c.topic: (schemas[c.schema_id].name, dict(c.metadata))
+                                for c in channels.values() if c.schema_id in schemas})
+
+
+def run_metadata(params, law, mode, extra=None):
+    """The ``rgpc`` metadata record: JSON parameters and the run's law and mode."""
+    out = {'params': json.dumps(params, default=str), 'law': law, 'mode': mode}
+    out.update(extra or {})
+    return out

@@ -1,0 +1,141 @@
+"""recorder_node: records the loop's topics to MCAP (see :mod:`rgpc_ros.core.recording`).
+
+Messages are taken serialized (raw CDR) and written as they are: log time = receive time
+(wall clock, ns), publish time = the sample stamp carried by the message.  Default topics:
+every rgpc topic, /clock, the controller diagnostics and /parameter_events (so a switch of law
+is visible in the log).  The file is closed cleanly on shutdown, Ctrl-C and SIGTERM; the
+Python buffer is pushed to the OS every ``flush_period`` so that after a SIGKILL everything
+up to the last complete chunk can be read back.
+"""
+
+import time
+
+from . import common
+from .common import COMMAND, DESIGN, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
+
+import importlib  # noqa: E402
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+
+from ..core.config import FIELD_BY_NAME  # noqa: E402
+from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata  # noqa: E402
+from ..core.recording import stamp_ns_of_cdr  # noqa: E402
+
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class']
+
+#: topic → message type of what the loop publishes
+DEFAULT_TOPICS = {
+    MEASUREMENT: 'sensor_msgs/msg/JointState',
+    COMMAND: 'sensor_msgs/msg/JointState',
+    DISTURBANCE: 'sensor_msgs/msg/JointState',
+    TICK: 'std_msgs/msg/Header',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+    DESIGN: 'std_msgs/msg/String',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+}
+_STAMPED = {'sensor_msgs/msg/JointState', 'std_msgs/msg/Header', 'rosgraph_msgs/msg/Clock',
+            'diagnostic_msgs/msg/DiagnosticArray', 'rcl_interfaces/msg/ParameterEvent'}
+_LATCHED = {DESIGN}
+
+
+def msg_class(type_name):
+    """'pkg/msg/Type' → the generated Python class."""
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+class RecorderNode(Node):
+    """See module docstring.  ``path`` and ``topics`` may be given as keyword arguments (they
+    are the defaults of the parameters of the same name)."""
+
+    def __init__(self, name='recorder', path='', topics=None, metadata=None, **kwargs):
+        super().__init__(name, **kwargs)
+        self.declare_parameter('path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
+                               ParameterDescriptor(description='output MCAP file',
+                                                   read_only=True))
+        self.declare_parameter('topics', list(topics or DEFAULT_TOPICS), ParameterDescriptor(
+            description='topics to record', read_only=True))
+        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
+            description='seconds between pushes of buffered data to the OS', read_only=True))
+        shared = [n for n in FIELD_BY_NAME]
+        common.declare_fields(self, shared, read_only=True)
+        self.path = self.get_parameter('path').value
+        meta = run_metadata(common.flat_params(self, shared), law='', mode='',
+                            extra=metadata or {})
+        self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
+        self.failed = None
+        self._pending = {}
+        for topic in self.get_parameter('topics').value:
+            type_name = DEFAULT_TOPICS.get(topic)
+            if type_name is None:
+                self._pending[topic] = None
+                continue
+            self._subscribe(topic, type_name)
+        if self._pending:
+            self.create_timer(0.5, self._discover)
+        self.create_timer(float(self.get_parameter('flush_period').value), self._flush)
+        self.get_logger().info(f'recording to {self.path}')
+
+    def _subscribe(self, topic, type_name):
+        latched = topic in _LATCHED
+        qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                         else DurabilityPolicy.VOLATILE)
+        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth))
+        stamped = type_name in _STAMPED
+        self.create_subscription(msg_class(type_name), topic,
+                                 lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
+                                 qos, raw=True)
+
+    def _discover(self):
+        known = dict(self.get_topic_names_and_types())
+        for topic in [t for t in self._pending if t in known]:
+            self._subscribe(topic, known[topic][0])
+            del self._pending[topic]
+
+    def _on_msg(self, topic, stamped, data):
+        if self.failed:
+            return
+        now = time.time_ns()
+        pub = stamp_ns_of_cdr(data) if stamped else None
+        try:
+            self.rec.write(topic, data, now, pub if pub is not None else now)
+        except RecordingError as exc:
+            self._fail(exc)
+
+    def _flush(self):
+        if self.failed:
+            return
+        try:
+            self.rec.flush()
+        except RecordingError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc):
+        self.failed = str(exc)
+        self.get_logger().error(f'{exc} — recording stopped, the loop goes on')
+
+    @property
+    def counts(self):
+        return {t: v.count for t, v in self.rec.topics.items()}
+
+    def close(self):
+        """Finish the file (idempotent)."""
+        try:
+            self.rec.close()
+            self.get_logger().info(f'closed {self.path}')
+        except RecordingError as exc:
+            self._fail(exc)
+
+
+def main(args=None):
+    common.run([RecorderNode], args)
+
+
+if __name__ == '__main__':
+    main()
