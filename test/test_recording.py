@@ -151,3 +151,31 @@ def test_unwritable_path_fails_at_once(tmp_path):
             McapRecorder(str(target))
     finally:
         os.chmod(ro, 0o700)
+
+
+@pytest.mark.parametrize('mode, rate', [('lock_step', 1.0), ('timed', 4.0)])
+def test_player_republishes_the_recording(recorded, mode, rate):
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from rgpc_ros.nodes.player import PlayerNode
+    from ros_helpers import wait_for
+    from rclpy.parameter import Parameter
+    path, log, _ = recorded
+    ctx = new_context()
+    sub_node = Node('listener', context=ctx)
+    got = []
+    sub_node.create_subscription(JointState, '/rgpc/command',
+                                 lambda m: got.append(m.effort[0]), 2000)
+    sub_node.create_subscription(JointState, '/rgpc/measurement', lambda m: None, 2000)
+    player = PlayerNode(context=ctx, parameter_overrides=[
+        Parameter('path', value=str(path)), Parameter('mode', value=mode),
+        Parameter('rate', value=rate), Parameter('wait_for_subscribers', value=1)])
+    ex = executor_for(ctx, [sub_node, player])
+    try:
+        assert wait_for(ex, lambda: player.done and len(got) >= len(log), 30)
+    finally:
+        player.destroy_node()
+        sub_node.destroy_node()
+        ex.shutdown()
+        ctx.try_shutdown()
+    assert got == list(log[:, 3])

@@ -48,11 +48,16 @@ def spin_until_done(executor, nodes, timeout=None):
 
 
 def main(args=None):
+    """Entry point; the recorder joins when ``record:=true`` is given as a loop parameter
+    (``-p record:=true``) or RGPC_LOOP_RECORD=1 is set."""
+    import os
     rclpy.init(args=args if args is not None else sys.argv)
     nodes = {}
     ex = None
     try:
-        nodes = build_loop()
+        record = os.environ.get('RGPC_LOOP_RECORD') == '1' or '-p' in sys.argv and \
+            'record:=true' in sys.argv
+        nodes = build_loop(recorder={} if record else None)
         ex = common.make_executor()
         for n in nodes.values():
             ex.add_node(n)

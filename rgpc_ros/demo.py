@@ -1,0 +1,212 @@
+"""The main job: the paper's experiment over ROS, recorded, replayed and reported.
+
+For each law (primary GPC, the paper's robustified GPC, the integral-action robustified GPC,
+H∞) the whole loop runs over real rclpy/Fast DDS — in lock-step by default, in real time with
+``--real-time`` — recorded to ``runs/<timestamp>/<law>.mcap``.  The report is then rebuilt
+from the recordings alone (``rgpc replay``'s code) plus the frequency analysis of the design:
+``runs/<timestamp>/report.md`` with Table 1 beside the paper's legible values, Figs 3–6 as
+PNG, and one line per claim of the paper saying whether it is reproduced.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 100))
+
+import numpy as np  # noqa: E402
+
+from .core.config import load_yaml, validate  # noqa: E402
+from .core.errors import RgpcError  # noqa: E402
+from .core.laws import LAW_NAMES  # noqa: E402
+from .paths import config_path  # noqa: E402
+
+__all__ = ['main', 'run_law', 'claims']
+
+
+def run_law(flat, law, path, real_time=False, timeout=120.0):
+    """Run one law over ROS with the recorder on; return (samples, wall seconds)."""
+    import rclpy
+    from .nodes.loop import build_loop, spin_until_done
+    from .nodes.params import overrides_from_flat
+    ctx = rclpy.Context()
+    ctx.init()
+    ov = {k: overrides_from_flat(flat) for k in ('design_server', 'disturbance', 'recorder')}
+    ov['controller'] = overrides_from_flat(dict(flat, law=law))
+    ov['plant'] = overrides_from_flat(dict(flat, mode='real_time' if real_time
+                                           else 'lock_step'))
+    nodes = build_loop(context=ctx, overrides=ov, recorder={
+        'path': path, 'metadata': {'law': law, 'mode': 'real_time' if real_time
+                                   else 'lock_step'}})
+    from rclpy.experimental import EventsExecutor
+    ex = EventsExecutor(context=ctx)
+    for n in nodes.values():
+        ex.add_node(n)
+    t0 = time.monotonic()
+    try:
+        if not spin_until_done(ex, nodes, timeout=timeout):
+            raise RgpcError(f'{law}: the loop did not finish within {timeout} s')
+        wall = time.monotonic() - t0
+        rec = nodes['recorder']
+        n = len(nodes['plant'].log)
+        t_end = time.monotonic() + 5.0
+        while rec.counts.get('/rgpc/command', 0) < n and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.02)
+        nodes['controller'].publish_diagnostics()
+        ex.spin_once(timeout_sec=0.05)
+        stats = dict(nodes['plant'].stats)
+    finally:
+        nodes['recorder'].close()
+        for nd in nodes.values():
+            nd.destroy_node()
+        ex.shutdown()
+        ctx.try_shutdown()
+    return n, wall, stats
+
+
+def claims(design, analysis, runs):
+    """(claim, reproduced?, evidence) lines from the analysis and the replayed runs."""
+    out = []
+    a = analysis
+    m = {n: r.metrics() for n, r in runs.items()}
+    pre = {n: r.signals.t < r.scenario.disturbance_time for n, r in runs.items()}
+    if 'primary' in runs:
+        y0 = runs['primary'].signals.y
+        for n in ('robustified', 'robustified_integral'):
+            if n in runs:
+                dy = float(np.max(np.abs(runs[n].signals.y[pre[n]] - y0[pre[n]])))
+                ok = dy < 1e-6 and a[n]['max_tracking_difference'] < 1e-9
+                out.append((f'{n}: tracking identical to the primary GPC', ok,
+                            f'max |y − y_primary| before the load step {dy:.2e}; '
+                            f'max |Gc1 − Gc0| = {a[n]["max_tracking_difference"]:.1e}'))
+    out.append(('primary GPC violates the robust-stability bound |W3·Sc| < 1',
+                not a['primary']['w3sc_below_1_everywhere'],
+                f'max |W3·Sc0| = {a["primary"]["w3sc_peak"]:.3g}; ‖Sc0‖∞ = '
+                f'{a["primary"]["sc_peak"]:.3f} at {a["primary"]["sc_peak_w"]:.1f} rad/s '
+                f'(warped {a["primary"]["sc_peak_w_warped"]:.1f}; paper 5.894 at 202.6)'))
+    for n in ('robustified', 'robustified_integral', 'hinf'):
+        out.append((f'{n}: robust stability |W3·Sc| < 1 and performance |W1·Sd| < 1 at every '
+                    'frequency', a[n]['w3sc_below_1_everywhere'] and
+                    a[n]['w1sd_below_1_everywhere'],
+                    f'max |W3·Sc| = {a[n]["w3sc_peak"]:.3f}, max |W1·Sd| = '
+                    f'{a[n]["w1sd_peak"]:.3f}'))
+    if 'robustified' in a and 'hinf' in a:
+        out.append(('robustified GPC has the H∞ controller\'s Sd and Sc',
+                    abs(a['robustified']['sd_peak'] - a['hinf']['sd_peak']) < 1e-6 and
+                    abs(a['robustified']['sc_peak'] - a['hinf']['sc_peak']) < 1e-6,
+                    f'‖Sd‖∞ {a["robustified"]["sd_peak"]:.4f} vs {a["hinf"]["sd_peak"]:.4f}'))
+    if 'primary' in m:
+        bp = m['primary']['band_max'] - m['primary']['band_min']
+        for n in ('robustified', 'robustified_integral'):
+            if n in m:
+                b = m[n]['band_max'] - m[n]['band_min']
+                out.append((f'{n}: narrower output band under noise than the primary GPC',
+                            b < bp, f'{b:.4f} vs {bp:.4f}'))
+                out.append((f'{n}: lower control energy than the primary GPC',
+                            m[n]['max_u2'] < m['primary']['max_u2'],
+                            f'max u² {m[n]["max_u2"]:.4g} vs {m["primary"]["max_u2"]:.4g}'))
+    if 'robustified' in m:
+        out.append(('robustified (paper route): a steady error remains after the load step '
+                    '(Q has a pole at z = 1)', m['robustified']['error_after_load_pct'] > 0.05,
+                    f'{m["robustified"]["error_after_load_pct"]:.3f} % (paper 1.04 %)'))
+    if 'robustified_integral' in a:
+        out.append(('robustified_integral keeps integral action (|Sd| → 0 at low frequency)',
+                    a['robustified_integral']['sd_at_w_min'] < 1e-3,
+                    f'|Sd(1e-3 rad/s)| = {a["robustified_integral"]["sd_at_w_min"]:.1e}'))
+    return out
+
+
+def _report(out_dir, design, runs, walls, real_time):
+    from .core.report import frequency_figures, table1_markdown, time_figures
+    analysis = design.analysis()
+    metrics = {n: r.metrics() for n, r in runs.items()}
+    figs = frequency_figures(design, out_dir) + time_figures(
+        {n: r.signals for n, r in runs.items()}, out_dir)
+    cl = claims(design, analysis, runs)
+    md = ['# rgpc_ros — the paper\'s experiment over ROS 2', '',
+          f'Mode: {"real time" if real_time else "lock-step"}; Te = {design.te} s; '
+          f'seed {next(iter(runs.values())).scenario.seed}. Every time-domain number below '
+          'is rebuilt from the MCAP recordings alone.', '', '## Runs', '',
+          '| law | recording | samples | wall time [s] |', '|---|---|---|---|']
+    for n, r in runs.items():
+        md.append(f'| {n} | `{os.path.basename(r.path)}` | {len(r.signals.t)} | '
+                  f'{walls[n]:.3f} |')
+    md += ['', '## Table 1 (paper values in brackets where legible)', '',
+           table1_markdown(metrics), '',
+           'The paper\'s noise realization is unknown: compare bands and ratios, not digits. '
+           'Its "1.04 %" steady error is the paper-route law\'s loss of integral action.', '',
+           '## Frequency domain (Figs 3–4)', '',
+           '| law | ‖Sd‖∞ | ‖Sc‖∞ | max abs(W1·Sd) | max abs(W3·Sc) | closed-loop pole radius |',
+           '|---|---|---|---|---|---|']
+    for n, a in analysis.items():
+        md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
+                  f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
+                  f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+    md += ['', f'H∞ γ (sampled problem) = {design.laws["hinf"].info["gamma"]:.4f}; '
+           f'robustified_integral γ = {design.q_report["gamma"]:.4f} '
+           f'(Q order {design.q_report["order"]} of {design.q_report["order_full"]}).', '',
+           '## Does the paper\'s claim hold?', '']
+    for text, ok, ev in cl:
+        md.append(f'- {"✅ reproduced" if ok else "❌ not reproduced"} — {text}: {ev}')
+    md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
+                                    for f in figs]
+    path = os.path.join(out_dir, 'report.md')
+    with open(path, 'w', encoding='utf-8') as fh:
+        fh.write('\n'.join(md) + '\n')
+    return path, metrics, cl
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog='rgpc-demo', description=__doc__.split('\n')[0])
+    ap.add_argument('--params', default=config_path('paper.yaml'))
+    ap.add_argument('--out', default='runs', help='parent directory of the run folder')
+    ap.add_argument('--duration', type=float, help='override scenario.duration [s]')
+    ap.add_argument('--real-time', action='store_true', help='wall-clock sampling at Te')
+    ap.add_argument('--law', action='append', choices=LAW_NAMES, help='only these laws')
+    args = ap.parse_args(argv)
+    t_start = time.monotonic()
+    try:
+        flat = load_yaml(args.params)
+        if args.duration is not None:
+            flat['scenario.duration'] = args.duration
+        params = validate(flat)
+        from .core.design import design_all
+        from .core.replay import load_run
+        design = design_all(params)
+        out_dir = os.path.join(args.out, time.strftime('%Y%m%d-%H%M%S'))
+        os.makedirs(out_dir, exist_ok=True)
+        laws = args.law or list(LAW_NAMES)
+        runs, walls = {}, {}
+        for i, law in enumerate(laws, 1):
+            path = os.path.join(out_dir, f'{law}.mcap')
+            print(f'[{i}/{len(laws)}] {law}: running the loop over ROS '
+                  f'({"real time" if args.real_time else "lock-step"}) …', flush=True)
+            n, wall, stats = run_law(flat, law, path, args.real_time)
+            walls[law] = wall
+            extra = ''
+            if args.real_time:
+                p = np.asarray(stats['periods'])
+                extra = (f', late commands {stats["late_commands"]}, period p99 '
+                         f'{np.percentile(p, 99) * 1e3:.2f} ms')
+            print(f'      {n} samples in {wall:.2f} s ({n / wall:.0f} steps/s){extra} → {path}',
+                  flush=True)
+            runs[law] = load_run(path)
+        print('writing the report …', flush=True)
+        report, metrics, cl = _report(out_dir, design, runs, walls, args.real_time)
+    except RgpcError as exc:
+        print(f'demo: error: {exc}', file=sys.stderr)
+        return 2
+    from .core.report import table1_markdown
+    print()
+    print(table1_markdown(metrics))
+    print()
+    for text, ok, ev in cl:
+        print(f'{"OK  " if ok else "FAIL"} {text}: {ev}')
+    print(f'\nreport: {report}  ({time.monotonic() - t_start:.1f} s in all)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""player_node: republishes a recording on its original topics.
+
+``mode: timed`` keeps the recording's timing (log-time gaps, scaled by 1/``rate``, starting
+``start_offset`` s into the file, optionally looping); ``mode: lock_step`` replays sample by
+sample in stamp order as fast as the middleware takes it, with the recorded /clock.  Messages
+go out exactly as recorded (serialized CDR).  /parameter_events is never replayed.
+"""
+
+import time
+
+from . import common
+from .recorder import msg_class
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+
+from ..core.recording import read_messages  # noqa: E402
+
+__all__ = ['PlayerNode', 'main']
+
+
+class PlayerNode(Node):
+    """See module docstring."""
+
+    def __init__(self, name='player', path='', **kwargs):
+        super().__init__(name, **kwargs)
+        self.declare_parameter('path', path, ParameterDescriptor(
+            description='MCAP file to play', read_only=True))
+        self.declare_parameter('mode', 'timed', ParameterDescriptor(
+            description='timed or lock_step', additional_constraints='one of: timed, '
+            'lock_step', read_only=True))
+        self.declare_parameter('rate', 1.0, ParameterDescriptor(
+            description='playback speed factor (timed mode)', read_only=True))
+        self.declare_parameter('start_offset', 0.0, ParameterDescriptor(
+            description='seconds into the recording to start from', read_only=True))
+        self.declare_parameter('loop', False, ParameterDescriptor(
+            description='start again at the end (timed mode)', read_only=True))
+        self.declare_parameter('wait_for_subscribers', 0, ParameterDescriptor(
+            description='publish only once this many subscribers see the measurement topic',
+            read_only=True))
+        self.mode = self.get_parameter('mode').value
+        if self.mode not in ('timed', 'lock_step'):
+            raise ValueError(f"mode = {self.mode!r}: allowed values are timed, lock_step")
+        self.rate = float(self.get_parameter('rate').value)
+        if not self.rate > 0:
+            raise ValueError(f'rate = {self.rate}: must be > 0')
+        self.loop = bool(self.get_parameter('loop').value)
+        self.wait_subs = int(self.get_parameter('wait_for_subscribers').value)
+        res = read_messages(self.get_parameter('path').value)
+        if res.note:
+            self.get_logger().warning(res.note)
+        msgs = [m for m in res.messages if m[0] != '/parameter_events']
+        if self.mode == 'lock_step':
+            msgs.sort(key=lambda m: (m[3], m[2]))
+        t0 = msgs[0][2] if msgs else 0
+        off = int(float(self.get_parameter('start_offset').value) * 1e9)
+        self.messages = [m for m in msgs if m[2] - t0 >= off]
+        self.t_first = self.messages[0][2] if self.messages else 0
+        self.pubs = {}
+        for topic, (type_name, meta) in res.channels.items():
+            if topic == '/parameter_events':
+                continue
+            latched = 'durability: 1' in meta.get('offered_qos_profiles', '')
+            qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                             else DurabilityPolicy.VOLATILE)
+            self.pubs[topic] = self.create_publisher(msg_class(type_name), topic, qos)
+        self.i = 0
+        self.published = 0
+        self.done = not self.messages
+        self._start = None
+        self.create_timer(0.001, self._tick)
+
+    def _ready(self):
+        if self.wait_subs <= 0:
+            return True
+        pub = self.pubs.get(common.MEASUREMENT)
+        return pub is not None and pub.get_subscription_count() >= self.wait_subs
+
+    def _tick(self):
+        if self.done or not self._ready():
+            return
+        if self._start is None:
+            self._start = time.monotonic()
+        if self.mode == 'lock_step':
+            end = min(self.i + 200, len(self.messages))
+        else:
+            elapsed = (time.monotonic() - self._start) * self.rate * 1e9
+            end = self.i
+            while end < len(self.messages) and \
+                    self.messages[end][2] - self.t_first <= elapsed:
+                end += 1
+        for topic, _s, _log, _pub, data in self.messages[self.i:end]:
+            self.pubs[topic].publish(data)
+            self.published += 1
+        self.i = end
+        if self.i >= len(self.messages):
+            if self.loop and self.mode == 'timed':
+                self.i, self._start = 0, time.monotonic()
+            else:
+                self.done = True
+                self.get_logger().info(f'played {self.published} messages')
+
+
+def main(args=None):
+    common.run([PlayerNode], args)
+
+
+if __name__ == '__main__':
+    main()

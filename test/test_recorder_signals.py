@@ -1,0 +1,63 @@
+"""The recorder as its own process: SIGTERM closes the file cleanly; after SIGKILL the
+complete chunks are recovered and the reader says so."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rgpc_ros.core.recording import read_messages
+
+pytestmark = pytest.mark.timeout(120)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _start(tmp_path, name):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(170 + os.getpid() % 40))
+    path = tmp_path / name / 'run.mcap'
+    cfg = os.path.join(ROOT, 'config', 'paper.yaml')
+    # a long lock-step loop with its recorder, in one process
+    code = ('import sys; from rgpc_ros.nodes.loop import main; '
+            'main(sys.argv)')
+    node_cfg = tmp_path / f'{name}.yaml'
+    node_cfg.write_text('/**:\n  ros__parameters:\n    scenario:\n      duration: 100000.0\n'
+                        f'recorder:\n  ros__parameters:\n    path: {path}\n'
+                        '    flush_period: 0.1\n')
+    proc = subprocess.Popen(
+        [sys.executable, '-c', code, '--ros-args', '--params-file', cfg,
+         '--params-file', str(node_cfg)],
+        env=dict(env, RGPC_LOOP_RECORD='1'), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    t0 = time.monotonic()
+    while not (path.exists() and path.stat().st_size > 200_000):
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.monotonic() - t0 < 60, 'recording did not grow'
+        time.sleep(0.1)
+    return proc, path
+
+
+def test_sigterm_closes_cleanly(tmp_path):
+    proc, path = _start(tmp_path, 'term')
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 0
+    res = read_messages(str(path))
+    assert res.complete and not res.note
+    assert (path.parent / 'metadata.yaml').is_file()
+    n = sum(1 for m in res.messages if m[0] == '/rgpc/command')
+    assert n > 500
+
+
+def test_sigkill_recovers_complete_chunks(tmp_path):
+    proc, path = _start(tmp_path, 'kill')
+    time.sleep(0.5)
+    proc.kill()
+    proc.wait(timeout=10)
+    res = read_messages(str(path))
+    assert not res.complete and 'recovered' in res.note
+    n = sum(1 for m in res.messages if m[0] == '/rgpc/command')
+    assert n > 500
