@@ -157,6 +157,12 @@ def _youla_law(name, te, base, lead, model, q, info):
 
 
 def _require_stable(law, model, label):
+    hidden = [r for r in (law.cancelled if law.cancelled is not None else [])
+              if abs(r) > 1 + 1e-9]
+    if hidden and law.kind == 'rst':
+        raise DesignError(f'{label}: the minimal law cancels an unstable common factor '
+                          f'(root radius {max(abs(r) for r in hidden):.6f}): its polynomial '
+                          'form would carry a hidden unstable mode')
     poles = closed_loop_poles(law, model)
     rad = float(np.max(np.abs(poles))) if poles.size else 0.0
     if not rad < 1.0:

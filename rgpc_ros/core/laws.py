@@ -90,10 +90,10 @@ class Law:
         return evaluate(t, z) * z ** self.lead / evaluate(s, z)
 
     # -- runtime ------------------------------------------------------------------------------
-    def runtime(self, u_min=-np.inf, u_max=np.inf, du_max=np.inf):
+    def runtime(self, u_min=-np.inf, u_max=np.inf, du_max=np.inf, anti_windup=True):
         """A fresh :class:`RuntimeLaw` for this law."""
         return RuntimeLaw.from_spec(self.runtime_spec(), u_min=u_min, u_max=u_max,
-                                    du_max=du_max, name=self.name)
+                                    du_max=du_max, name=self.name, anti_windup=anti_windup)
 
     def runtime_spec(self):
         """Plain arrays that rebuild the runtime law anywhere (what the design service sends):

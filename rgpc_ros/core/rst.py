@@ -56,11 +56,16 @@ class RuntimeLaw:
         plant polynomials of ε = A y − B u(t−1).
     u_min, u_max, du_max : float
         Actuator limits (±inf for none).
+    anti_windup : bool
+        True (default): the memory holds the applied, limited command.  False: the naive law
+        that remembers its own unlimited output (winds up; kept for comparison).
     """
 
     def __init__(self, S, R, T, lead=0, q_ss=None, q_drive=None, A=None, B=None,
-                 u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law'):
+                 u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law',
+                 anti_windup=True):
         self.name = name
+        self.anti_windup = bool(anti_windup)
         self.S = [float(v) for v in S]
         self.R = [float(v) for v in R]
         self.T = [float(v) for v in T]
@@ -79,9 +84,11 @@ class RuntimeLaw:
         self._w = [0.0] * len(self.T)   # w(t+lead), w(t+lead−1), …
         self._eps_prev = 0.0
         self.saturated = False
+        self._applied = 0.0
 
     @classmethod
-    def from_spec(cls, spec, u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law'):
+    def from_spec(cls, spec, u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law',
+                  anti_windup=True):
         """Build from :meth:`rgpc_ros.core.laws.Law.runtime_spec` (plain lists)."""
         q_ss = None
         if spec['kind'] == 'youla':
@@ -92,7 +99,8 @@ class RuntimeLaw:
             raise ValueError(f"unknown law kind {spec['kind']!r}")
         return cls(spec['S'], spec['R'], spec['T'], spec['lead'], q_ss=q_ss,
                    q_drive=spec.get('q_drive'), A=spec.get('A'), B=spec.get('B'),
-                   u_min=u_min, u_max=u_max, du_max=du_max, name=name)
+                   u_min=u_min, u_max=u_max, du_max=du_max, name=name,
+                   anti_windup=anti_windup)
 
     # -- memory ---------------------------------------------------------------------------
     @property
@@ -168,7 +176,7 @@ class RuntimeLaw:
         return self._apply_limits(u)
 
     def _apply_limits(self, u):
-        prev = self._u[0]
+        prev = self._applied if not self.anti_windup else self._u[0]
         lim = u
         if lim - prev > self.du_max:
             lim = prev + self.du_max
@@ -179,8 +187,9 @@ class RuntimeLaw:
         elif lim < self.u_min:
             lim = self.u_min
         self.saturated = lim != u
+        self._applied = lim
         us = self._u
-        us.insert(0, lim)
+        us.insert(0, lim if self.anti_windup else u)
         us.pop()
         return lim
 
@@ -196,7 +205,8 @@ class RuntimeLaw:
 
     @property
     def last_u(self):
-        return self._u[0]
+        """The last command sent to the actuator."""
+        return self._applied if not self.anti_windup else self._u[0]
 
 
 def _fill(buf, hist):

@@ -39,7 +39,15 @@ def to_wplane(a, b, c, d, te):
 
 
 def from_wplane(a, b, c, d, te):
-    """Discrete realization of a w-plane system (Tustin, no pre-warping)."""
+    """Discrete realization of a w-plane system (Tustin, no pre-warping).
+
+    Raises DesignError when the system has a pole at w = 2/Te, whose image is z = ∞.
+    """
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    n = a.shape[0]
+    if n and np.linalg.cond(np.eye(n) - a * te / 2.0) > 1e12:
+        raise DesignError('bilinear map: the w-plane system has a pole at w = 2/Te, whose '
+                          'image is z = ∞; the design is numerically degenerate')
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='bilinear')
     return ad, bd, cd, dd
 

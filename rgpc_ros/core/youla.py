@@ -111,9 +111,14 @@ def _balance(ss, te, order=0):
     a, b, c, d = ss
     if not a.size:
         return ss
+    import warnings
     full = a.shape[0]
     target = full if not order or order >= full else order
-    red = ct.balred(ct.ss(*to_wplane(a, b, c, d, te)), target, method='truncate')
+    with warnings.catch_warnings():
+        # slycot lowers an order above the minimal one by itself (and says so): expected
+        warnings.filterwarnings('ignore', message='(?s).*greater.*minimal realization',
+                                category=UserWarning)
+        red = ct.balred(ct.ss(*to_wplane(a, b, c, d, te)), target, method='truncate')
     out = from_wplane(np.asarray(red.A), np.asarray(red.B), np.asarray(red.C),
                       np.asarray(red.D), te)
     return tuple(np.asarray(x, float) for x in out)

@@ -52,6 +52,9 @@ class DisturbanceNode(Node):
             description='sine frequency in Hz', read_only=True))
         self.declare_parameter('window', 200, ParameterDescriptor(
             description='samples published ahead of the plant', read_only=True))
+        self.declare_parameter('nan_samples', [-1], ParameterDescriptor(
+            description='fault injection: samples whose measurement noise is NaN',
+            read_only=True))
         p = validate(common.flat_params(self, _SHARED), strict=False)
         self.shape = self.get_parameter('shape').value
         if self.shape not in SHAPES:
@@ -61,6 +64,7 @@ class DisturbanceNode(Node):
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.noise = NoiseStream(self.scenario, self.te)
+        self.nan_samples = {int(k) for k in self.get_parameter('nan_samples').value if k >= 0}
         self.next_k = 0
         self.pub = self.create_publisher(JointState, DISTURBANCE, WINDOW_QOS)
         self.create_subscription(Header, TICK, self._on_tick, LOOP_QOS)
@@ -72,7 +76,7 @@ class DisturbanceNode(Node):
         msg = JointState()
         msg.header.stamp = common.stamp_of(k, self.te)
         msg.name = [D_NAME, ETA_NAME]
-        msg.position = [d, float(eta)]
+        msg.position = [d, math.nan if k in self.nan_samples else float(eta)]
         return msg
 
     def _on_tick(self, msg):
