@@ -44,7 +44,8 @@ def _start(tmp_path, name):
 def test_sigterm_closes_cleanly(tmp_path):
     proc, path = _start(tmp_path, 'term')
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=20) == 0
+    code = proc.wait(timeout=20)
+    assert code == 0, proc.stdout.read()[-3000:]
     res = read_messages(str(path))
     assert res.complete and not res.note
     assert (path.parent / 'metadata.yaml').is_file()

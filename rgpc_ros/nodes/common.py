@@ -144,7 +144,14 @@ def spin_while_ok(executor, until=None, context=None):
     """
     import rclpy
     while rclpy.ok(context=context) and not (until and until()):
-        executor.spin_once(timeout_sec=0.1)
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except Exception:  # noqa: BLE001
+            # SIGTERM/Ctrl-C shut the context down under a running callback (its publish
+            # fails): that is a shutdown, not an error.  Anything else is raised.
+            if rclpy.ok(context=context):
+                raise
+            break
 
 
 def run(node_factories, args=None, executor='events'):

@@ -63,7 +63,8 @@ def main(args=None):
             ex.add_node(n)
         plant = nodes['plant']
         common.spin_while_ok(ex, until=lambda: plant.done)
-        nodes['controller'].publish_diagnostics()
+        if rclpy.ok():
+            nodes['controller'].publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
