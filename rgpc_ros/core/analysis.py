@@ -9,7 +9,6 @@ design's own criterion.  Loop: u = F w − K y, y = G u + d, G = q⁻¹B/A::
 """
 
 import numpy as np
-from scipy import optimize
 
 from .polynomials import DELTA, evaluate, padd, pmul, pshift, roots
 from .statespace import warp
@@ -47,17 +46,20 @@ def loop_responses(law, model, w, weights=None):
     return out
 
 
-def peak(fun, w):
-    """Maximum of |fun(ω)| over the grid w, refined by a bounded 1-D search; (value, ω)."""
-    vals = np.abs(fun(w))
+def peak(fun, w, values=None):
+    """Maximum of |fun(ω)| over the grid w, refined on a dense local grid; (value, ω).
+
+    ``values`` may hold |fun(w)| already computed on the grid.
+    """
+    vals = np.abs(fun(w)) if values is None else values
     i = int(np.argmax(vals))
     lo, hi = w[max(i - 1, 0)], w[min(i + 1, len(w) - 1)]
     if hi > lo:
-        res = optimize.minimize_scalar(lambda lw: -abs(fun(np.array([np.exp(lw)]))[0]),
-                                       bounds=(np.log(lo), np.log(hi)), method='bounded',
-                                       options={'xatol': 1e-10})
-        if -res.fun > vals[i]:
-            return float(-res.fun), float(np.exp(res.x))
+        fine = np.geomspace(lo, hi, 401)
+        fv = np.abs(fun(fine))
+        j = int(np.argmax(fv))
+        if fv[j] > vals[i]:
+            return float(fv[j]), float(fine[j])
     return float(vals[i]), float(w[i])
 
 
@@ -107,36 +109,36 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
     if w is None:
         w = frequency_grid(te)
 
-    def resp(key):
-        def f(ww):
-            r = loop_responses(law, model, ww, weights)
-            if key == 'mixed':
-                tot = np.abs(r['W1'] * r['Sd']) ** 2 + np.abs(r['W3'] * r['Sc']) ** 2
-                if r['W2'] is not None:
-                    tot = tot + np.abs(r['W2'] * r['K'] * r['Sd']) ** 2
-                return np.sqrt(tot)
-            if key == 'W1Sd':
-                return r['W1'] * r['Sd']
-            if key == 'W3Sc':
-                return r['W3'] * r['Sc']
-            return r[key]
-        return f
+    def curves(r):
+        c = {'Sd': r['Sd'], 'Sc': r['Sc']}
+        if weights is not None:
+            c['W1Sd'] = r['W1'] * r['Sd']
+            c['W3Sc'] = r['W3'] * r['Sc']
+            tot = np.abs(c['W1Sd']) ** 2 + np.abs(c['W3Sc']) ** 2
+            if r['W2'] is not None:
+                tot = tot + np.abs(r['W2'] * r['K'] * r['Sd']) ** 2
+            c['mixed'] = np.sqrt(tot)
+        return c
+
+    r = loop_responses(law, model, w, weights)
+    grid = curves(r)
+
+    def fun(key):
+        return lambda ww: curves(loop_responses(law, model, ww, weights))[key]
 
     out = {}
     for key, name in (('Sd', 'sd'), ('Sc', 'sc')):
-        v, wp = peak(resp(key), w)
+        v, wp = peak(fun(key), w, np.abs(grid[key]))
         out[f'{name}_peak'] = v
         out[f'{name}_peak_w'] = wp
         out[f'{name}_peak_w_warped'] = float(warp(wp, te))
     if weights is not None:
         for key, name in (('W1Sd', 'w1sd'), ('W3Sc', 'w3sc'), ('mixed', 'mixed')):
-            v, wp = peak(resp(key), w)
+            v, wp = peak(fun(key), w, np.abs(grid[key]))
             out[f'{name}_peak'] = v
             out[f'{name}_peak_w'] = wp
-        r = loop_responses(law, model, w, weights)
-        out['w1sd_below_1_everywhere'] = bool(np.all(np.abs(r['W1'] * r['Sd']) < 1))
-        out['w3sc_below_1_everywhere'] = bool(np.all(np.abs(r['W3'] * r['Sc']) < 1))
-    r = loop_responses(law, model, w, weights)
+        out['w1sd_below_1_everywhere'] = bool(np.all(np.abs(grid['W1Sd']) < 1))
+        out['w3sc_below_1_everywhere'] = bool(np.all(np.abs(grid['W3Sc']) < 1))
     out.update(margins(r['G'] * r['K'], w))
     poles = closed_loop_poles(law, model)
     out['closed_loop_pole_radius'] = float(np.max(np.abs(poles))) if poles.size else 0.0

@@ -50,7 +50,11 @@ class Scenario:
         return NoiseStream(self, te).take(self.n_samples(te) if n is None else n)
 
     def reference_preview(self, k, te, lead):
-        """w(k·Te + lead·Te): the reference a law with preview ``lead`` sees at sample k."""
+        """w(k·Te + lead·Te): the reference a law with preview ``lead`` sees at sample k
+        (k an int gives a float, computed without numpy: the per-sample path of the nodes)."""
+        if isinstance(k, (int, np.integer)):
+            t = k * te + lead * te
+            return self.reference_amplitude if t >= self.reference_time - 1e-12 else 0.0
         return self.reference(np.asarray(k) * te + lead * te)
 
 

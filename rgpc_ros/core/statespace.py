@@ -45,7 +45,7 @@ def from_wplane(a, b, c, d, te):
     """
     a = np.atleast_2d(np.asarray(a, dtype=float))
     n = a.shape[0]
-    if n and np.linalg.cond(np.eye(n) - a * te / 2.0) > 1e12:
+    if n and np.any(np.abs(np.linalg.eigvals(a) - 2.0 / te) < 1e-9 * 2.0 / te):
         raise DesignError('bilinear map: the w-plane system has a pole at w = 2/Te, whose '
                           'image is z = ∞; the design is numerically degenerate')
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='bilinear')
@@ -86,7 +86,13 @@ def ss_freqresp(a, b, c, d, s):
     n = a.shape[0]
     if n == 0:
         return np.full(s.shape, d[0, 0], dtype=complex)
-    # Hessenberg form makes the per-frequency solve cheap and well conditioned.
+    lam, v = np.linalg.eig(a)
+    if np.linalg.cond(v) < 1e8:
+        # diagonal form: C V (sI − Λ)⁻¹ V⁻¹ B + D for every s at once
+        cv = c[0] @ v
+        vb = np.linalg.solve(v, b[:, 0])
+        return (cv * vb) @ (1.0 / (s[None, :] - lam[:, None])) + d[0, 0]
+    # otherwise Hessenberg form: a cheap, well conditioned solve per frequency
     h, q = linalg.hessenberg(a, calc_q=True)
     bh, ch = q.T @ b[:, 0], c[0] @ q
     out = np.empty(s.shape, dtype=complex)

@@ -238,7 +238,7 @@ class ControllerNode(Node):
         w = self.scenario.reference_preview(k, self.te, rt.lead)
         t0 = time.perf_counter()
         if math.isfinite(y):
-            u = rt.step(y, float(w))
+            u = rt.step(y, w)
         else:
             self.counts['bad_measurements'] += 1
             u = rt.hold(rt.last_u)
@@ -246,7 +246,7 @@ class ControllerNode(Node):
         self.compute.append(time.perf_counter() - t0)
         self.history.append((k, u, y))
         self._last_k = k
-        self._publish_command(k, u, float(self.scenario.reference(k * self.te)))
+        self._publish_command(k, u, self.scenario.reference_preview(k, self.te, 0))
         self.counts['samples'] += 1
         if self.counts['samples'] % self.diag_period == 0:
             self.publish_diagnostics()

@@ -67,15 +67,15 @@ class DisturbanceNode(Node):
         self.nan_samples = {int(k) for k in self.get_parameter('nan_samples').value if k >= 0}
         self.next_k = 0
         self.pub = self.create_publisher(JointState, DISTURBANCE, WINDOW_QOS)
+        self._msg = JointState(name=[D_NAME, ETA_NAME])
         self.create_subscription(Header, TICK, self._on_tick, LOOP_QOS)
 
     def sample(self, k, eta):
         t = k * self.te
         d = disturbance_value(self.shape, self.scenario.disturbance_amplitude,
                               self.scenario.disturbance_time, t, self.freq)
-        msg = JointState()
+        msg = self._msg
         msg.header.stamp = common.stamp_of(k, self.te)
-        msg.name = [D_NAME, ETA_NAME]
         msg.position = [d, math.nan if k in self.nan_samples else float(eta)]
         return msg
 

@@ -37,14 +37,11 @@ def build_loop(context=None, overrides=None, recorder=None):
 
 def spin_until_done(executor, nodes, timeout=None):
     """Spin until the plant has finished its run (or ``timeout`` wall seconds)."""
-    import time
-    t0 = time.monotonic()
     plant = nodes['plant']
-    while not plant.done:
-        executor.spin_once(timeout_sec=0.05)
-        if timeout is not None and time.monotonic() - t0 > timeout:
-            return False
-    return True
+    # spin_until_future_complete keeps the EventsExecutor in its own loop (no return to
+    # Python per event): several times the rate of a spin_once loop
+    executor.spin_until_future_complete(plant.finished, timeout_sec=timeout)
+    return plant.done
 
 
 def main(args=None):

@@ -45,6 +45,9 @@ class PlantNode(Node):
         self.declare_parameter('use_disturbance', True, ParameterDescriptor(
             description='wait for d, η from disturbance_node (false: d = η = 0)',
             read_only=True))
+        self.declare_parameter('tick_every', 50, ParameterDescriptor(
+            description='samples between /rgpc/tick messages (the disturbance node runs that '
+            'far ahead: keep it below its window)', read_only=True))
         self.declare_parameter('command_timeout', 0.0, ParameterDescriptor(
             description='lock-step: wall seconds to wait for a command before holding the '
             'last one and going on (0 = wait for ever)', read_only=True))
@@ -56,11 +59,14 @@ class PlantNode(Node):
         steps = self.get_parameter('steps').value
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.use_dist = self.get_parameter('use_disturbance').value
+        self.tick_every = max(1, int(self.get_parameter('tick_every').value))
         self.command_timeout = self.get_parameter('command_timeout').value
         self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
                                 self.te)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
+        self._meas_msg = JointState(name=[Y_MEASURED, Y_TRUE])
+        self._meas_msg.header.frame_id = 'actuator'
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', LOOP_QOS)
         self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
@@ -81,6 +87,8 @@ class PlantNode(Node):
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
+        from rclpy.task import Future
+        self.finished = Future()       #: done when the run is complete (spin on it)
 
     # -- lock-step -----------------------------------------------------------------------------
     def peers_ready(self):
@@ -109,7 +117,8 @@ class PlantNode(Node):
     def _begin_sample(self):
         stamp = common.stamp_of(self.k, self.te)
         self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
+        if self.k % self.tick_every == 0:
+            self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
         self.state = 'await_disturbance'
         self._maybe_measure()
 
@@ -127,10 +136,8 @@ class PlantNode(Node):
         y = self.sim.output() + d
         ym = y + eta
         self._pending_y = (ym, y)
-        msg = JointState()
+        msg = self._meas_msg
         msg.header.stamp = common.stamp_of(self.k, self.te)
-        msg.header.frame_id = 'actuator'
-        msg.name = [Y_MEASURED, Y_TRUE]
         msg.position = [ym, y]
         msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
         self.pub_meas.publish(msg)
@@ -168,8 +175,7 @@ class PlantNode(Node):
         self.sim.advance(u)
         self.k += 1
         if 0 <= self.n_steps <= self.k:
-            self.state = 'done'
-            self.get_logger().info(f'run complete: {self.k} samples')
+            self._finish()
             return
         self._begin_sample()
 
@@ -197,10 +203,11 @@ class PlantNode(Node):
             self.log.append((self.k - 1, ym, y, self.u))
             self.sim.advance(self.u)
         if 0 <= self.n_steps <= self.k:
-            self.state = 'done'
+            self._finish()
             return
-        stamp = common.stamp_of(self.k, self.te)
-        self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
+        if self.k % self.tick_every == 0:
+            self.pub_tick.publish(Header(stamp=common.stamp_of(self.k, self.te),
+                                         frame_id=str(self.k)))
         d, eta = (0.0, 0.0)
         if self.use_dist:
             if self.k in self.dist:
@@ -209,6 +216,12 @@ class PlantNode(Node):
                 self.stats['missing_disturbance'] += 1
         self._publish_measurement(d, eta)
         self.k += 1
+
+    def _finish(self):
+        if self.state != 'done':
+            self.state = 'done'
+            self.get_logger().info(f'run complete: {self.k} samples')
+            self.finished.set_result(self.k)
 
     @property
     def done(self):
