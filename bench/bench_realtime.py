@@ -37,13 +37,16 @@ def bare_timer(te, seconds, kind='events'):
     return np.diff(stamps)
 
 
-def loop_real_time(te, seconds, kind='events'):
+def loop_real_time(te, seconds, kind='events', law='robustified'):
     from rgpc_ros.core.config import load_yaml
     from rgpc_ros.nodes.loop import build_loop, spin_until_done
     from rgpc_ros.nodes.params import overrides_from_flat
     from rgpc_ros.paths import config_path
     flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': seconds,
                                                          'plant.te': te})
+    if te < 0.005:
+        flat['gpc.n2'] = int(round(0.06 / te))   # keep the 60 ms horizon of the paper
+    flat['law'] = law
     ctx = common.context()
     ov = {k: overrides_from_flat(flat) for k in ('design_server', 'disturbance', 'controller')}
     ov['plant'] = overrides_from_flat(dict(flat, mode='real_time'))
@@ -74,13 +77,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=30.0)
     ap.add_argument('--te', type=float, nargs='+', default=[0.01, 0.001])
+    ap.add_argument('--law', default='robustified')
     args = ap.parse_args()
     for te in args.te:
         base = bare_timer(te, args.seconds)
-        per, late, n = loop_real_time(te, args.seconds)
+        per, late, n = loop_real_time(te, args.seconds, law=args.law)
         jb = np.percentile(np.abs(base - te), 99)
         jl = np.percentile(np.abs(per - te), 99)
-        print(f'Te = {te * 1e3:g} ms, {args.seconds:g} s', flush=True)
+        print(f'Te = {te * 1e3:g} ms, {args.seconds:g} s, law {args.law}', flush=True)
         print(f'  bare timer: {_stats(base, te)}')
         print(f'  loop      : {_stats(per, te)}; missed deadlines {late} of {n} '
               f'({late / max(n, 1) * 100:.2f} %); p99 ratio loop/bare {jl / jb:.2f}', flush=True)

@@ -43,13 +43,19 @@ def _params(args):
     return validate(flat), path
 
 
-def _laws(args):
+def _laws(args, design=None):
     if not getattr(args, 'law', None):
-        return list(LAW_NAMES)
+        return [n for n in LAW_NAMES if design is None or n in design.laws]
     for name in args.law:
         if name not in LAW_NAMES:
             raise UsageError(f'--law {name!r}: allowed values are {", ".join(LAW_NAMES)}')
     return list(args.law)
+
+
+def _require_served(design, names):
+    for n in names:
+        if n not in design.laws:
+            raise UsageError(f'{n}: not served by this design: {design.failures.get(n, "")}')
 
 
 def _fmt_poly(p):
@@ -67,6 +73,8 @@ def cmd_design(args, out):
         return doc
     print(f'Te = {d.te} s; polynomials ascend in q^-1; S(q^-1) Δu(t) = T(q^-1) w(t+lead) − '
           'R(q^-1) y(t)', file=out)
+    for name, why in d.failures.items():
+        print(f'\n[{name}]  not served: {why}', file=out)
     for name, law in d.laws.items():
         ld = doc['laws'][name]
         print(f'\n[{name}]  lead = {ld["lead"]}, runs as: {ld["runtime"]}', file=out)
@@ -93,8 +101,9 @@ def cmd_analyze(args, out):
     p, _ = _params(args)
     d = design_all(p)
     an = d.analysis()
-    names = _laws(args)
-    doc = {'te': d.te, 'laws': {n: an[n] for n in names}}
+    names = _laws(args, d)
+    _require_served(d, names)
+    doc = {'te': d.te, 'laws': {n: an[n] for n in names}, 'failures': dict(d.failures)}
     if args.json:
         return doc
     keys = [('sd_peak', '‖Sd‖∞'), ('sd_peak_w', '  at ω [rad/s]'),
@@ -123,7 +132,8 @@ def _runs(d, names, p):
 def cmd_simulate(args, out):
     p, _ = _params(args)
     d = design_all(p)
-    names = _laws(args)
+    names = _laws(args, d)
+    _require_served(d, names)
     runs, sc = _runs(d, names, p)
     metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
     if args.csv:
@@ -160,7 +170,7 @@ def cmd_report(args, out):
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:
         raise UsageError(f'--out {args.out}: cannot create ({exc.strerror})') from exc
-    names = list(LAW_NAMES)
+    names = list(d.laws)
     runs, sc = _runs(d, names, p)
     metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
     figs = frequency_figures(d, args.out) + time_figures(runs, args.out)

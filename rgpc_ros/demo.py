@@ -86,7 +86,7 @@ def claims(design, analysis, runs):
                 f'max |W3·Sc0| = {a["primary"]["w3sc_peak"]:.3g}; ‖Sc0‖∞ = '
                 f'{a["primary"]["sc_peak"]:.3f} at {a["primary"]["sc_peak_w"]:.1f} rad/s '
                 f'(warped {a["primary"]["sc_peak_w_warped"]:.1f}; paper 5.894 at 202.6)'))
-    for n in ('robustified', 'robustified_integral', 'hinf'):
+    for n in [x for x in ('robustified', 'robustified_integral', 'hinf') if x in a]:
         out.append((f'{n}: robust stability |W3·Sc| < 1 and performance |W1·Sd| < 1 at every '
                     'frequency', a[n]['w3sc_below_1_everywhere'] and
                     a[n]['w1sd_below_1_everywhere'],
@@ -144,10 +144,12 @@ def _report(out_dir, design, runs, walls, real_time):
         md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
                   f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
                   f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
-    md += ['', f'H∞ γ (sampled problem) = {design.laws["hinf"].info["gamma"]:.4f}; '
-           f'robustified_integral γ = {design.q_report["gamma"]:.4f} '
-           f'(Q order {design.q_report["order"]} of {design.q_report["order_full"]}).', '',
-           '## Does the paper\'s claim hold?', '']
+    q = design.q_report
+    md += ['', f'H∞ γ (sampled problem) = {design.laws["hinf"].info["gamma"]:.4f}' + (
+        f'; robustified_integral γ = {q["gamma"]:.4f} (Q order {q["order"]} of '
+        f'{q["order_full"]}).' if q else '.')]
+    md += [f'- {n} not served: {why}' for n, why in design.failures.items()]
+    md += ['', '## Does the paper\'s claim hold?', '']
     for text, ok, ev in cl:
         md.append(f'- {"✅ reproduced" if ok else "❌ not reproduced"} — {text}: {ev}')
     md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
@@ -177,7 +179,9 @@ def main(argv=None):
         design = design_all(params)
         out_dir = os.path.join(args.out, time.strftime('%Y%m%d-%H%M%S'))
         os.makedirs(out_dir, exist_ok=True)
-        laws = args.law or list(LAW_NAMES)
+        laws = [n for n in (args.law or list(LAW_NAMES)) if n in design.laws]
+        for n, why in design.failures.items():
+            print(f'{n}: not served by this design — {why}', flush=True)
         runs, walls = {}, {}
         for i, law in enumerate(laws, 1):
             path = os.path.join(out_dir, f'{law}.mcap')

@@ -1,7 +1,6 @@
 """Reliability: bad input and faults at run time, each provoked, with nothing lost."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -248,3 +247,25 @@ def test_rate_limit_respected():
                                                           'u_max': math.inf})
     assert np.max(np.abs(np.diff(sig.u))) <= 0.05 + 1e-12
     assert abs(sig.u[0]) <= 0.05 + 1e-12
+
+
+FAST = dict(FLAT, **{'plant.te': 0.001, 'gpc.n2': 60})
+
+
+def test_partial_design_serves_the_rest_and_refuses_the_missing_law(rig):
+    d = design_all(validate(FAST))
+    assert 'robustified_integral' in d.failures and set(d.laws) == {'primary', 'robustified',
+                                                                     'hinf'}
+    ds = rig.add(DesignServer, FAST)
+    ctrl = rig.add(ControllerNode, FAST, law='primary')
+    assert rig.spin(lambda: ctrl.version == 1, 20)
+    client = Node('client2', context=rig.ctx)
+    rig.ex.add_node(client)
+    rig.nodes.append(client)
+    pc = AsyncParameterClient(client, 'controller')
+    assert rig.spin(pc.services_are_ready, 10)
+    fut = pc.set_parameters([Parameter('law', value='robustified_integral')])
+    assert rig.spin(fut.done, 10)
+    res = fut.result().results[0]
+    assert not res.successful and 'not available' in res.reason
+    assert ctrl.law_name == 'primary' and ds.version == 1

@@ -1,9 +1,7 @@
 """Runs recorded to MCAP: round trip, an independent reader (rosbags), replay metrics equal
 the live run's, truncated and garbage files."""
 
-import json
 import os
-import shutil
 
 import numpy as np
 import pytest

@@ -39,6 +39,7 @@ class Design:
     hinf: object
     q_report: dict
     seconds: dict = field(default_factory=dict)
+    failures: dict = field(default_factory=dict)   #: law → why it is not served
 
     @property
     def te(self):
@@ -53,7 +54,7 @@ class Design:
 
     def to_dict(self):
         laws = {name: law.to_dict() for name, law in self.laws.items()}
-        return {'te': self.te, 'laws': laws,
+        return {'te': self.te, 'laws': laws, 'failures': dict(self.failures),
                 'plant_model': {'A': self.model.A.tolist(), 'B': self.model.B.tolist()},
                 'design_model': {'A': self.design_model.A.tolist(),
                                  'B': self.design_model.B.tolist()},
@@ -130,21 +131,29 @@ def design_all(p):
                                      {'q_route': 'inversion of the H∞ law (Q has a pole at z = 1)'})
     secs['youla_inversion'] = time.perf_counter() - t1
 
+    _require_stable(laws['robustified'], model, 'robustified')
+
+    # The stable-Q law is an addition to the paper: when its problem cannot be solved the
+    # other laws are still served and the reason is reported (a controller asking for it is
+    # refused with that reason).
     t1 = time.perf_counter()
-    q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te,
-                                  rho=p['youla.rho'], order=p['youla.q_order'],
-                                  time_budget=p['hinf.time_budget'],
-                                  margin=p['youla.gamma_margin'])
-    law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2,
-                      {'q_route': 'Eq. (22) over stable Q', 'gamma': rep['gamma']})
+    failures, rep = {}, {}
+    try:
+        q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te,
+                                      rho=p['youla.rho'], order=p['youla.q_order'],
+                                      time_budget=p['hinf.time_budget'],
+                                      margin=p['youla.gamma_margin'])
+        law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2,
+                          {'q_route': 'Eq. (22) over stable Q', 'gamma': rep['gamma']})
+        _require_stable(law2, model, 'robustified_integral')
+        laws['robustified_integral'] = law2
+    except DesignError as exc:
+        failures['robustified_integral'] = str(exc)
     secs['youla_stable_q'] = time.perf_counter() - t1
-    laws['robustified_integral'] = law2
-    for name in ('robustified', 'robustified_integral'):
-        _require_stable(laws[name], model, name)
     secs['total'] = time.perf_counter() - t0
-    laws = {k: laws[k] for k in LAW_NAMES}
+    laws = {k: laws[k] for k in LAW_NAMES if k in laws}
     return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
-                  laws=laws, hinf=h, q_report=rep, seconds=secs)
+                  laws=laws, hinf=h, q_report=rep, seconds=secs, failures=failures)
 
 
 def _youla_law(name, te, base, lead, model, q, info):

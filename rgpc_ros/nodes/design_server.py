@@ -99,11 +99,13 @@ class DesignServer(Node):
         self.values = values
         self.design = d
         self.last_error = ''
-        summary = {'version': self.version, 'laws': list(d.laws),
+        summary = {'version': self.version, 'laws': list(d.laws), 'failures': d.failures,
                    'gamma': {n: law.info.get('gamma') for n, law in d.laws.items()},
                    'seconds': round(d.seconds.get('wall', 0.0), 4)}
         self.pub.publish(String(data=json.dumps(summary)))
         self.get_logger().info(f'design {self.version} served in {summary["seconds"]} s')
+        for name, why in d.failures.items():
+            self.get_logger().warning(f'{name} not served: {why}')
 
     def _on_set(self, params):
         if not self._ready:

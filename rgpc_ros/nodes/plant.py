@@ -15,7 +15,6 @@ from . import common
 from .common import (COMMAND, DISTURBANCE, LOOP_QOS, MEASUREMENT, TICK, WINDOW_QOS, D_NAME,
                      ETA_NAME, Y_MEASURED, Y_TRUE)
 
-import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
