@@ -29,7 +29,8 @@ __all__ = ['main', 'run_law', 'claims']
 def run_law(flat, law, path, real_time=False, timeout=120.0):
     """Run one law over ROS with the recorder on; return (samples, wall seconds)."""
     import rclpy
-    from .nodes.loop import build_loop, spin_until_done
+    from .nodes.common import shutdown
+    from .nodes.loop import build_loop, drain_recorder, spin_until_done
     from .nodes.params import overrides_from_flat
     ctx = rclpy.Context()
     ctx.init()
@@ -49,19 +50,11 @@ def run_law(flat, law, path, real_time=False, timeout=120.0):
         if not spin_until_done(ex, nodes, timeout=timeout):
             raise RgpcError(f'{law}: the loop did not finish within {timeout} s')
         wall = time.monotonic() - t0
-        rec = nodes['recorder']
         n = len(nodes['plant'].log)
-        t_end = time.monotonic() + 5.0
-        while rec.counts.get('/rgpc/command', 0) < n and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.02)
-        nodes['controller'].publish_diagnostics()
-        ex.spin_once(timeout_sec=0.05)
+        drain_recorder(ex, nodes)
         stats = dict(nodes['plant'].stats)
     finally:
-        nodes['recorder'].close()
-        for nd in nodes.values():
-            nd.destroy_node()
-        ex.shutdown()
+        shutdown(nodes.values(), ex)
         ctx.try_shutdown()
     return n, wall, stats
 

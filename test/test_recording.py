@@ -11,7 +11,8 @@ from rgpc_ros.core.config import load_yaml
 from rgpc_ros.core.recording import RecordingError, read_messages
 from rgpc_ros.core.replay import load_run
 from rgpc_ros.core.simulate import Signals, table1_metrics
-from rgpc_ros.nodes.loop import build_loop, spin_until_done
+from rgpc_ros.nodes.common import shutdown
+from rgpc_ros.nodes.loop import build_loop, drain_recorder, spin_until_done
 from rgpc_ros.paths import config_path
 
 from ros_helpers import executor_for, new_context, overrides
@@ -30,21 +31,11 @@ def record(path, law='robustified', duration=5.0):
     ex = executor_for(ctx, nodes.values())
     try:
         assert spin_until_done(ex, nodes, timeout=60)
-        # let the recorder drain what is in flight
-        rec = nodes['recorder']
-        n = len(nodes['plant'].log)
-        t_end = __import__('time').monotonic() + 5
-        while rec.counts.get('/rgpc/command', 0) < n and __import__('time').monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        nodes['controller'].publish_diagnostics()
-        ex.spin_once(timeout_sec=0.1)
+        drain_recorder(ex, nodes)
         log = np.array(nodes['plant'].log)
-        counts = dict(rec.counts)
+        counts = dict(nodes['recorder'].counts)
     finally:
-        nodes['recorder'].close()
-        for nd in nodes.values():
-            nd.destroy_node()
-        ex.shutdown()
+        shutdown(nodes.values(), ex)
         ctx.try_shutdown()
     return log, counts
 

@@ -91,6 +91,8 @@ def test_q_reduction_reported(paper_design):
     rep = paper_design.q_report
     assert rep['order'] <= rep['order_full']
     assert rep['order'] == paper_design.params['youla.q_order']
+    # the reduction's cost is measured, and small (design notes: order 10 loses nothing)
+    assert abs(rep['mixed_peak_change']) < 0.01 * rep['mixed_peak_full']
 
 
 def test_paper_time_domain_claims(paper_design, paper_params):

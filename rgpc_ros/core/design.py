@@ -147,6 +147,18 @@ def design_all(p):
                           {'q_route': 'Eq. (22) over stable Q', 'gamma': rep['gamma']})
         _require_stable(law2, model, 'robustified_integral')
         laws['robustified_integral'] = law2
+        rep = dict(rep)
+        q_full = rep.pop('q_full')
+        if rep['order'] < rep['order_full']:
+            # what the reduction costs: mixed-sensitivity peak of the full and reduced Q
+            from .analysis import frequency_grid
+            w = frequency_grid(te, 800)
+            full = _youla_law('robustified_integral_full', te, base, g.lead, model, q_full, {})
+            rep['mixed_peak_full'] = analyze_law(full, model, weights, w)['mixed_peak']
+            rep['mixed_peak_reduced'] = analyze_law(law2, model, weights, w)['mixed_peak']
+            rep['mixed_peak_change'] = rep['mixed_peak_reduced'] - rep['mixed_peak_full']
+        law2.info['q_reduction'] = {k: v for k, v in rep.items()
+                                    if k not in ('removed_modes',)}
     except DesignError as exc:
         failures['robustified_integral'] = str(exc)
     secs['youla_stable_q'] = time.perf_counter() - t1

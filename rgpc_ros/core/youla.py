@@ -185,6 +185,8 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
               'w2_ignored': weights.w2 is not None,
               'removed_modes': [[float(x.real), float(x.imag)] for x in removed],
               'solver_calls': res.calls, 'solver_seconds': res.seconds}
+    report['q_full'] = QParameter(ss=_balance(ss, te), drive='delta_eps', te=te,
+                                  order_full=full)
     ss = _balance(ss, te, order)
     if np.max(np.abs(np.linalg.eigvals(ss[0]))) >= 1.0:
         raise DesignError('robustified_integral: Q reduced to order '

@@ -169,11 +169,16 @@ def run(node_factories, args=None, executor='events'):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        for n in nodes:
-            close = getattr(n, 'close', None)
-            if close:
-                close()
-            n.destroy_node()
-        if ex is not None:
-            ex.shutdown()
+        shutdown(nodes, ex)
         rclpy.try_shutdown()
+
+
+def shutdown(nodes, executor=None):
+    """Close (recorders finish their file), destroy every node, shut the executor down."""
+    for n in nodes:
+        close = getattr(n, 'close', None)
+        if close:
+            close()
+        n.destroy_node()
+    if executor is not None:
+        executor.shutdown()

@@ -13,7 +13,7 @@ from . import common
 import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 
-__all__ = ['build_loop', 'spin_until_done', 'main']
+__all__ = ['build_loop', 'spin_until_done', 'drain_recorder', 'main']
 
 
 def build_loop(context=None, overrides=None, recorder=None):
@@ -44,16 +44,26 @@ def spin_until_done(executor, nodes, timeout=None):
     return plant.done
 
 
+def drain_recorder(executor, nodes, timeout=5.0):
+    """After a run: spin until the recorder has every command sample (or ``timeout`` s), then
+    send a last diagnostics message so the log ends with the final counts."""
+    import time
+    rec, n = nodes['recorder'], len(nodes['plant'].log)
+    t_end = time.monotonic() + timeout
+    while rec.counts.get('/rgpc/command', 0) < n and time.monotonic() < t_end:
+        executor.spin_once(timeout_sec=0.02)
+    nodes['controller'].publish_diagnostics()
+    executor.spin_once(timeout_sec=0.05)
+
+
 def main(args=None):
-    """Entry point; the recorder joins when ``record:=true`` is given as a loop parameter
-    (``-p record:=true``) or RGPC_LOOP_RECORD=1 is set."""
+    """Entry point; the recorder joins when RGPC_LOOP_RECORD=1 is set."""
     import os
     rclpy.init(args=args if args is not None else sys.argv)
     nodes = {}
     ex = None
     try:
-        record = os.environ.get('RGPC_LOOP_RECORD') == '1' or '-p' in sys.argv and \
-            'record:=true' in sys.argv
+        record = os.environ.get('RGPC_LOOP_RECORD') == '1'
         nodes = build_loop(recorder={} if record else None)
         ex = common.make_executor()
         for n in nodes.values():
@@ -65,13 +75,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        for n in nodes.values():
-            close = getattr(n, 'close', None)
-            if close:
-                close()
-            n.destroy_node()
-        if ex is not None:
-            ex.shutdown()
+        common.shutdown(nodes.values(), ex)
         rclpy.try_shutdown()
 
 
