@@ -11,8 +11,8 @@ import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ['as_poly', 'padd', 'psub', 'pmul', 'pshift', 'pdeg', 'evaluate', 'freqresp',
-           'roots', 'from_roots', 'series_division', 'strip', 'deflate_roots',
+__all__ = ['as_poly', 'padd', 'psub', 'pmul', 'pshift', 'evaluate', 'freqresp',
+           'roots', 'series_division', 'strip', 'deflate_roots',
            'common_roots', 'DELTA']
 
 #: Δ(q⁻¹) = 1 − q⁻¹, the integrator of the CARIMA model.
@@ -40,12 +40,6 @@ def strip(p, tol=0.0):
     while n > 1 and abs(p[n - 1]) <= tol * scale:
         n -= 1
     return p[:n].copy()
-
-
-def pdeg(p):
-    """Degree in q⁻¹ (index of the last non-zero coefficient; 0 for a constant)."""
-    nz = np.flatnonzero(np.asarray(p))
-    return int(nz[-1]) if nz.size else 0
 
 
 def padd(a, b):
@@ -95,12 +89,6 @@ def roots(p):
     return np.roots(p)
 
 
-def from_roots(r, gain=1.0):
-    """Polynomial gain·Π(1 − rᵢ q⁻¹), real-valued (complex roots must come in pairs)."""
-    p = np.real_if_close(np.poly(np.asarray(r, dtype=complex)), tol=1e6)
-    return gain * np.real(p)
-
-
 def series_division(num, den, n):
     """First n coefficients of num/den as a power series in q⁻¹, and the remainder.
 
@@ -120,9 +108,8 @@ def series_division(num, den, n):
 def deflate_roots(p, rts):
     """Divide p by Π(1 − rᵢ q⁻¹), assuming each rᵢ is a root of p; return the quotient."""
     out = np.asarray(p, dtype=float)
-    for r in _real_factors(rts):
-        q, rem = _divide_exact(out, r)
-        out = q
+    for f in _real_factors(rts):
+        out = _divide_exact(out, f)
     return out
 
 
@@ -148,12 +135,12 @@ def _real_factors(rts):
 
 
 def _divide_exact(p, f):
-    """Quotient of p by monic factor f (ascending q⁻¹), dropping the remainder."""
+    """Quotient of p by the monic factor f (ascending q⁻¹); the remainder, zero up to
+    rounding when f divides p, is dropped."""
     n = len(p) - len(f) + 1
     if n <= 0:
-        return p, p
-    q, rem = series_division(p, f, n)
-    return q, rem
+        return p
+    return series_division(p, f, n)[0]
 
 
 def common_roots(polys, tol=1e-6):

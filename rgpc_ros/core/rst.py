@@ -204,6 +204,11 @@ class RuntimeLaw:
         return float(u)
 
     @property
+    def last_y(self):
+        """The last measurement the law used."""
+        return self._y[0]
+
+    @property
     def last_u(self):
         """The last command sent to the actuator."""
         return self._applied if not self.anti_windup else self._u[0]

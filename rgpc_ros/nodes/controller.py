@@ -13,6 +13,7 @@ parameters (``scenario.reference.*``, ``limits.*``).  A NaN/inf measurement hold
 command, is counted, and the law resumes on the next good sample.
 """
 
+import json
 import math
 import time
 from collections import deque
@@ -160,7 +161,6 @@ class ControllerNode(Node):
             self._on_measurement(msg)
 
     def _on_design(self, msg):
-        import json
         try:
             v = int(json.loads(msg.data)['version'])
         except (ValueError, KeyError, TypeError):
@@ -242,7 +242,7 @@ class ControllerNode(Node):
         else:
             self.counts['bad_measurements'] += 1
             u = rt.hold(rt.last_u)
-            y = rt._y[0]
+            y = rt.last_y
         self.compute.append(time.perf_counter() - t0)
         self.history.append((k, u, y))
         self._last_k = k
