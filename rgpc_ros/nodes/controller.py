@@ -82,7 +82,7 @@ class ControllerNode(Node):
         self.pending = None            # measurement that arrived before a law was loaded
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
-        self.compute = deque(maxlen=10000)
+        self.compute = deque(maxlen=1000)     # compute times of the last samples [s]
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
         self._last_k = -1

@@ -44,9 +44,10 @@ class PlantNode(Node):
         self.declare_parameter('use_disturbance', True, ParameterDescriptor(
             description='wait for d, η from disturbance_node (false: d = η = 0)',
             read_only=True))
-        self.declare_parameter('tick_every', 50, ParameterDescriptor(
-            description='samples between /rgpc/tick messages (the disturbance node runs that '
-            'far ahead: keep it below its window)', read_only=True))
+        self.declare_parameter('tick_every', 0, ParameterDescriptor(
+            description='samples between /rgpc/tick messages (keep it below the disturbance '
+            'window); 0 = 50 in lock-step, 1 in real time (no bursts of disturbance samples)',
+            read_only=True))
         self.declare_parameter('command_timeout', 0.0, ParameterDescriptor(
             description='lock-step: wall seconds to wait for a command before holding the '
             'last one and going on (0 = wait for ever)', read_only=True))
@@ -58,7 +59,8 @@ class PlantNode(Node):
         steps = self.get_parameter('steps').value
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.use_dist = self.get_parameter('use_disturbance').value
-        self.tick_every = max(1, int(self.get_parameter('tick_every').value))
+        tick = int(self.get_parameter('tick_every').value)
+        self.tick_every = tick if tick > 0 else (50 if self.mode == 'lock_step' else 1)
         self.command_timeout = self.get_parameter('command_timeout').value
         self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
                                 self.te)
