@@ -7,8 +7,9 @@ a baseline measured in the same run.
 * design: design_all on config/paper.yaml with W2 = 0.1 vs python-control ``mixsyn`` alone on
   the same continuous weights (mixsyn needs W2: without it the problem is singular and it
   hangs).
-* simulation: samples/s of ``simulate`` vs a plain per-sample Python loop of the same law and
-  vs python-control ``forced_response`` on the closed loop (primary GPC, 5 s and 100 s runs).
+* simulation: samples/s of ``simulate`` (linear path) vs a plain per-sample Python loop of the
+  same law and vs python-control ``forced_response`` on the closed loop (primary GPC; the
+  robustified law's rate alongside; 5, 100 and 1000 s runs).
 """
 
 import argparse
@@ -85,7 +86,7 @@ def bench_sim(design, duration, repeats):
     law = design.laws['primary']
     sc = Scenario(duration=duration)
     n = sc.n_samples(design.te)
-    t_sim, t_loop, t_fr = [], [], []
+    t_sim, t_loop, t_fr, t_you = [], [], [], []
     # closed loop from w(t+lead) and d to y for forced_response
     from rgpc_ros.core.polynomials import DELTA, padd, pmul, pshift
     s, r, t = law.implemented
@@ -98,8 +99,11 @@ def bench_sim(design, duration, repeats):
     w = sc.reference_preview(np.arange(n), design.te, law.lead)
     for _ in range(repeats):
         t0 = time.perf_counter()
-        simulate(law, design.plant, design.te, sc)
+        simulate(law, design.plant, design.te, sc)          # 'auto': linear, no limits
         t_sim.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        simulate(design.laws['robustified'], design.plant, design.te, sc)
+        t_you.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         rt = law.runtime()
         sim = ZOHSimulator(design.plant, design.te)
@@ -111,7 +115,8 @@ def bench_sim(design, duration, repeats):
         t0 = time.perf_counter()
         ct.forced_response(gc, T=np.arange(n) * design.te, U=w)
         t_fr.append(time.perf_counter() - t0)
-    return n, statistics.median(t_sim), statistics.median(t_loop), statistics.median(t_fr)
+    return (n, statistics.median(t_sim), statistics.median(t_loop), statistics.median(t_fr),
+            statistics.median(t_you))
 
 
 def main():
@@ -131,11 +136,12 @@ def main():
     ours, mix = bench_design(args.repeats)
     print(f'design pipeline (GPC + H∞ + both Q + analysis), W2 = 0.1: {ours:.3f} s; '
           f'python-control mixsyn alone {mix:.3f} s; ratio {ours / mix:.2f}')
-    for dur in (5.0, 100.0):
-        n, ts, tl, tf = bench_sim(design, dur, args.repeats)
-        print(f'simulation {dur:g} s ({n} samples): simulate {n / ts:9.0f} samples/s | plain '
-              f'Python loop {n / tl:9.0f} (ratio {tl / ts:.2f}) | forced_response on the closed '
-              f'loop {n / tf:9.0f} (ratio {tf / ts:.2f})')
+    for dur in (5.0, 100.0, 1000.0):
+        n, ts, tl, tf, ty = bench_sim(design, dur, args.repeats)
+        print(f'simulation {dur:g} s ({n} samples): simulate primary {n / ts:10.0f} samples/s, '
+              f'robustified {n / ty:10.0f} | per-sample Python loop {n / tl:9.0f} (ratio '
+              f'{tl / ts:.1f}) | forced_response on the closed loop {n / tf:9.0f} (ratio '
+              f'{tf / ts:.1f})')
 
 
 if __name__ == '__main__':

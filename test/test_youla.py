@@ -113,3 +113,20 @@ def test_default_config_designs_every_law():
     for name in ('robustified', 'robustified_integral'):
         assert an[name]['max_tracking_difference'] < 1e-9
         assert an[name]['stable']
+
+
+@pytest.mark.parametrize('cfg', ['paper.yaml', 'default.yaml'])
+def test_linear_simulation_equals_the_runtime_law(cfg):
+    # the vectorized closed loop (lfilter, modal Q) against the per-sample runtime law
+    from rgpc_ros.core.config import load_yaml
+    from rgpc_ros.paths import config_path
+    p = validate(load_yaml(config_path(cfg)))
+    d = design_all(p)
+    sc = scenario_from(p)
+    for name, law in d.laws.items():
+        a = simulate(law, d.plant, d.te, sc, method='exact')
+        b = simulate(law, d.plant, d.te, sc, method='linear')
+        assert np.max(np.abs(a.u - b.u)) <= 1e-9, name
+        assert np.max(np.abs(a.y - b.y)) <= 1e-9, name
+    with pytest.raises(ValueError, match='limits'):
+        simulate(law, d.plant, d.te, sc, {'u_max': 1.0}, method='linear')

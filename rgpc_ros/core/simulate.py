@@ -91,9 +91,20 @@ class Signals:
     eta: np.ndarray
 
 
-def simulate(law, plant, te, scenario, limits=None):
-    """Run ``law`` (a :class:`~rgpc_ros.core.laws.Law`) on the exact ZOH plant; return Signals."""
+def simulate(law, plant, te, scenario, limits=None, method='auto'):
+    """Run ``law`` (a :class:`~rgpc_ros.core.laws.Law`) on the exact ZOH plant; return Signals.
+
+    ``method``: ``'exact'`` steps the runtime law sample by sample (the code the controller
+    node runs, so a lock-step ROS run equals it bit for bit); ``'linear'`` computes the same
+    closed loop with vectorized filters (scipy.signal.lfilter, ~10⁷ samples/s; equal to
+    'exact' to rounding, tested); ``'auto'`` takes 'linear' when no actuator limit is set.
+    """
     limits = limits or {}
+    active = any(np.isfinite(v) for v in limits.values())
+    if method == 'linear' or (method == 'auto' and not active):
+        if active:
+            raise ValueError("method 'linear' cannot apply actuator limits")
+        return _simulate_linear(law, plant, te, scenario)
     rt = law.runtime(**limits)
     sim = ZOHSimulator(plant, te)
     n = scenario.n_samples(te)
@@ -111,6 +122,58 @@ def simulate(law, plant, te, scenario, limits=None):
         u[k] = rt.step(y[k] + eta[k], w_lead[k])
         sim.advance(u[k])
     return Signals(t=t, w=w, y=y, ym=y + eta, u=u, d=d, eta=eta)
+
+
+def _simulate_linear(law, plant, te, scenario):
+    """The closed loop as LTI filters (plant at rest, memory as in :func:`seed_at_rest`).
+
+    With the model residual ε = A y_m − q⁻¹B u = A (d + η) (independent of u), the Youla
+    correction v = Q(Δ)ε is an open-loop filtered signal, run in Q's modal form; then
+    Pc u = A T w⁺ − A R (d + η) − A v and y = q⁻¹B/A · u + d, Pc = A S + q⁻¹B R (u-form S).
+    The reference enters with its past as the law sees it at rest (w⁺ before t = 0).
+    """
+    from scipy import signal
+    from .polynomials import DELTA, padd, pmul, pshift
+    from .plant import discretize
+    n = scenario.n_samples(te)
+    t = np.arange(n) * te
+    m = discretize(plant, te)
+    A, qB = m.A, m.qB
+    d = scenario.disturbance(t)
+    eta = scenario.noise(te, n)
+    if law.kind == 'youla':
+        R, S0, T = law.base
+        S = pmul(S0, DELTA)
+        eps = signal.lfilter(A, [1.0], d + eta)
+        x = eps if law.q.drive == 'eps' else signal.lfilter(DELTA, [1.0], eps)
+        v = _modal_filter(law.q.ss, x)
+    else:
+        S, R, T = law.implemented
+        v = np.zeros(n)
+    pc = padd(pmul(A, S), pshift(pmul(m.B, R), 1))
+    # reference as the law sees it, with the history it is seeded with at rest
+    h = max(len(T), 1)
+    w_full = scenario.reference_preview(np.arange(-h, n), te, law.lead)
+    tw = signal.lfilter(T, [1.0], w_full)[h:]
+    rhs = tw - signal.lfilter(R, [1.0], d + eta) - v
+    u = signal.lfilter(A, pc, rhs)
+    y = signal.lfilter(qB, A, u) + d
+    return Signals(t=t, w=scenario.reference(t), y=y, ym=y + eta, u=u, d=d, eta=eta)
+
+
+def _modal_filter(ss, x):
+    """y = C(zI − A)⁻¹B x + D x, zero initial state, as a sum of first-order complex
+    recursions (one lfilter each) on the eigenvectors of A."""
+    from scipy import signal
+    a, b, c, d = ss
+    lam, vec = np.linalg.eig(a)
+    cv = (c @ vec).ravel()
+    vb = np.linalg.solve(vec, b).ravel()
+    out = np.full(x.shape, float(np.ravel(d)[0])) * x
+    xc = x.astype(complex)
+    for li, r in zip(lam, cv * vb):
+        out = out + np.real(r * signal.lfilter([0.0, 1.0], [1.0, -li], xc))
+    return out
 
 
 def seed_at_rest(rt, scenario, te, lead):
