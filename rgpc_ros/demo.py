@@ -91,12 +91,14 @@ def claims(design, analysis, runs):
                     abs(a['robustified']['sc_peak'] - a['hinf']['sc_peak']) < 1e-6,
                     f'‖Sd‖∞ {a["robustified"]["sd_peak"]:.4f} vs {a["hinf"]["sd_peak"]:.4f}'))
     if 'primary' in m:
-        bp = m['primary']['band_max'] - m['primary']['band_min']
+        noisy = m['primary']['band_max'] is not None      # the run reaches the noise
+        bp = m['primary']['band_max'] - m['primary']['band_min'] if noisy else None
         for n in ('robustified', 'robustified_integral'):
-            if n in m:
+            if n in m and noisy:
                 b = m[n]['band_max'] - m[n]['band_min']
                 out.append((f'{n}: narrower output band under noise than the primary GPC',
                             b < bp, f'{b:.4f} vs {bp:.4f}'))
+            if n in m:
                 out.append((f'{n}: lower control energy than the primary GPC',
                             m[n]['max_u2'] < m['primary']['max_u2'],
                             f'max u² {m[n]["max_u2"]:.4g} vs {m["primary"]["max_u2"]:.4g}'))
