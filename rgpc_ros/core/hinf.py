@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
-from .errors import (ConfigError, InfeasibleProblemError, SingularProblemError,
+from .errors import (ConfigError, DesignError, InfeasibleProblemError, SingularProblemError,
                      SolverTimeoutError)
 from .plant import ContinuousPlant
 from .polynomials import strip
@@ -317,7 +317,7 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_bu
         cont_gamma = cont_res.gamma
         if eps_used:
             cont_note = f'regularized with W2 = {eps_used:g}'
-    except SingularProblemError as exc:
+    except DesignError as exc:       # singular, infeasible or over budget: only for the record
         if domain == 'continuous':
             raise
         cont_note = str(exc)
