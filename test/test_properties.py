@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, settings, strategies as st
 from scipy import signal
 
 from rgpc_ros.core.config import validate
@@ -70,28 +70,28 @@ def _stabilizing_gpc(data):
     g = design_gpc(A, B, data.draw(tunings(delay)))
     pc = padd(pmul(A, DELTA, g.S), pshift(pmul(B, g.R), 1))
     from rgpc_ros.core.polynomials import roots
-    if np.max(np.abs(roots(pc))) >= 0.999:
-        return None
+    assume(np.max(np.abs(roots(pc))) < 0.999)       # the primary law must stabilize
     return A, B, g, pc
+
+
+def _youla_law(g, A, B, q):
+    R1, S1, T1 = youla_polynomials(g.R, g.S, g.T, A, B, q)
+    law = Law('x', 1.0, R1, S1, T1, g.lead, kind='youla', base=(g.R, g.S, g.T), A=A, B=B,
+              q=q)
+    return law, R1, S1, T1
 
 
 @SETTINGS
 @given(st.data())
 def test_youla_keeps_tracking_for_any_stable_q(data):
-    got = _stabilizing_gpc(data)
-    if got is None:
-        return
-    A, B, g, pc = got
-    q = _stable_q(data)
-    R1, S1, T1 = youla_polynomials(g.R, g.S, g.T, A, B, q)
+    A, B, g, pc = _stabilizing_gpc(data)
+    law, R1, S1, T1 = _youla_law(g, A, B, _stable_q(data))
     z = np.exp(1j * np.linspace(0.01, 3.1, 64))
     gc0 = evaluate(pshift(pmul(B, g.T), 1), z) / evaluate(pc, z)
     pc1 = padd(pmul(A, DELTA, S1), pshift(pmul(B, R1), 1))
     gc1 = evaluate(pshift(pmul(B, T1), 1), z) / evaluate(pc1, z)
     np.testing.assert_allclose(gc1, gc0, rtol=1e-7, atol=1e-9)
     # and the Youla law object (what runs) has the same tracking
-    law = Law('x', 1.0, R1, S1, T1, g.lead, kind='youla', base=(g.R, g.S, g.T), A=A, B=B,
-              q=q)
     F, K = law.reference(z), law.feedback(z)
     G = evaluate(pshift(B, 1), z) / evaluate(A, z)
     np.testing.assert_allclose(G * F / (1 + G * K) * z ** (-g.lead), gc0, rtol=1e-7,
@@ -101,16 +101,11 @@ def test_youla_keeps_tracking_for_any_stable_q(data):
 @SETTINGS
 @given(st.data())
 def test_runtime_law_reproduces_transfer_function_simulation(data):
-    got = _stabilizing_gpc(data)
-    if got is None:
-        return
-    A, B, g, pc = got
+    A, B, g, pc = _stabilizing_gpc(data)
     youla = data.draw(st.booleans())
     if youla:
         q = _stable_q(data)
-        R1, S1, T1 = youla_polynomials(g.R, g.S, g.T, A, B, q)
-        law = Law('x', 1.0, R1, S1, T1, g.lead, kind='youla', base=(g.R, g.S, g.T), A=A,
-                  B=B, q=q)
+        law = _youla_law(g, A, B, q)[0]
     else:
         law = Law('x', 1.0, g.R, g.S, g.T, g.lead)
     rng = np.random.default_rng(data.draw(st.integers(0, 1000)))
