@@ -92,8 +92,10 @@ def cmd_design(args, out):
                   f'  continuous design: {ld.get("continuous_note", "")}', file=out)
         if 'Q' in ld:
             q = ld['Q']
-            print(f'  Q: order {q["order"]} (full {q["order_full"]}), driven by {q["drive"]}',
-                  file=out)
+            print(f'  Q: order {q["order"]} (full {q["order_full"]}), driven by {q["drive"]}, '
+                  f'pole radius {q["pole_radius"]:.5f}', file=out)
+            print(f'  Q num = {_fmt_poly(q["num"])}', file=out)
+            print(f'  Q den = {_fmt_poly(q["den"])}', file=out)
     return None
 
 
