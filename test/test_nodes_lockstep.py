@@ -53,3 +53,7 @@ def test_lock_step_equals_offline_simulation(law, offline):
     assert np.max(np.abs(log[:, 2] - sig.y)) <= 1e-9
     assert np.max(np.abs(log[:, 3] - sig.u)) <= 1e-9
     assert ctrl.law_name == law and ctrl.counts['bad_measurements'] == 0
+    # against the per-sample path, which runs the node's own code: bit for bit
+    ex = simulate(d.laws[law], d.plant, d.te, sc, method='exact')
+    np.testing.assert_array_equal(log[:, 3], ex.u)
+    np.testing.assert_array_equal(log[:, 1], ex.ym)
