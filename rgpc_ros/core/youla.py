@@ -89,11 +89,16 @@ class QParameter:
         return float(np.max(np.abs(p))) if p.size else 0.0
 
 
+def _qpoly_ss(num, den, te):
+    """Discrete num/den (ascending q⁻¹) → python-control state space (minimal)."""
+    import control as ct
+    n = max(len(num), len(den))   # equal lengths: ascending q⁻¹ ≡ descending z
+    return ct.ss(ct.tf(np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den))), te))
+
+
 def _stable_ss(num, den, te, what):
     """Discrete num/den (ascending q⁻¹) → minimal state space; DesignError if unstable."""
-    import control as ct
-    n = max(len(num), len(den))
-    sysd = ct.ss(ct.tf(np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den))), te))
+    sysd = _qpoly_ss(num, den, te)
     a, b, c, d = (np.asarray(x, float) for x in (sysd.A, sysd.B, sysd.C, sysd.D))
     rad = np.max(np.abs(np.linalg.eigvals(a))) if a.size else 0.0
     if rad >= 1.0:
@@ -200,16 +205,11 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
 def _q_from_fictitious(kd, R0, S0, A, B, Pc, dl, te):
     """Q = (Kf·Yf − Xf)·(Df + Nf·Kf)⁻¹ in state space (see :func:`q_mixed_sensitivity`)."""
     import control as ct
-
-    def tf(num, den):
-        n = max(len(num), len(den))
-        return ct.ss(ct.tf(np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den))), te))
-
     kf = ct.ss(*kd, te)
-    yf = tf(pmul(DELTA, S0), dl)
-    xf = tf(R0, Pc)
-    df = tf(pmul(A, dl), Pc)
-    nf = tf(pshift(B, 1), [1.0])
+    yf = _qpoly_ss(pmul(DELTA, S0), dl, te)
+    xf = _qpoly_ss(R0, Pc, te)
+    df = _qpoly_ss(pmul(A, dl), Pc, te)
+    nf = _qpoly_ss(pshift(B, 1), [1.0], te)
     num = kf * yf - xf
     den = df + nf * kf
     a, b, c, d = (np.asarray(x, float) for x in (den.A, den.B, den.C, den.D))

@@ -94,6 +94,22 @@ def declare_fields(node, names, read_only=False):
             node.declare_parameter(name, f.default, descriptor(f, read_only))
 
 
+def node_param(node, name, default, description, choices=None, read_only=True):
+    """Declare a node-local parameter and return its value.
+
+    ``choices`` go into the descriptor and a starting value outside them is refused with
+    the allowed values (run-time changes of a writable parameter are the node's on-set
+    callback's to check).
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(choices)
+    value = node.declare_parameter(name, default, desc).value
+    if choices and value not in choices:
+        raise ValueError(f'{name} = {value!r}: allowed values are {", ".join(choices)}')
+    return value
+
+
 def flat_params(node, names):
     """Current values of ``names`` as a flat dict (unset arrays → [])."""
     from rclpy.exceptions import ParameterUninitializedException

@@ -26,7 +26,7 @@ from .common import (COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, LATCHED_QOS, LOOP_QO
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import parameter_value_to_python  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rcl_interfaces.srv import GetParameters  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -51,33 +51,26 @@ class ControllerNode(Node):
     def __init__(self, name='controller', **kwargs):
         super().__init__(name, **kwargs)
         common.declare_fields(self, _SHARED, read_only=True)
-        self.declare_parameter('law', 'robustified', ParameterDescriptor(
-            description='control law to run', additional_constraints='one of: '
-            + ', '.join(LAW_NAMES)))
-        self.declare_parameter('history_samples', 1000, ParameterDescriptor(
-            description='samples of u, y kept to seed a law at a switch', read_only=True))
-        self.declare_parameter('measurement_timeout', 0.0, ParameterDescriptor(
-            description='wall seconds without a measurement before going to safe_output '
-            '(0 = off)', read_only=True))
-        self.declare_parameter('safe_output', 0.0, ParameterDescriptor(
-            description='command sent while the plant is silent', read_only=True))
-        self.declare_parameter('diagnostics_period', 100, ParameterDescriptor(
-            description='samples between diagnostics messages', read_only=True))
-        self.declare_parameter('retry_max', 5.0, ParameterDescriptor(
-            description='longest wait between design-service retries [s]', read_only=True))
+        param = common.node_param
+        self.law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
+                              read_only=False)
+        self.history = deque(maxlen=max(16, int(param(
+            self, 'history_samples', 1000, 'samples of u, y kept to seed a law at a switch'))))
+        self.timeout = float(param(self, 'measurement_timeout', 0.0, 'wall seconds without a '
+                                   'measurement before going to safe_output (0 = off)'))
+        self.safe_output = float(param(self, 'safe_output', 0.0,
+                                       'command sent while the plant is silent'))
+        self.diag_period = max(1, int(param(self, 'diagnostics_period', 100,
+                                            'samples between diagnostics messages')))
+        self.retry_max = float(param(self, 'retry_max', 5.0,
+                                     'longest wait between design-service retries [s]'))
         p = validate(common.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.limits = limits_from(p)
-        self.history = deque(maxlen=max(16, int(self.get_parameter('history_samples').value)))
-        self.timeout = float(self.get_parameter('measurement_timeout').value)
-        self.safe_output = float(self.get_parameter('safe_output').value)
-        self.diag_period = max(1, int(self.get_parameter('diagnostics_period').value))
-        self.retry_max = float(self.get_parameter('retry_max').value)
 
         self.specs = {}                # law → runtime spec (from the design service)
         self.version = 0
-        self.law_name = self.get_parameter('law').value
         self.rt = None                 # active RuntimeLaw
         self.pending = None            # measurement that arrived before a law was loaded
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,

@@ -13,7 +13,6 @@ from . import common
 from .common import DISTURBANCE, LOOP_QOS, TICK, WINDOW_QOS, D_NAME, ETA_NAME
 
 from rclpy.node import Node  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
@@ -45,26 +44,18 @@ class DisturbanceNode(Node):
     def __init__(self, name='disturbance', **kwargs):
         super().__init__(name, **kwargs)
         common.declare_fields(self, _SHARED, read_only=True)
-        self.declare_parameter('shape', 'step', ParameterDescriptor(
-            description='load disturbance shape', additional_constraints='one of: '
-            + ', '.join(SHAPES), read_only=True))
-        self.declare_parameter('frequency', 1.0, ParameterDescriptor(
-            description='sine frequency in Hz', read_only=True))
-        self.declare_parameter('window', 200, ParameterDescriptor(
-            description='samples published ahead of the plant', read_only=True))
-        self.declare_parameter('nan_samples', [-1], ParameterDescriptor(
-            description='fault injection: samples whose measurement noise is NaN',
-            read_only=True))
+        param = common.node_param
+        self.shape = param(self, 'shape', 'step', 'load disturbance shape', SHAPES)
+        self.freq = param(self, 'frequency', 1.0, 'sine frequency in Hz')
+        self.window = max(1, int(param(self, 'window', 200,
+                                       'samples published ahead of the plant')))
+        self.nan_samples = {int(k) for k in param(
+            self, 'nan_samples', [-1], 'fault injection: samples whose measurement noise is '
+            'NaN') if k >= 0}
         p = validate(common.flat_params(self, _SHARED), strict=False)
-        self.shape = self.get_parameter('shape').value
-        if self.shape not in SHAPES:
-            raise ValueError(f'shape = {self.shape!r}: allowed values are {", ".join(SHAPES)}')
-        self.freq = self.get_parameter('frequency').value
-        self.window = max(1, int(self.get_parameter('window').value))
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.noise = NoiseStream(self.scenario, self.te)
-        self.nan_samples = {int(k) for k in self.get_parameter('nan_samples').value if k >= 0}
         self.next_k = 0
         self.pub = self.create_publisher(JointState, DISTURBANCE, WINDOW_QOS)
         self._msg = JointState(name=[D_NAME, ETA_NAME])

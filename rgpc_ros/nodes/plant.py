@@ -16,7 +16,6 @@ from .common import (COMMAND, DISTURBANCE, LOOP_QOS, MEASUREMENT, TICK, WINDOW_Q
                      ETA_NAME, Y_MEASURED, Y_TRUE)
 
 from rclpy.node import Node  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
@@ -35,33 +34,23 @@ class PlantNode(Node):
     def __init__(self, name='plant', **kwargs):
         super().__init__(name, **kwargs)
         common.declare_fields(self, _SHARED, read_only=True)
-        self.declare_parameter('mode', 'lock_step', ParameterDescriptor(
-            description='lock_step or real_time', additional_constraints='one of: lock_step, '
-            'real_time', read_only=True))
-        self.declare_parameter('steps', 0, ParameterDescriptor(
-            description='samples to run; 0 = scenario.duration/Te + 1, −1 = for ever',
-            read_only=True))
-        self.declare_parameter('use_disturbance', True, ParameterDescriptor(
-            description='wait for d, η from disturbance_node (false: d = η = 0)',
-            read_only=True))
-        self.declare_parameter('tick_every', 0, ParameterDescriptor(
-            description='samples between /rgpc/tick messages (keep it below the disturbance '
-            'window); 0 = 50 in lock-step, 1 in real time (no bursts of disturbance samples)',
-            read_only=True))
-        self.declare_parameter('command_timeout', 0.0, ParameterDescriptor(
-            description='lock-step: wall seconds to wait for a command before holding the '
-            'last one and going on (0 = wait for ever)', read_only=True))
+        param = common.node_param
+        self.mode = param(self, 'mode', 'lock_step', 'lock_step or real_time',
+                      ('lock_step', 'real_time'))
+        steps = param(self, 'steps', 0,
+                  'samples to run; 0 = scenario.duration/Te + 1, −1 = for ever')
+        self.use_dist = param(self, 'use_disturbance', True,
+                          'wait for d, η from disturbance_node (false: d = η = 0)')
+        tick = int(param(self, 'tick_every', 0, 'samples between /rgpc/tick messages (keep it '
+                     'below the disturbance window); 0 = 50 in lock-step, 1 in real time (no '
+                     'bursts of disturbance samples)'))
+        self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
+                                 'wait for a command before holding the last one and going on '
+                                 '(0 = wait for ever)')
         p = validate(common.flat_params(self, _SHARED), strict=False)
-        self.mode = self.get_parameter('mode').value
-        if self.mode not in ('lock_step', 'real_time'):
-            raise ValueError(f"mode = {self.mode!r}: allowed values are lock_step, real_time")
         self.te = p['plant.te']
-        steps = self.get_parameter('steps').value
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
-        self.use_dist = self.get_parameter('use_disturbance').value
-        tick = int(self.get_parameter('tick_every').value)
         self.tick_every = tick if tick > 0 else (50 if self.mode == 'lock_step' else 1)
-        self.command_timeout = self.get_parameter('command_timeout').value
         self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
                                 self.te)
 

@@ -14,7 +14,6 @@ from .recorder import msg_class
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 
 from ..core.recording import read_messages  # noqa: E402
 
@@ -26,36 +25,25 @@ class PlayerNode(Node):
 
     def __init__(self, name='player', path='', **kwargs):
         super().__init__(name, **kwargs)
-        self.declare_parameter('path', path, ParameterDescriptor(
-            description='MCAP file to play', read_only=True))
-        self.declare_parameter('mode', 'timed', ParameterDescriptor(
-            description='timed or lock_step', additional_constraints='one of: timed, '
-            'lock_step', read_only=True))
-        self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='playback speed factor (timed mode)', read_only=True))
-        self.declare_parameter('start_offset', 0.0, ParameterDescriptor(
-            description='seconds into the recording to start from', read_only=True))
-        self.declare_parameter('loop', False, ParameterDescriptor(
-            description='start again at the end (timed mode)', read_only=True))
-        self.declare_parameter('wait_for_subscribers', 0, ParameterDescriptor(
-            description='publish only once this many subscribers see the measurement topic',
-            read_only=True))
-        self.mode = self.get_parameter('mode').value
-        if self.mode not in ('timed', 'lock_step'):
-            raise ValueError(f"mode = {self.mode!r}: allowed values are timed, lock_step")
-        self.rate = float(self.get_parameter('rate').value)
+        param = common.node_param
+        path = param(self, 'path', path, 'MCAP file to play')
+        self.mode = param(self, 'mode', 'timed', 'timed or lock_step', ('timed', 'lock_step'))
+        self.rate = float(param(self, 'rate', 1.0, 'playback speed factor (timed mode)'))
         if not self.rate > 0:
             raise ValueError(f'rate = {self.rate}: must be > 0')
-        self.loop = bool(self.get_parameter('loop').value)
-        self.wait_subs = int(self.get_parameter('wait_for_subscribers').value)
-        res = read_messages(self.get_parameter('path').value)
+        start_offset = float(param(self, 'start_offset', 0.0,
+                                   'seconds into the recording to start from'))
+        self.loop = bool(param(self, 'loop', False, 'start again at the end (timed mode)'))
+        self.wait_subs = int(param(self, 'wait_for_subscribers', 0, 'publish only once this '
+                                   'many subscribers see the measurement topic'))
+        res = read_messages(path)
         if res.note:
             self.get_logger().warning(res.note)
         msgs = [m for m in res.messages if m[0] != '/parameter_events']
         if self.mode == 'lock_step':
             msgs.sort(key=lambda m: (m[3], m[2]))
         t0 = msgs[0][2] if msgs else 0
-        off = int(float(self.get_parameter('start_offset').value) * 1e9)
+        off = int(start_offset * 1e9)
         self.messages = [m for m in msgs if m[2] - t0 >= off]
         self.t_first = self.messages[0][2] if self.messages else 0
         self.pubs = {}

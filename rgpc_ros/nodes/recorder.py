@@ -18,7 +18,6 @@ import importlib  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 
 from ..core.config import FIELD_BY_NAME  # noqa: E402
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata  # noqa: E402
@@ -54,22 +53,20 @@ class RecorderNode(Node):
 
     def __init__(self, name='recorder', path='', topics=None, metadata=None, **kwargs):
         super().__init__(name, **kwargs)
-        self.declare_parameter('path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
-                               ParameterDescriptor(description='output MCAP file',
-                                                   read_only=True))
-        self.declare_parameter('topics', list(topics or DEFAULT_TOPICS), ParameterDescriptor(
-            description='topics to record', read_only=True))
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            description='seconds between pushes of buffered data to the OS', read_only=True))
-        shared = [n for n in FIELD_BY_NAME]
+        param = common.node_param
+        self.path = param(self, 'path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
+                          'output MCAP file')
+        topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
+        flush_period = float(param(self, 'flush_period', 0.5,
+                                   'seconds between pushes of buffered data to the OS'))
+        shared = list(FIELD_BY_NAME)
         common.declare_fields(self, shared, read_only=True)
-        self.path = self.get_parameter('path').value
         meta = run_metadata(common.flat_params(self, shared), law='', mode='',
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
         self.failed = None
         self._pending = {}
-        for topic in self.get_parameter('topics').value:
+        for topic in topics:
             type_name = DEFAULT_TOPICS.get(topic)
             if type_name is None:
                 self._pending[topic] = None
@@ -77,7 +74,7 @@ class RecorderNode(Node):
             self._subscribe(topic, type_name)
         if self._pending:
             self.create_timer(0.5, self._discover)
-        self.create_timer(float(self.get_parameter('flush_period').value), self._flush)
+        self.create_timer(flush_period, self._flush)
         self.get_logger().info(f'recording to {self.path}')
 
     def _subscribe(self, topic, type_name):
