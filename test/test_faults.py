@@ -269,3 +269,8 @@ def test_partial_design_serves_the_rest_and_refuses_the_missing_law(rig):
     res = fut.result().results[0]
     assert not res.successful and 'not available' in res.reason
     assert ctrl.law_name == 'primary' and ds.version == 1
+
+
+def test_unknown_starting_law_refused_with_the_choices(rig):
+    with pytest.raises(ValueError, match="law = 'pid': allowed values are primary"):
+        rig.add(ControllerNode, law='pid')

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .analysis import analyze_law, closed_loop_poles
+from .analysis import analyze_law, closed_loop_poles, frequency_grid
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
 from .hinf import Weights, check_weight, design_hinf
@@ -151,7 +151,6 @@ def design_all(p):
         q_full = rep.pop('q_full')
         if rep['order'] < rep['order_full']:
             # what the reduction costs: mixed-sensitivity peak of the full and reduced Q
-            from .analysis import frequency_grid
             w = frequency_grid(te, 800)
             full = _youla_law('robustified_integral_full', te, base, g.lead, model, q_full, {})
             rep['mixed_peak_full'] = analyze_law(full, model, weights, w)['mixed_peak']
@@ -161,6 +160,7 @@ def design_all(p):
                                     if k not in ('removed_modes',)}
     except DesignError as exc:
         failures['robustified_integral'] = str(exc)
+        rep = {}                       # nothing served: no figures of it either
     secs['youla_stable_q'] = time.perf_counter() - t1
     secs['total'] = time.perf_counter() - t0
     laws = {k: laws[k] for k in LAW_NAMES if k in laws}
