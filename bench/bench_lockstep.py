@@ -20,7 +20,7 @@ def ping_pong(kind, seconds):
     from rclpy.node import Node
     from rclpy.task import Future
     from std_msgs.msg import Float64
-    from rgpc_ros.nodes.common import LOOP_QOS
+    from rgpc_ros.nodes.qos import LOOP_QOS
     ctx = common.context()
     a, b = Node('ping', context=ctx), Node('pong', context=ctx)
     n = [0]
@@ -60,32 +60,17 @@ def ping_pong(kind, seconds):
 
 def loop(kind, duration, record=True):
     from rgpc_ros.core.config import load_yaml
-    from rgpc_ros.nodes.loop import build_loop, spin_until_done
-    from rgpc_ros.nodes.params import overrides_from_flat
     from rgpc_ros.paths import config_path
     flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
-    ctx = common.context()
-    ov = {k: overrides_from_flat(flat) for k in ('design_server', 'disturbance', 'controller',
-                                                  'plant', 'recorder')}
     tmp = tempfile.mkdtemp()
-    nodes = build_loop(context=ctx, overrides=ov,
-                       recorder={'path': f'{tmp}/bench.mcap'} if record else None)
-    ex = common.executor(kind, ctx)
-    for nd in nodes.values():
-        ex.add_node(nd)
-    plant = nodes['plant']
-    while plant.k == 0:
-        ex.spin_once(timeout_sec=0.01)
-    t0, k0 = time.monotonic(), plant.k
-    spin_until_done(ex, nodes, timeout=600)
-    rate = (plant.k - k0) / (time.monotonic() - t0)
-    if record:
-        nodes['recorder'].close()
-    for nd in nodes.values():
-        nd.destroy_node()
-    ex.shutdown()
-    ctx.try_shutdown()
-    return rate
+    with common.loop_run(flat, executor='single_threaded' if kind == 'single' else kind,
+                         recorder={'path': f'{tmp}/bench.mcap'} if record else None) as run:
+        plant = run['plant']
+        while plant.k == 0:
+            run.executor.spin_once(timeout_sec=0.01)
+        t0, k0 = time.monotonic(), plant.k
+        run.spin(timeout=600)
+        return (plant.k - k0) / (time.monotonic() - t0)
 
 
 def main():

@@ -39,31 +39,16 @@ def bare_timer(te, seconds, kind='events'):
 
 def loop_real_time(te, seconds, kind='events', law='robustified'):
     from rgpc_ros.core.config import load_yaml
-    from rgpc_ros.nodes.loop import build_loop, spin_until_done
-    from rgpc_ros.nodes.params import overrides_from_flat
     from rgpc_ros.paths import config_path
     flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': seconds,
                                                          'plant.te': te})
     if te < 0.005:
         flat['gpc.n2'] = int(round(0.06 / te))   # keep the 60 ms horizon of the paper
-    flat['law'] = law
-    ctx = common.context()
-    ov = {k: overrides_from_flat(flat) for k in ('design_server', 'disturbance', 'controller')}
-    ov['plant'] = overrides_from_flat(dict(flat, mode='real_time'))
-    nodes = build_loop(context=ctx, overrides=ov)
-    ex = common.executor(kind, ctx)
-    for nd in nodes.values():
-        ex.add_node(nd)
-    spin_until_done(ex, nodes, timeout=seconds * 3 + 60)
-    plant = nodes['plant']
-    periods = np.asarray(plant.stats['periods'])
-    late = plant.stats['late_commands']
-    n = plant.k
-    for nd in nodes.values():
-        nd.destroy_node()
-    ex.shutdown()
-    ctx.try_shutdown()
-    return periods, late, n
+    with common.loop_run(flat, law=law, mode='real_time',
+                         executor='single_threaded' if kind == 'single' else kind) as run:
+        run.spin(timeout=seconds * 3 + 60)
+        stats = run.stats
+        return np.asarray(stats['periods']), stats['late_commands'], run['plant'].k
 
 
 def _stats(periods, te):

@@ -1,30 +1,33 @@
-"""Shared bench helpers: local-only discovery, a fresh context per measurement, medians."""
+"""Shared bench helpers: local-only discovery, a fresh context (on a domain of its own) per
+measurement, executors, medians."""
 
 import os
 import statistics
-import sys
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(200 + os.getpid() % 30))
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+from rgpc_ros.domains import claim_domain_id, release_domain_id
 
-_next = [int(os.environ['ROS_DOMAIN_ID'])]
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 def context():
+    """An initialised rclpy context on a domain claimed for it (given back at shutdown)."""
     import rclpy
+    domain = claim_domain_id()
     ctx = rclpy.Context()
-    _next[0] = (_next[0] + 1) % 230
-    ctx.init(domain_id=_next[0])
+    ctx.init(domain_id=domain)
+    ctx.on_shutdown(lambda: release_domain_id(domain))
     return ctx
 
 
 def executor(kind, ctx):
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=ctx)
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=ctx)
+    from rgpc_ros.nodes.runtime import make_executor
+    return make_executor('single_threaded' if kind == 'single' else kind, ctx)
+
+
+def loop_run(flat, **kwargs):
+    """A LoopRun of the package on a context of its own."""
+    from rgpc_ros.nodes.loop import LoopRun
+    return LoopRun(flat, context=context(), **kwargs)
 
 
 def median(xs):

@@ -13,50 +13,29 @@ import os
 import sys
 import time
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 100))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from .core.config import load_yaml, validate  # noqa: E402
-from .core.errors import RgpcError  # noqa: E402
-from .core.laws import LAW_NAMES  # noqa: E402
-from .paths import config_path  # noqa: E402
+from .core.config import load_yaml, validate
+from .core.errors import RgpcError
+from .core.laws import LAW_NAMES
+from .domains import claim_domain_id
+from .paths import config_path
 
 __all__ = ['main', 'run_law', 'claims']
 
 
 def run_law(flat, law, path, real_time=False, timeout=120.0):
-    """Run one law over ROS with the recorder on; return (samples, wall seconds)."""
-    import rclpy
-    from .nodes.common import shutdown
-    from .nodes.loop import build_loop, drain_recorder, spin_until_done
-    from .nodes.params import overrides_from_flat
-    ctx = rclpy.Context()
-    ctx.init()
-    ov = {k: overrides_from_flat(flat) for k in ('design_server', 'disturbance', 'recorder')}
-    ov['controller'] = overrides_from_flat(dict(flat, law=law))
-    ov['plant'] = overrides_from_flat(dict(flat, mode='real_time' if real_time
-                                           else 'lock_step'))
-    nodes = build_loop(context=ctx, overrides=ov, recorder={
-        'path': path, 'metadata': {'law': law, 'mode': 'real_time' if real_time
-                                   else 'lock_step'}})
-    from rclpy.experimental import EventsExecutor
-    ex = EventsExecutor(context=ctx)
-    for n in nodes.values():
-        ex.add_node(n)
-    t0 = time.monotonic()
+    """Run one law over ROS with the recorder on; return (samples, wall seconds, the
+    plant's counters)."""
+    from .nodes.loop import LoopRun
+    mode = 'real_time' if real_time else 'lock_step'
     try:
-        if not spin_until_done(ex, nodes, timeout=timeout):
-            raise RgpcError(f'{law}: the loop did not finish within {timeout} s')
-        wall = time.monotonic() - t0
-        n = len(nodes['plant'].log)
-        drain_recorder(ex, nodes)
-        stats = dict(nodes['plant'].stats)
-    finally:
-        shutdown(nodes.values(), ex)
-        ctx.try_shutdown()
-    return n, wall, stats
+        with LoopRun(flat, law=law, mode=mode,
+                     recorder={'path': path, 'metadata': {'law': law, 'mode': mode}}) as run:
+            run.run(timeout)
+            return len(run.log), run.wall, run.stats
+    except RgpcError as exc:
+        raise RgpcError(f'{law}: {exc}') from exc
 
 
 def claims(design, analysis, runs):
@@ -164,6 +143,9 @@ def main(argv=None):
     ap.add_argument('--law', action='append', choices=LAW_NAMES, help='only these laws')
     args = ap.parse_args(argv)
     t_start = time.monotonic()
+    # DDS discovery on this machine, on a domain of this run's own unless the user chose one
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     try:
         flat = load_yaml(args.params)
         if args.duration is not None:

@@ -1,22 +1,25 @@
 """Helpers for tests that spin real rclpy nodes in-process (no launch_testing, no mocks)."""
 
-import itertools
 import os
 import time
 
+
 import rclpy
-from rclpy.experimental import EventsExecutor
 
-from rgpc_ros.nodes.params import overrides_from_flat
-
-_domains = itertools.count(int(os.environ.get('ROS_DOMAIN_ID', '100')) % 200 + 1)
+from rgpc_ros.domains import claim_domain_id, release_domain_id
+from rgpc_ros.nodes.loop import LoopRun
+from rgpc_ros.nodes.parameters import overrides_from_flat
+from rgpc_ros.nodes.runtime import make_executor
 
 
 def new_context():
-    """A fresh rclpy context on a domain of its own (discovery range is LOCALHOST)."""
+    """A fresh rclpy context on a domain of its own, given back when the context shuts down
+    (discovery range is LOCALHOST)."""
     assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'
+    domain = claim_domain_id()
     ctx = rclpy.Context()
-    ctx.init(domain_id=next(_domains) % 230)
+    ctx.init(domain_id=domain)
+    ctx.on_shutdown(lambda: release_domain_id(domain))
     return ctx
 
 
@@ -31,7 +34,7 @@ def wait_for(executor, condition, timeout, step=0.05):
 
 
 def executor_for(ctx, nodes):
-    ex = EventsExecutor(context=ctx)
+    ex = make_executor('events', ctx)
     for n in nodes:
         ex.add_node(n)
     return ex
@@ -41,3 +44,16 @@ def overrides(flat, **extra):
     d = dict(flat)
     d.update(extra)
     return overrides_from_flat(d)
+
+
+def loop_run(flat, **kwargs):
+    """A :class:`LoopRun` on a context (and domain) of its own."""
+    return LoopRun(flat, context=new_context(), **kwargs)
+
+
+
+def process_env(**extra):
+    """Environment for node processes a test starts: local discovery on a domain claimed for
+    them (held by this test process until it ends)."""
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                ROS_DOMAIN_ID=str(claim_domain_id()), **extra)

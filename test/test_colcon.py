@@ -9,6 +9,8 @@ import time
 
 import pytest
 
+from ros_helpers import process_env
+
 pytestmark = pytest.mark.timeout(240)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -47,9 +49,7 @@ def test_install_layout(workspace):
 def test_installed_executable_starts_the_node(workspace):
     prefix = workspace / 'install' / 'rgpc_ros'
     site = next(prefix.glob('lib/python3*/site-packages'))
-    env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(150 + os.getpid() % 50))
+    env = process_env(PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix))
     exe = prefix / 'lib' / 'rgpc_ros' / 'design_server'
     proc = subprocess.Popen([str(exe)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)

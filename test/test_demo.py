@@ -6,12 +6,13 @@ import sys
 
 import pytest
 
+from ros_helpers import process_env
+
 pytestmark = pytest.mark.timeout(240)
 
 
 def test_demo_end_to_end(tmp_path):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(120 + os.getpid() % 50))
+    env = process_env()
     p = subprocess.run([sys.executable, '-m', 'rgpc_ros.demo', '--out', str(tmp_path),
                         '--duration', '3.0'], capture_output=True, text=True, env=env,
                        timeout=200)

@@ -17,7 +17,6 @@ from rgpc_ros.core.simulate import Scenario, simulate, table1_metrics
 from rgpc_ros.nodes.controller import ControllerNode
 from rgpc_ros.nodes.design_server import DesignServer
 from rgpc_ros.nodes.disturbance import DisturbanceNode
-from rgpc_ros.nodes.loop import build_loop, spin_until_done
 from rgpc_ros.nodes.plant import PlantNode
 from rgpc_ros.paths import config_path
 
@@ -177,32 +176,18 @@ def test_plant_silent_safe_output_then_resume(rig):
     del plant2
 
 
-def test_recorder_disk_full_says_so_and_loop_goes_on(tmp_path):
+def test_recorder_disk_full_says_so_and_loop_goes_on(loop):
     rec = McapRecorder('/dev/full')
     rec.add_topic('/x', 'std_msgs/msg/String', '')
     with pytest.raises(RecordingError, match='No space left'):
         for i in range(10000):
             rec.write('/x', b'\x00\x01\x00\x00' + b'\x00' * 64, i, i)
         rec.flush()
-    ctx = new_context()
-    flat = dict(FLAT, **{'scenario.duration': 1.0})
-    ov = {k: overrides(flat) for k in ('design_server', 'disturbance', 'controller', 'plant',
-                                        'recorder')}
-    nodes = build_loop(context=ctx, overrides=ov, recorder={'path': '/dev/full'})
-    ex = executor_for(ctx, nodes.values())
-    try:
-        assert spin_until_done(ex, nodes, timeout=60)
-        assert rig_wait(ex, lambda: nodes['recorder'].failed is not None, 5)
-        assert 'No space left' in nodes['recorder'].failed
-    finally:
-        for n in nodes.values():
-            n.destroy_node()
-        ex.shutdown()
-        ctx.try_shutdown()
-
-
-def rig_wait(ex, cond, timeout):
-    return wait_for(ex, cond, timeout)
+    run = loop(dict(FLAT, **{'scenario.duration': 1.0}), recorder={'path': '/dev/full'})
+    assert run.spin(timeout=60)
+    rec = run['recorder']
+    assert wait_for(run.executor, lambda: rec.failed is not None, 5)
+    assert 'No space left' in rec.failed
 
 
 # -- actuator limits ------------------------------------------------------------------------------

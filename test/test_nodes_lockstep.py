@@ -6,10 +6,7 @@ import pytest
 from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, scenario_from
 from rgpc_ros.core.simulate import simulate
-from rgpc_ros.nodes.loop import build_loop, spin_until_done
 from rgpc_ros.paths import config_path
-
-from ros_helpers import executor_for, new_context, overrides
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -23,29 +20,11 @@ def offline():
     return d, scenario_from(p)
 
 
-def run_loop(law, duration=5.0):
-    ctx = new_context()
-    flat = dict(FLAT, **{'scenario.duration': duration})
-    ov = {'design_server': overrides(flat), 'disturbance': overrides(flat),
-          'controller': overrides(flat, law=law), 'plant': overrides(flat)}
-    nodes = build_loop(context=ctx, overrides=ov)
-    ex = executor_for(ctx, nodes.values())
-    try:
-        assert spin_until_done(ex, nodes, timeout=60), 'lock-step run did not finish'
-        log = np.array(nodes['plant'].log)
-        ctrl = nodes['controller']
-        return log, ctrl
-    finally:
-        for n in nodes.values():
-            n.destroy_node()
-        ex.shutdown()
-        ctx.try_shutdown()
-
-
 @pytest.mark.parametrize('law', ['primary', 'robustified', 'robustified_integral', 'hinf'])
-def test_lock_step_equals_offline_simulation(law, offline):
+def test_lock_step_equals_offline_simulation(law, offline, loop):
     d, sc = offline
-    log, ctrl = run_loop(law)
+    run = loop(dict(FLAT, **{'scenario.duration': 5.0}), law=law).run(timeout=60)
+    log, ctrl = run.log, run['controller']
     sig = simulate(d.laws[law], d.plant, d.te, sc)
     assert log.shape[0] == len(sig.t)
     np.testing.assert_array_equal(log[:, 0], np.arange(len(sig.t)))

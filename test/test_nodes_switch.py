@@ -7,10 +7,9 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from rgpc_ros.core.config import load_yaml
-from rgpc_ros.nodes.loop import build_loop, spin_until_done
 from rgpc_ros.paths import config_path
 
-from ros_helpers import executor_for, new_context, overrides, wait_for
+from ros_helpers import loop_run, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -21,13 +20,11 @@ class Loop:
     """The four nodes plus a client node, in one context and one executor."""
 
     def __init__(self, law='primary', duration=5.0, **extra):
-        self.ctx = new_context()
         flat = dict(FLAT, **{'scenario.duration': duration})
-        ov = {'design_server': overrides(flat), 'disturbance': overrides(flat),
-              'controller': overrides(flat, law=law), 'plant': overrides(flat, **extra)}
-        self.nodes = build_loop(context=self.ctx, overrides=ov)
-        self.client_node = Node('test_client', context=self.ctx)
-        self.ex = executor_for(self.ctx, list(self.nodes.values()) + [self.client_node])
+        self.run = loop_run(flat, law=law, plant=extra).__enter__()
+        self.nodes, self.ex = self.run.nodes, self.run.executor
+        self.client_node = Node('test_client', context=self.run.context)
+        self.ex.add_node(self.client_node)
 
     def set(self, node, **params):
         cli = AsyncParameterClient(self.client_node, node)
@@ -41,14 +38,12 @@ class Loop:
                         60)
 
     def finish(self):
-        assert spin_until_done(self.ex, self.nodes, timeout=60)
-        return np.array(self.nodes['plant'].log)
+        assert self.run.spin(timeout=60)
+        return self.run.log
 
     def close(self):
-        for n in list(self.nodes.values()) + [self.client_node]:
-            n.destroy_node()
-        self.ex.shutdown()
-        self.ctx.try_shutdown()
+        self.client_node.destroy_node()
+        self.run.close()
 
 
 @pytest.fixture

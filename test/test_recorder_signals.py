@@ -11,14 +11,15 @@ import pytest
 
 from rgpc_ros.core.recording import read_messages
 
+from ros_helpers import process_env
+
 pytestmark = pytest.mark.timeout(120)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _start(tmp_path, name):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(170 + os.getpid() % 40))
+    env = process_env()
     path = tmp_path / name / 'run.mcap'
     cfg = os.path.join(ROOT, 'config', 'paper.yaml')
     # a long lock-step loop with its recorder, in one process

@@ -11,11 +11,9 @@ from rgpc_ros.core.config import load_yaml
 from rgpc_ros.core.recording import RecordingError, read_messages
 from rgpc_ros.core.replay import load_run
 from rgpc_ros.core.simulate import Signals, table1_metrics
-from rgpc_ros.nodes.common import shutdown
-from rgpc_ros.nodes.loop import build_loop, drain_recorder, spin_until_done
 from rgpc_ros.paths import config_path
 
-from ros_helpers import executor_for, new_context, overrides
+from ros_helpers import executor_for, loop_run, new_context
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -23,21 +21,10 @@ FLAT = load_yaml(config_path('paper.yaml'))
 
 
 def record(path, law='robustified', duration=5.0):
-    ctx = new_context()
     flat = dict(FLAT, **{'scenario.duration': duration})
-    ov = {k: overrides(flat) for k in ('design_server', 'disturbance', 'plant', 'recorder')}
-    ov['controller'] = overrides(flat, law=law)
-    nodes = build_loop(context=ctx, overrides=ov, recorder={'path': str(path)})
-    ex = executor_for(ctx, nodes.values())
-    try:
-        assert spin_until_done(ex, nodes, timeout=60)
-        drain_recorder(ex, nodes)
-        log = np.array(nodes['plant'].log)
-        counts = dict(nodes['recorder'].counts)
-    finally:
-        shutdown(nodes.values(), ex)
-        ctx.try_shutdown()
-    return log, counts
+    with loop_run(flat, law=law, recorder={'path': str(path)}) as run:
+        run.run(timeout=60)
+        return run.log, dict(run['recorder'].counts)
 
 
 @pytest.fixture(scope='module')

@@ -8,6 +8,8 @@ import json
 
 import numpy as np
 
+from ..interface import (COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME, MEASUREMENT,
+                         Y_MEASURED, Y_TRUE, sample_of)
 from .config import validate
 from .design import scenario_from
 from .errors import RgpcError
@@ -56,25 +58,24 @@ def load_run(path):
     laws_seen = []
     for topic, schema, log_ns, pub_ns, data in res.messages:
         counts[topic] = counts.get(topic, 0) + 1
-        if topic not in ('/rgpc/measurement', '/rgpc/command', '/rgpc/disturbance',
-                         '/rgpc/diagnostics'):
+        if topic not in (MEASUREMENT, COMMAND, DISTURBANCE, DIAGNOSTICS):
             continue
         msg = dec[schema](data)
-        if topic == '/rgpc/diagnostics':
+        if topic == DIAGNOSTICS:
             for st in msg.status:
                 vals = {kv.key: kv.value for kv in st.values}
                 if 'law' in vals and (not laws_seen or laws_seen[-1] != vals['law']):
                     laws_seen.append(vals['law'])
             continue
-        k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / te))
+        k = sample_of(msg.header.stamp, te)
         vals = dict(zip(msg.name, msg.position))
-        if topic == '/rgpc/measurement':
-            meas[k] = (vals.get('actuator_measured', np.nan), vals.get('actuator_true', np.nan))
-        elif topic == '/rgpc/command':
+        if topic == MEASUREMENT:
+            meas[k] = (vals.get(Y_MEASURED, np.nan), vals.get(Y_TRUE, np.nan))
+        elif topic == COMMAND:
             cmd[k] = (msg.position[0] if len(msg.position) else np.nan,
                       msg.effort[0] if len(msg.effort) else np.nan)
         else:
-            dist[k] = (vals.get('load_disturbance', 0.0), vals.get('measurement_noise', 0.0))
+            dist[k] = (vals.get(D_NAME, 0.0), vals.get(ETA_NAME, 0.0))
     ks = sorted(k for k in meas if k in cmd)
     if not ks:
         raise RgpcError(f'{path}: no matching measurement/command samples in the recording '

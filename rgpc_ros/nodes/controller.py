@@ -20,27 +20,27 @@ from collections import deque
 
 import numpy as np
 
-from . import common
-from .common import (COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, LATCHED_QOS, LOOP_QOS,
-                     MEASUREMENT, ACTUATOR, Y_MEASURED)
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import GetParameters
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import parameter_value_to_python  # noqa: E402
-from rcl_interfaces.msg import SetParametersResult  # noqa: E402
-from rcl_interfaces.srv import GetParameters  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from ..core.config import validate  # noqa: E402
-from ..core.design import limits_from, scenario_from  # noqa: E402
-from ..core.laws import LAW_NAMES  # noqa: E402
-from ..core.rst import RuntimeLaw  # noqa: E402
-from ..core.simulate import seed_at_rest  # noqa: E402
+from ..core.config import validate
+from ..core.design import limits_from, scenario_from
+from ..core.laws import LAW_NAMES
+from ..core.rst import RuntimeLaw
+from ..core.simulate import seed_at_rest
+from .. import interface
+from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT, Y_MEASURED
+from . import parameters, runtime
+from .qos import LATCHED_QOS, LOOP_QOS
 
 __all__ = ['ControllerNode', 'main']
 
-_SHARED = ['plant.te'] + common.fields_with_prefix('scenario.', 'limits.')
+_SHARED = ['plant.te'] + parameters.fields_with_prefix('scenario.', 'limits.')
 SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b', 'q_c', 'q_d',
              'q_drive')
 
@@ -50,8 +50,8 @@ class ControllerNode(Node):
 
     def __init__(self, name='controller', **kwargs):
         super().__init__(name, **kwargs)
-        common.declare_fields(self, _SHARED, read_only=True)
-        param = common.node_param
+        parameters.declare_fields(self, _SHARED, read_only=True)
+        param = parameters.node_param
         self.law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
                               read_only=False)
         self.history = deque(maxlen=max(16, int(param(
@@ -64,7 +64,7 @@ class ControllerNode(Node):
                                             'samples between diagnostics messages')))
         self.retry_max = float(param(self, 'retry_max', 5.0,
                                      'longest wait between design-service retries [s]'))
-        p = validate(common.flat_params(self, _SHARED), strict=False)
+        p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.limits = limits_from(p)
@@ -211,7 +211,7 @@ class ControllerNode(Node):
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
-        k = common.sample_of(msg.header.stamp, self.te)
+        k = interface.sample_of(msg.header.stamp, self.te)
         if self.rt is None:
             self.pending = msg
             return
@@ -246,7 +246,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, k, u, w):
         cmd = self._cmd
-        cmd.header.stamp = common.stamp_of(k, self.te)
+        cmd.header.stamp = interface.stamp_of(k, self.te)
         cmd.position = [w]
         cmd.effort = [u]
         self.pub_cmd.publish(cmd)
@@ -264,12 +264,12 @@ class ControllerNode(Node):
                 **self.counts}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = common.stamp_of(max(self._last_k, 0), self.te)
+        arr.header.stamp = interface.stamp_of(max(self._last_k, 0), self.te)
         self.pub_diag.publish(arr)
 
 
 def main(args=None):
-    common.run([ControllerNode], args)
+    runtime.run([ControllerNode], args)
 
 
 if __name__ == '__main__':

@@ -16,22 +16,22 @@
 import json
 import time
 
-from . import common
-from .common import DESIGN, GET_LAW, LATCHED_QOS, REDESIGN
+from rclpy.node import Node
+from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
+from rcl_interfaces.srv import GetParameters
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
-from rclpy.node import Node  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult  # noqa: E402
-from rcl_interfaces.srv import GetParameters  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-
-from ..core.config import validate  # noqa: E402
-from ..core.design import design_all  # noqa: E402
-from ..core.errors import RgpcError  # noqa: E402
+from ..core.config import validate
+from ..core.design import design_all
+from ..core.errors import RgpcError
+from ..interface import DESIGN, GET_LAW, REDESIGN
+from . import parameters, runtime
+from .qos import LATCHED_QOS
 
 __all__ = ['DesignServer', 'to_parameter_value', 'main']
 
-DESIGN_FIELDS = common.fields_with_prefix('plant.', 'model.', 'gpc.', 'hinf.', 'youla.')
+DESIGN_FIELDS = parameters.fields_with_prefix('plant.', 'model.', 'gpc.', 'hinf.', 'youla.')
 
 
 def to_parameter_value(v):
@@ -60,7 +60,7 @@ class DesignServer(Node):
         super().__init__(name, **kwargs)
         self._ready = False
         self.add_on_set_parameters_callback(self._on_set)
-        common.declare_fields(self, DESIGN_FIELDS)
+        parameters.declare_fields(self, DESIGN_FIELDS)
         self.version = 0
         self.values = {}               # name → python value served
         self.last_error = ''
@@ -70,7 +70,7 @@ class DesignServer(Node):
         self.create_service(Trigger, REDESIGN, self._on_redesign)
         self._ready = True
         try:
-            self._commit(self._design(common.flat_params(self, DESIGN_FIELDS)))
+            self._commit(self._design(parameters.flat_params(self, DESIGN_FIELDS)))
         except RgpcError as exc:
             self.last_error = str(exc)
             self.get_logger().error(f'initial design failed, nothing served: {exc}')
@@ -110,7 +110,7 @@ class DesignServer(Node):
     def _on_set(self, params):
         if not self._ready:
             return SetParametersResult(successful=True)
-        flat = common.flat_params(self, DESIGN_FIELDS)
+        flat = parameters.flat_params(self, DESIGN_FIELDS)
         for prm in params:
             if prm.name not in DESIGN_FIELDS:
                 continue
@@ -133,7 +133,7 @@ class DesignServer(Node):
 
     def _on_redesign(self, request, response):
         try:
-            self._commit(self._design(common.flat_params(self, DESIGN_FIELDS)))
+            self._commit(self._design(parameters.flat_params(self, DESIGN_FIELDS)))
             response.success, response.message = True, f'design {self.version}'
         except RgpcError as exc:
             self.last_error = str(exc)
@@ -142,7 +142,7 @@ class DesignServer(Node):
 
 
 def main(args=None):
-    common.run([DesignServer], args)
+    runtime.run([DesignServer], args)
 
 
 if __name__ == '__main__':

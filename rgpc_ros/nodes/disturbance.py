@@ -9,20 +9,21 @@ k + window that it has not published yet, so the plant seldom waits for it.
 
 import math
 
-from . import common
-from .common import DISTURBANCE, LOOP_QOS, TICK, WINDOW_QOS, D_NAME, ETA_NAME
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
-from rclpy.node import Node  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Header  # noqa: E402
-
-from ..core.config import validate  # noqa: E402
-from ..core.design import scenario_from  # noqa: E402
-from ..core.simulate import NoiseStream  # noqa: E402
+from ..core.config import validate
+from ..core.design import scenario_from
+from ..core.simulate import NoiseStream
+from .. import interface
+from ..interface import DISTURBANCE, TICK, D_NAME, ETA_NAME
+from . import parameters, runtime
+from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['DisturbanceNode', 'disturbance_value', 'main']
 
-_SHARED = ['plant.te'] + common.fields_with_prefix('scenario.')
+_SHARED = ['plant.te'] + parameters.fields_with_prefix('scenario.')
 SHAPES = ('step', 'none', 'ramp', 'sine')
 
 
@@ -43,8 +44,8 @@ class DisturbanceNode(Node):
 
     def __init__(self, name='disturbance', **kwargs):
         super().__init__(name, **kwargs)
-        common.declare_fields(self, _SHARED, read_only=True)
-        param = common.node_param
+        parameters.declare_fields(self, _SHARED, read_only=True)
+        param = parameters.node_param
         self.shape = param(self, 'shape', 'step', 'load disturbance shape', SHAPES)
         self.freq = param(self, 'frequency', 1.0, 'sine frequency in Hz')
         self.window = max(1, int(param(self, 'window', 200,
@@ -52,7 +53,7 @@ class DisturbanceNode(Node):
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measurement noise is '
             'NaN') if k >= 0}
-        p = validate(common.flat_params(self, _SHARED), strict=False)
+        p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.noise = NoiseStream(self.scenario, self.te)
@@ -66,12 +67,12 @@ class DisturbanceNode(Node):
         d = disturbance_value(self.shape, self.scenario.disturbance_amplitude,
                               self.scenario.disturbance_time, t, self.freq)
         msg = self._msg
-        msg.header.stamp = common.stamp_of(k, self.te)
+        msg.header.stamp = interface.stamp_of(k, self.te)
         msg.position = [d, math.nan if k in self.nan_samples else float(eta)]
         return msg
 
     def _on_tick(self, msg):
-        k = common.sample_of(msg.stamp, self.te)
+        k = interface.sample_of(msg.stamp, self.te)
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return
@@ -81,7 +82,7 @@ class DisturbanceNode(Node):
 
 
 def main(args=None):
-    common.run([DisturbanceNode], args)
+    runtime.run([DisturbanceNode], args)
 
 
 if __name__ == '__main__':

@@ -1,33 +1,48 @@
 """rgpc_loop: the whole loop in one process and one executor (plant, disturbance, design
-server, controller, and the recorder when it is asked for).
+server, controller, and the recorder when it is asked for), and :class:`LoopRun`, the one way
+this package runs a loop in-process (the demo, the tests and the benchmarks use it).
 
 ``rgpc_loop --ros-args --params-file config/paper.yaml`` runs the paper's experiment in
-lock-step and exits when the plant has run ``scenario.duration``; ``-p plant.mode:=real_time``
-… see the README.
+lock-step and exits when the plant has run ``scenario.duration``;
+``--ros-args -p mode:=real_time`` samples on the wall clock instead (README: "Loop modes").
+The recorder joins when the environment has RGPC_LOOP_RECORD=1.
 """
 
+import os
 import sys
+import time
 
-from . import common
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
 
-import rclpy  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
+from ..core.errors import RgpcError
+from ..domains import ensure_local_discovery
+from ..interface import COMMAND
+from .parameters import overrides_from_flat
+from .runtime import make_executor, shutdown, spin_until
 
-__all__ = ['build_loop', 'spin_until_done', 'drain_recorder', 'main']
+__all__ = ['NODE_NAMES', 'build_loop', 'loop_overrides', 'LoopRun', 'main']
+
+#: the loop's nodes, in the order they are built
+NODE_NAMES = ('design_server', 'disturbance', 'controller', 'plant')
+#: wall seconds the recorder gets after a run to take the last samples off the wire
+DRAIN_TIMEOUT = 5.0
 
 
 def build_loop(context=None, overrides=None, recorder=None):
-    """The four loop nodes (and a recorder when ``recorder`` is a dict of its options)."""
+    """The four loop nodes (and a recorder when ``recorder`` is a dict of its options);
+    ``overrides`` maps node name → rclpy ``Parameter`` list."""
     from .controller import ControllerNode
     from .design_server import DesignServer
     from .disturbance import DisturbanceNode
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
     ov = overrides or {}
-    nodes = {'design_server': DesignServer(parameter_overrides=ov.get('design_server', []), **kw),
-             'disturbance': DisturbanceNode(parameter_overrides=ov.get('disturbance', []), **kw),
-             'controller': ControllerNode(parameter_overrides=ov.get('controller', []), **kw),
-             'plant': PlantNode(parameter_overrides=ov.get('plant', []), **kw)}
+    classes = {'design_server': DesignServer, 'disturbance': DisturbanceNode,
+               'controller': ControllerNode, 'plant': PlantNode}
+    nodes = {name: classes[name](parameter_overrides=ov.get(name, []), **kw)
+             for name in NODE_NAMES}
     if recorder is not None:
         from .recorder import RecorderNode
         nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
@@ -35,47 +50,125 @@ def build_loop(context=None, overrides=None, recorder=None):
     return nodes
 
 
-def spin_until_done(executor, nodes, timeout=None):
-    """Spin until the plant has finished its run (or ``timeout`` wall seconds)."""
-    plant = nodes['plant']
-    # spin_until_future_complete keeps the EventsExecutor in its own loop (no return to
-    # Python per event): several times the rate of a spin_once loop
-    executor.spin_until_future_complete(plant.finished, timeout_sec=timeout)
-    return plant.done
+def loop_overrides(flat, law=None, mode=None, **per_node):
+    """Overrides of every loop node from one flat parameter dict (as ``load_yaml`` gives it):
+    ``law`` goes to the controller, ``mode`` to the plant, ``per_node`` maps a node name to a
+    dict of further values for that node alone."""
+    extra = {name: {} for name in NODE_NAMES + ('recorder',)}
+    if law is not None:
+        extra['controller']['law'] = law
+    if mode is not None:
+        extra['plant']['mode'] = mode
+    for name, values in per_node.items():
+        extra[name].update(values)
+    return {name: overrides_from_flat(dict(flat, **values)) for name, values in extra.items()}
 
 
-def drain_recorder(executor, nodes, timeout=5.0):
-    """After a run: spin until the recorder has every command sample (or ``timeout`` s), then
-    send a last diagnostics message so the log ends with the final counts."""
-    import time
-    rec, n = nodes['recorder'], len(nodes['plant'].log)
-    t_end = time.monotonic() + timeout
-    while rec.counts.get('/rgpc/command', 0) < n and time.monotonic() < t_end:
-        executor.spin_once(timeout_sec=0.02)
-    nodes['controller'].publish_diagnostics()
-    executor.spin_once(timeout_sec=0.05)
+class LoopRun:
+    """One run of the loop in this process: build the nodes on a context of their own, spin
+    until the plant has run its samples, drain the recorder, shut everything down.
+
+    >>> with LoopRun(flat, law='hinf', recorder={'path': 'run.mcap'}) as run:  # doctest: +SKIP
+    ...     run.run(timeout=60)
+    ...     run.log.shape            # (samples, 4): k, y_measured, y, u
+
+    ``context``: an initialised rclpy context to use (and shut down at exit); by default a new
+    one on the environment's ROS_DOMAIN_ID.  ``overrides`` (node name → Parameter list)
+    replaces those built from ``flat``/``law``/``mode``/``per_node``.
+    """
+
+    def __init__(self, flat=None, law=None, mode=None, recorder=None, context=None,
+                 executor='events', overrides=None, **per_node):
+        if overrides is None and flat is not None:
+            overrides = loop_overrides(flat, law, mode, **per_node)
+        self._overrides, self._recorder = overrides, recorder
+        self._executor_kind, self.context = executor, context
+        self.nodes, self.executor, self.wall = {}, None, None
+
+    def __enter__(self):
+        if self.context is None:
+            ensure_local_discovery()
+            self.context = rclpy.Context()
+            self.context.init()
+        try:
+            self.nodes = build_loop(self.context, self._overrides, self._recorder)
+            self.executor = make_executor(self._executor_kind, self.context)
+            for n in self.nodes.values():
+                self.executor.add_node(n)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        """Destroy the nodes (the recorder finishes its file) and shut the context down."""
+        shutdown(self.nodes.values(), self.executor)
+        self.nodes, self.executor = {}, None
+        self.context.try_shutdown()
+
+    def __getitem__(self, name):
+        return self.nodes[name]
+
+    def spin(self, timeout=None):
+        """Spin until the plant has finished (True), or ``timeout`` s / a shutdown (False)."""
+        t0 = time.monotonic()
+        done = spin_until(self.executor, self.nodes['plant'].finished, self.context, timeout)
+        self.wall = time.monotonic() - t0
+        return done
+
+    def run(self, timeout=120.0):
+        """Spin to the end of the run and drain the recorder; RgpcError when the loop does
+        not finish within ``timeout`` wall seconds."""
+        if not self.spin(timeout):
+            if not self.context.ok():
+                return self
+            raise RgpcError(f'the loop did not finish within {timeout} s '
+                            f'(sample {self.nodes["plant"].k})')
+        if 'recorder' in self.nodes:
+            self.drain_recorder()
+        return self
+
+    def drain_recorder(self, timeout=DRAIN_TIMEOUT):
+        """Spin until the recorder has every command sample (or ``timeout`` s), then send a
+        last diagnostics message so the log ends with the final counts."""
+        rec, n = self.nodes['recorder'], len(self.nodes['plant'].log)
+        t_end = time.monotonic() + timeout
+        while rec.counts.get(COMMAND, 0) < n and time.monotonic() < t_end:
+            self.executor.spin_once(timeout_sec=0.02)
+        self.nodes['controller'].publish_diagnostics()
+        self.executor.spin_once(timeout_sec=0.05)
+
+    @property
+    def log(self):
+        """The plant's log as an array: rows (k, y_measured, y, u)."""
+        return np.array(self.nodes['plant'].log)
+
+    @property
+    def stats(self):
+        """The plant's counters (late/missed/bad commands, sampling periods)."""
+        return dict(self.nodes['plant'].stats)
 
 
 def main(args=None):
-    """Entry point; the recorder joins when RGPC_LOOP_RECORD=1 is set."""
-    import os
+    """Entry point: ``rgpc_loop [--ros-args …]``."""
+    ensure_local_discovery()
     rclpy.init(args=args if args is not None else sys.argv)
-    nodes = {}
-    ex = None
+    record = os.environ.get('RGPC_LOOP_RECORD') == '1'
     try:
-        record = os.environ.get('RGPC_LOOP_RECORD') == '1'
-        nodes = build_loop(recorder={} if record else None)
-        ex = common.make_executor()
-        for n in nodes.values():
-            ex.add_node(n)
-        plant = nodes['plant']
-        common.spin_while_ok(ex, until=lambda: plant.done)
-        if rclpy.ok():
-            nodes['controller'].publish_diagnostics()
+        with LoopRun(recorder={} if record else None,
+                     context=rclpy.get_default_context()) as run:
+            run.spin()
+            if run.context.ok():
+                if record:
+                    run.drain_recorder()
+                else:
+                    run['controller'].publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        common.shutdown(nodes.values(), ex)
         rclpy.try_shutdown()
 
 

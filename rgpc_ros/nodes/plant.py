@@ -11,17 +11,19 @@ import math
 import time
 from collections import deque
 
-from . import common
-from .common import (COMMAND, DISTURBANCE, LOOP_QOS, MEASUREMENT, TICK, WINDOW_QOS, D_NAME,
-                     ETA_NAME, Y_MEASURED, Y_TRUE)
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
-from rclpy.node import Node  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Header  # noqa: E402
-
-from ..core.config import validate  # noqa: E402
-from ..core.plant import ContinuousPlant, ZOHSimulator  # noqa: E402
+from .. import interface
+from ..core.config import validate
+from ..core.plant import ContinuousPlant, ZOHSimulator
+from ..interface import (CLOCK, COMMAND, DISTURBANCE, MEASUREMENT, TICK, D_NAME, ETA_NAME,
+                         Y_MEASURED, Y_TRUE)
+from . import parameters, runtime
+from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['PlantNode', 'main']
 
@@ -33,8 +35,8 @@ class PlantNode(Node):
 
     def __init__(self, name='plant', **kwargs):
         super().__init__(name, **kwargs)
-        common.declare_fields(self, _SHARED, read_only=True)
-        param = common.node_param
+        parameters.declare_fields(self, _SHARED, read_only=True)
+        param = parameters.node_param
         self.mode = param(self, 'mode', 'lock_step', 'lock_step or real_time',
                       ('lock_step', 'real_time'))
         steps = param(self, 'steps', 0,
@@ -47,7 +49,7 @@ class PlantNode(Node):
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
-        p = validate(common.flat_params(self, _SHARED), strict=False)
+        p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.tick_every = tick if tick > 0 else (50 if self.mode == 'lock_step' else 1)
@@ -58,7 +60,7 @@ class PlantNode(Node):
         self._meas_msg = JointState(name=[Y_MEASURED, Y_TRUE])
         self._meas_msg.header.frame_id = 'actuator'
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
-        self.pub_clock = self.create_publisher(Clock, '/clock', LOOP_QOS)
+        self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
         self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
 
@@ -77,7 +79,6 @@ class PlantNode(Node):
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
-        from rclpy.task import Future
         self.finished = Future()       #: done when the run is complete (spin on it)
 
     # -- lock-step -----------------------------------------------------------------------------
@@ -105,7 +106,7 @@ class PlantNode(Node):
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
-        stamp = common.stamp_of(self.k, self.te)
+        stamp = interface.stamp_of(self.k, self.te)
         self.pub_clock.publish(Clock(clock=stamp))
         if self.k % self.tick_every == 0:
             self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
@@ -127,14 +128,14 @@ class PlantNode(Node):
         ym = y + eta
         self._pending_y = (ym, y)
         msg = self._meas_msg
-        msg.header.stamp = common.stamp_of(self.k, self.te)
+        msg.header.stamp = interface.stamp_of(self.k, self.te)
         msg.position = [ym, y]
         msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
         self.pub_meas.publish(msg)
 
     def _on_disturbance(self, msg):
         try:
-            k = common.sample_of(msg.header.stamp, self.te)
+            k = interface.sample_of(msg.header.stamp, self.te)
             vals = dict(zip(msg.name, msg.position))
             self.dist[k] = (float(vals.get(D_NAME, 0.0)), float(vals.get(ETA_NAME, 0.0)))
         except (TypeError, ValueError):
@@ -150,7 +151,7 @@ class PlantNode(Node):
         return u
 
     def _on_command(self, msg):
-        k = common.sample_of(msg.header.stamp, self.te)
+        k = interface.sample_of(msg.header.stamp, self.te)
         if self.mode == 'real_time':
             self._latest_cmd = (k, self._command_value(msg))
             return
@@ -196,7 +197,7 @@ class PlantNode(Node):
             self._finish()
             return
         if self.k % self.tick_every == 0:
-            self.pub_tick.publish(Header(stamp=common.stamp_of(self.k, self.te),
+            self.pub_tick.publish(Header(stamp=interface.stamp_of(self.k, self.te),
                                          frame_id=str(self.k)))
         d, eta = (0.0, 0.0)
         if self.use_dist:
@@ -219,7 +220,7 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    common.run([PlantNode], args)
+    runtime.run([PlantNode], args)
 
 
 if __name__ == '__main__':

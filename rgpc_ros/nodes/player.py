@@ -8,14 +8,14 @@ go out exactly as recorded (serialized CDR).  /parameter_events is never replaye
 
 import time
 
-from . import common
+from rclpy.node import Node
+
+from .. import interface
+from ..core.recording import read_messages
+from ..interface import PARAMETER_EVENTS
+from . import parameters, runtime
+from .qos import offered_is_latched, qos_for
 from .recorder import msg_class
-
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
-                       ReliabilityPolicy)
-
-from ..core.recording import read_messages  # noqa: E402
 
 __all__ = ['PlayerNode', 'main']
 
@@ -25,7 +25,7 @@ class PlayerNode(Node):
 
     def __init__(self, name='player', path='', **kwargs):
         super().__init__(name, **kwargs)
-        param = common.node_param
+        param = parameters.node_param
         path = param(self, 'path', path, 'MCAP file to play')
         self.mode = param(self, 'mode', 'timed', 'timed or lock_step', ('timed', 'lock_step'))
         self.rate = float(param(self, 'rate', 1.0, 'playback speed factor (timed mode)'))
@@ -39,7 +39,7 @@ class PlayerNode(Node):
         res = read_messages(path)
         if res.note:
             self.get_logger().warning(res.note)
-        msgs = [m for m in res.messages if m[0] != '/parameter_events']
+        msgs = [m for m in res.messages if m[0] != PARAMETER_EVENTS]
         if self.mode == 'lock_step':
             msgs.sort(key=lambda m: (m[3], m[2]))
         t0 = msgs[0][2] if msgs else 0
@@ -48,13 +48,9 @@ class PlayerNode(Node):
         self.t_first = self.messages[0][2] if self.messages else 0
         self.pubs = {}
         for topic, (type_name, meta) in res.channels.items():
-            if topic == '/parameter_events':
+            if topic == PARAMETER_EVENTS:
                 continue
-            latched = 'durability: 1' in meta.get('offered_qos_profiles', '')
-            qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                             else DurabilityPolicy.VOLATILE)
+            qos = qos_for(latched=offered_is_latched(meta.get('offered_qos_profiles')))
             self.pubs[topic] = self.create_publisher(msg_class(type_name), topic, qos)
         self.i = 0
         self.published = 0
@@ -65,7 +61,7 @@ class PlayerNode(Node):
     def _ready(self):
         if self.wait_subs <= 0:
             return True
-        pub = self.pubs.get(common.MEASUREMENT)
+        pub = self.pubs.get(interface.MEASUREMENT)
         return pub is not None and pub.get_subscription_count() >= self.wait_subs
 
     def _tick(self):
@@ -94,7 +90,7 @@ class PlayerNode(Node):
 
 
 def main(args=None):
-    common.run([PlayerNode], args)
+    runtime.run([PlayerNode], args)
 
 
 if __name__ == '__main__':

@@ -8,37 +8,22 @@ Python buffer is pushed to the OS every ``flush_period`` so that after a SIGKILL
 up to the last complete chunk can be read back.
 """
 
+import importlib
 import time
 
-from . import common
-from .common import COMMAND, DESIGN, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
+from rclpy.node import Node
 
-import importlib  # noqa: E402
-
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
-                       ReliabilityPolicy)
-
-from ..core.config import FIELD_BY_NAME  # noqa: E402
-from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata  # noqa: E402
-from ..core.recording import stamp_ns_of_cdr  # noqa: E402
+from ..core.config import FIELD_BY_NAME
+from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
+from ..core.recording import stamp_ns_of_cdr
+from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
+from . import parameters, runtime
+from .qos import qos_for
 
 __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class']
 
-#: topic → message type of what the loop publishes
-DEFAULT_TOPICS = {
-    MEASUREMENT: 'sensor_msgs/msg/JointState',
-    COMMAND: 'sensor_msgs/msg/JointState',
-    DISTURBANCE: 'sensor_msgs/msg/JointState',
-    TICK: 'std_msgs/msg/Header',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-    DESIGN: 'std_msgs/msg/String',
-    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
-}
-_STAMPED = {'sensor_msgs/msg/JointState', 'std_msgs/msg/Header', 'rosgraph_msgs/msg/Clock',
-            'diagnostic_msgs/msg/DiagnosticArray', 'rcl_interfaces/msg/ParameterEvent'}
-_LATCHED = {DESIGN}
+#: topics recorded by default: everything the loop publishes
+DEFAULT_TOPICS = TOPIC_TYPES
 
 
 def msg_class(type_name):
@@ -53,15 +38,15 @@ class RecorderNode(Node):
 
     def __init__(self, name='recorder', path='', topics=None, metadata=None, **kwargs):
         super().__init__(name, **kwargs)
-        param = common.node_param
+        param = parameters.node_param
         self.path = param(self, 'path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
                           'output MCAP file')
         topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
         flush_period = float(param(self, 'flush_period', 0.5,
                                    'seconds between pushes of buffered data to the OS'))
         shared = list(FIELD_BY_NAME)
-        common.declare_fields(self, shared, read_only=True)
-        meta = run_metadata(common.flat_params(self, shared), law='', mode='',
+        parameters.declare_fields(self, shared, read_only=True)
+        meta = run_metadata(parameters.flat_params(self, shared), law='', mode='',
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
         self.failed = None
@@ -78,13 +63,10 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording to {self.path}')
 
     def _subscribe(self, topic, type_name):
-        latched = topic in _LATCHED
-        qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                         else DurabilityPolicy.VOLATILE)
+        latched = topic in LATCHED_TOPICS
+        qos = qos_for(topic)
         self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth))
-        stamped = type_name in _STAMPED
+        stamped = type_name in STAMPED_TYPES
         self.create_subscription(msg_class(type_name), topic,
                                  lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
                                  qos, raw=True)
@@ -131,7 +113,7 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    common.run([RecorderNode], args)
+    runtime.run([RecorderNode], args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,65 @@
+"""DDS discovery that stays on this machine, and ROS domain IDs that runs do not share.
+
+Read by rclpy at ``rclpy.init`` / ``Context.init``, never at import: call
+:func:`ensure_local_discovery` (node entry points) or :func:`claim_domain_id` (tests, the demo,
+benchmarks) before that.  IDs are kept in 0–101: above 101, Fast DDS's ports reach Linux's
+ephemeral port range and discovery fails now and then (ROS 2 docs, "The ROS_DOMAIN_ID").
+No rclpy here.
+"""
+
+import fcntl
+import os
+import tempfile
+
+__all__ = ['DEFAULT_DOMAIN_ID', 'MAX_DOMAIN_ID', 'ensure_local_discovery', 'claim_domain_id',
+           'release_domain_id']
+
+#: domain of the node entry points when ROS_DOMAIN_ID is not set (README: "Domains")
+DEFAULT_DOMAIN_ID = 42
+#: highest domain ID whose DDS ports stay below Linux's ephemeral range
+MAX_DOMAIN_ID = 101
+_LOCK_DIR = os.path.join(tempfile.gettempdir(), 'rgpc_ros-domains')
+_held = {}                     # domain id → open lock file (held until released or exit)
+
+
+def ensure_local_discovery():
+    """Keep discovery on this machine unless the user chose otherwise (values already in the
+    environment win: that is how a multi-machine user opts out, see the README)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(DEFAULT_DOMAIN_ID))
+
+
+def claim_domain_id():
+    """A domain ID in 1–101 that no other rgpc_ros process on this machine holds.
+
+    Each claim holds an advisory lock (``flock``) on a file per ID until
+    :func:`release_domain_id` or the process ends, so concurrent test runs, demos and
+    benchmarks never share a domain.  Domain 0 (every ROS install's default) and
+    :data:`DEFAULT_DOMAIN_ID` (the node entry points') are never handed out.  Processes that
+    are not rgpc_ros may still use the ID: the nodes are built to tolerate foreign traffic.
+    Also sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST when unset.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.makedirs(_LOCK_DIR, exist_ok=True)
+    ids = [i for i in range(1, MAX_DOMAIN_ID + 1) if i != DEFAULT_DOMAIN_ID]
+    start = os.getpid() % len(ids)
+    for i in ids[start:] + ids[:start]:
+        if i in _held:
+            continue
+        fh = open(os.path.join(_LOCK_DIR, f'{i}.lock'), 'w')
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _held[i] = fh
+        return i
+    raise RuntimeError(f'every ROS domain ID in 1–{MAX_DOMAIN_ID} is held by another rgpc_ros '
+                       f'process (locks in {_LOCK_DIR})')
+
+
+def release_domain_id(domain_id):
+    """Give a claimed ID back (no-op for an ID this process does not hold)."""
+    fh = _held.pop(domain_id, None)
+    if fh is not None:
+        fh.close()

@@ -1,0 +1,101 @@
+"""ROS 2 parameters of the nodes: declared from the one table in :mod:`rgpc_ros.core.config`
+(descriptor with meaning and range, so rclpy enforces ranges), node-local parameters, the
+current values as a flat dict, and flat dicts / YAML as rclpy ``Parameter`` overrides."""
+
+import math
+
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+from ..core.config import FIELD_BY_NAME
+
+__all__ = ['descriptor', 'declare_fields', 'node_param', 'flat_params', 'fields_with_prefix',
+           'overrides_from_flat']
+
+_PARAMETER_TYPE = {'double': ParameterType.PARAMETER_DOUBLE,
+                   'integer': ParameterType.PARAMETER_INTEGER,
+                   'string': ParameterType.PARAMETER_STRING,
+                   'bool': ParameterType.PARAMETER_BOOL,
+                   'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
+
+
+def descriptor(field, read_only=False):
+    """ParameterDescriptor carrying the field's meaning and range (rclpy enforces ranges)."""
+    desc = ParameterDescriptor(name=field.name, description=field.description,
+                               read_only=read_only, type=_PARAMETER_TYPE[field.kind])
+    if field.kind == 'double' and field.lo is not None and math.isfinite(field.lo) \
+            and math.isfinite(field.hi):
+        desc.floating_point_range = [FloatingPointRange(from_value=float(field.lo),
+                                                        to_value=float(field.hi), step=0.0)]
+    if field.kind == 'integer' and field.lo is not None:
+        desc.integer_range = [IntegerRange(from_value=int(field.lo), to_value=int(field.hi),
+                                           step=1)]
+    if field.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(field.choices)
+    return desc
+
+
+def declare_fields(node, names, read_only=False):
+    """Declare the shared parameters ``names`` (from core.config.FIELDS) on ``node``."""
+    for name in names:
+        f = FIELD_BY_NAME[name]
+        if f.kind == 'double_array' and not f.default:
+            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY,
+                                   descriptor(f, read_only))
+        else:
+            node.declare_parameter(name, f.default, descriptor(f, read_only))
+
+
+def node_param(node, name, default, description, choices=None, read_only=True):
+    """Declare a node-local parameter and return its value.
+
+    ``choices`` go into the descriptor and a starting value outside them is refused with
+    the allowed values (run-time changes of a writable parameter are the node's on-set
+    callback's to check).
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(choices)
+    value = node.declare_parameter(name, default, desc).value
+    if choices and value not in choices:
+        raise ValueError(f'{name} = {value!r}: allowed values are {", ".join(choices)}')
+    return value
+
+
+def flat_params(node, names):
+    """Current values of ``names`` as a flat dict (unset arrays → [])."""
+    out = {}
+    for name in names:
+        try:
+            v = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            v = None
+        if v is None:
+            v = []
+        elif isinstance(v, (list, tuple)) or type(v).__name__ == 'array':
+            v = [float(x) for x in v]
+        out[name] = v
+    return out
+
+
+def fields_with_prefix(*prefixes):
+    """Names of the shared fields that start with one of ``prefixes``."""
+    return [n for n in FIELD_BY_NAME if any(n.startswith(p) for p in prefixes)]
+
+
+def overrides_from_flat(flat):
+    """Flat {name: value} → [Parameter]; lists become double arrays (the shared fields and
+    any list with a float), integer arrays when every entry is an integer."""
+    out = []
+    for name, v in flat.items():
+        if isinstance(v, (list, tuple)):
+            f = FIELD_BY_NAME.get(name)
+            if f is None and v and all(isinstance(x, int) and not isinstance(x, bool)
+                                       for x in v):
+                out.append(Parameter(name, Parameter.Type.INTEGER_ARRAY, [int(x) for x in v]))
+                continue
+            out.append(Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in v]))
+        else:
+            out.append(Parameter(name, value=v))
+    return out

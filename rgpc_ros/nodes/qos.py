@@ -1,0 +1,45 @@
+"""QoS of every rgpc topic, defined once by name, and the one way to pick a profile."""
+
+import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..interface import LATCHED_TOPICS
+
+__all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'qos_for',
+           'offered_is_latched']
+
+#: Samples of a lock-step loop: nothing may be dropped, a little slack for bursts.
+LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+#: Disturbance samples are published ahead of the loop in windows: deep reliable queue.
+WINDOW_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+#: The current design: late joiners must get the last one.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Queue depth of the recorder's subscriptions and the player's publishers.
+RECORD_DEPTH = 2000
+
+
+def qos_for(topic=None, latched=None):
+    """The profile a recorder subscribes with / a player publishes with on ``topic``:
+    :data:`LATCHED_QOS` for a latched topic (by name, or ``latched=True`` when the recording
+    says so), otherwise reliable keep-last :data:`RECORD_DEPTH`."""
+    if latched is None:
+        latched = topic in LATCHED_TOPICS
+    if latched:
+        return LATCHED_QOS
+    return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
+def offered_is_latched(offered_qos_profiles):
+    """Whether a channel's rosbag2 ``offered_qos_profiles`` YAML offers transient-local
+    durability (integer enum 1, rosbag2 metadata version 8)."""
+    try:
+        profiles = yaml.safe_load(offered_qos_profiles or '') or []
+    except yaml.YAMLError:
+        return False
+    return any(isinstance(p, dict) and p.get('durability') in (1, 'transient_local')
+               for p in profiles)

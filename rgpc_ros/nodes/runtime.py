@@ -1,0 +1,102 @@
+"""How a node process runs: executor, bounded spinning, start-up and clean shutdown.
+
+rclpy's EventsExecutor.spin() does not return after shutdown on Jazzy (it keeps one core busy
+and ignores SIGTERM, seen here), so everything here spins in bounded slices.
+"""
+
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from ..domains import ensure_local_discovery
+
+__all__ = ['EXECUTORS', 'SPIN_SLICE', 'make_executor', 'spin_while_ok', 'spin_until', 'run',
+           'shutdown']
+
+#: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
+EXECUTORS = ('events', 'single_threaded')
+#: longest time [s] one spin call may keep Python from noticing a shutdown or a deadline
+SPIN_SLICE = 0.1
+
+
+def make_executor(kind='events', context=None):
+    """An executor of ``kind`` (see :data:`EXECUTORS`) on ``context``."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single_threaded':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f'executor {kind!r}: choose one of {", ".join(EXECUTORS)}')
+
+
+def _shut_down_under_callback(context):
+    # SIGTERM/Ctrl-C shut the context down under a running callback (its publish fails):
+    # that is a shutdown, not an error.  Anything else is raised by the caller.
+    return not rclpy.ok(context=context)
+
+
+def spin_while_ok(executor, until=None, context=None):
+    """Spin until the context shuts down (Ctrl-C, SIGTERM) or ``until()`` is true."""
+    while rclpy.ok(context=context) and not (until and until()):
+        try:
+            executor.spin_once(timeout_sec=SPIN_SLICE)
+        except Exception:  # noqa: BLE001
+            if _shut_down_under_callback(context):
+                break
+            raise
+
+
+def spin_until(executor, future, context=None, timeout=None):
+    """Spin until ``future`` is done, the context shuts down or ``timeout`` wall seconds pass;
+    return whether the future is done.
+
+    ``spin_until_future_complete`` keeps the EventsExecutor in its own loop (no return to
+    Python per event): several times the rate of a spin_once loop.  It is called in slices of
+    :data:`SPIN_SLICE` · 5 so that a shutdown is noticed.
+    """
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while not future.done() and rclpy.ok(context=context):
+        left = 5 * SPIN_SLICE if deadline is None else min(5 * SPIN_SLICE,
+                                                           deadline - time.monotonic())
+        if left <= 0:
+            break
+        try:
+            executor.spin_until_future_complete(future, timeout_sec=left)
+        except Exception:  # noqa: BLE001
+            if _shut_down_under_callback(context):
+                break
+            raise
+    return future.done()
+
+
+def run(node_factories, args=None, executor='events'):
+    """A node process: local discovery, rclpy, the nodes, spin until Ctrl-C/SIGTERM, then a
+    clean shutdown."""
+    ensure_local_discovery()
+    rclpy.init(args=args)
+    nodes = []
+    ex = None
+    try:
+        nodes = [f() for f in node_factories]
+        ex = make_executor(executor)
+        for n in nodes:
+            ex.add_node(n)
+        spin_while_ok(ex)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        shutdown(nodes, ex)
+        rclpy.try_shutdown()
+
+
+def shutdown(nodes, executor=None):
+    """Close (recorders finish their file), destroy every node, shut the executor down."""
+    for n in nodes:
+        close = getattr(n, 'close', None)
+        if close:
+            close()
+        n.destroy_node()
+    if executor is not None:
+        executor.shutdown()
