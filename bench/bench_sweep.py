@@ -28,17 +28,13 @@ def bar(done, n):
 def per_plant_baseline(design, law, m=200):
     """Closed-loop poles of m perturbed plants, one at a time (ZOH of G·(1 + W3·δ))."""
     from rgpc_ros.core.analysis import closed_loop_poles
-    from rgpc_ros.core.plant import ContinuousPlant, discretize
+    from rgpc_ros.core.plant import discretize
+    from rgpc_ros.core.robustness import perturbed_plant
     rng = np.random.default_rng(1)
-    g, w3 = design.plant, design.weights.w3
     t0 = time.perf_counter()
     for _ in range(m):
         r, a = rng.uniform(-1, 1), 10 ** rng.uniform(-1, 3)
-        # G (1 + W3 δ) = G (W3d·(a+s) + W3n·r·(a−s)) / (W3d·(a+s))
-        num = np.polymul(g.num, np.polyadd(np.polymul(w3.den, [1, a]),
-                                           r * np.polymul(w3.num, [-1, a])))
-        den = np.polymul(g.den, np.polymul(w3.den, [1, a]))
-        mp = discretize(ContinuousPlant.from_lists(num, den), design.te)
+        mp = discretize(perturbed_plant(design.plant, design.weights.w3, r, a), design.te)
         closed_loop_poles(law, mp)
     return (time.perf_counter() - t0) / m
 

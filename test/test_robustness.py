@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from rgpc_ros.core.analysis import closed_loop_poles
-from rgpc_ros.core.plant import ContinuousPlant, discretize
-from rgpc_ros.core.robustness import sweep
+from rgpc_ros.core.analysis import closed_loop_poles, frequency_grid, loop_responses
+from rgpc_ros.core.plant import discretize
+from rgpc_ros.core.robustness import perturbed_plant, sweep
+from rgpc_ros.core.statespace import warp
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -24,21 +25,15 @@ def test_sweep_verdict_matches_closed_loop_poles(paper_design):
     d = paper_design
     law = d.laws['primary']
     rng = np.random.default_rng(0)
-    g, w3 = d.plant, d.weights.w3
+    w = frequency_grid(d.te, 4000)
+    resp = loop_responses(law, d.model, w, d.weights)
+    s = 1j * warp(w, d.te)
     agree = 0
     for _ in range(40):
         r, a = rng.uniform(-1, 1), 10 ** rng.uniform(-1, 3)
-        num = np.polymul(g.num, np.polyadd(np.polymul(w3.den, [1, a]),
-                                           r * np.polymul(w3.num, [-1, a])))
-        den = np.polymul(g.den, np.polymul(w3.den, [1, a]))
-        mp = discretize(ContinuousPlant.from_lists(num, den), d.te)
+        mp = discretize(perturbed_plant(d.plant, d.weights.w3, r, a), d.te)
         pole_stable = np.max(np.abs(closed_loop_poles(law, mp))) < 1
-        # the same δ through the vectorized sweep: one plant with these r, a
-        from rgpc_ros.core.analysis import frequency_grid, loop_responses
-        from rgpc_ros.core.statespace import warp
-        w = frequency_grid(d.te, 4000)
-        resp = loop_responses(law, d.model, w, d.weights)
-        s = 1j * warp(w, d.te)
+        # the same δ through the sweep's winding-number test: one plant with these r, a
         f = 1 + r * (a - s) / (a + s) * resp['W3'] * resp['Sc']
         ph = np.unwrap(np.angle(f))
         sweep_stable = round((ph[-1] - ph[0]) / np.pi) == 0

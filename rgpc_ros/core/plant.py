@@ -140,9 +140,6 @@ class ZOHSimulator:
         self.te = float(te)
         self.x = np.zeros(ad.shape[0])
 
-    def reset(self, x0=None):
-        self.x = np.zeros_like(self.x) if x0 is None else np.array(x0, dtype=float)
-
     def output(self):
         """Plant output y(k) for the current state (before the disturbance)."""
         return float(self.cd @ self.x)
@@ -150,7 +147,3 @@ class ZOHSimulator:
     def advance(self, u):
         """Apply u over one sample and move to the next sample instant."""
         self.x = self.ad @ self.x + self.bd * float(u)
-
-    def state_space(self):
-        """(Ad, Bd, Cd) of the sampled plant."""
-        return self.ad, self.bd, self.cd
