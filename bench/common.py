@@ -4,19 +4,9 @@ measurement, executors, medians."""
 import os
 import statistics
 
-from rgpc_ros.domains import claim_domain_id, release_domain_id
+from rgpc_ros.nodes.runtime import claimed_context as context  # noqa: F401 (shared name)
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-
-
-def context():
-    """An initialised rclpy context on a domain claimed for it (given back at shutdown)."""
-    import rclpy
-    domain = claim_domain_id()
-    ctx = rclpy.Context()
-    ctx.init(domain_id=domain)
-    ctx.on_shutdown(lambda: release_domain_id(domain))
-    return ctx
 
 
 def executor(kind, ctx):

@@ -3,24 +3,17 @@
 import os
 import time
 
-
-import rclpy
-
-from rgpc_ros.domains import claim_domain_id, release_domain_id
+from rgpc_ros.domains import claim_domain_id
 from rgpc_ros.nodes.loop import LoopRun
 from rgpc_ros.nodes.parameters import overrides_from_flat
-from rgpc_ros.nodes.runtime import make_executor
+from rgpc_ros.nodes.runtime import claimed_context, make_executor
 
 
 def new_context():
     """A fresh rclpy context on a domain of its own, given back when the context shuts down
     (discovery range is LOCALHOST)."""
     assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'
-    domain = claim_domain_id()
-    ctx = rclpy.Context()
-    ctx.init(domain_id=domain)
-    ctx.on_shutdown(lambda: release_domain_id(domain))
-    return ctx
+    return claimed_context()
 
 
 def wait_for(executor, condition, timeout, step=0.05):

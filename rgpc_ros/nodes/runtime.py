@@ -9,15 +9,26 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from ..domains import ensure_local_discovery
+from ..domains import claim_domain_id, ensure_local_discovery, release_domain_id
 
-__all__ = ['EXECUTORS', 'SPIN_SLICE', 'make_executor', 'spin_while_ok', 'spin_until', 'run',
+__all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok', 'spin_until', 'run',
            'shutdown']
 
 #: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
 EXECUTORS = ('events', 'single_threaded')
 #: longest time [s] one spin call may keep Python from noticing a shutdown or a deadline
 SPIN_SLICE = 0.1
+
+
+def claimed_context():
+    """An initialised rclpy context on a domain claimed for it alone
+    (:func:`rgpc_ros.domains.claim_domain_id`), given back when the context shuts down —
+    for tests, benchmarks and anything else that runs loops side by side on one machine."""
+    domain = claim_domain_id()
+    ctx = rclpy.Context()
+    ctx.init(domain_id=domain)
+    ctx.on_shutdown(lambda: release_domain_id(domain))
+    return ctx
 
 
 def make_executor(kind='events', context=None):
