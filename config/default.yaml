@@ -29,7 +29,8 @@
       regularize: 0.0            # the continuous problem without W2 is singular: reported, not served
       time_budget: 10.0
     youla:
-      rho: 0.999                 # Δ ≈ 1 − 0.999 q⁻¹ inside the Eq. (22) design only
+      integral_time: 1.0         # [s] integral action of robustified_integral: ρ = exp(−Te/τ) = 0.99005
+                                 # (≤ 0.01 % load error 1 s after the step; |W1·Sd|, |W3·Sc| < 1)
       gamma_margin: 0.01
       q_order: 12
     scenario:                    # Figs 5–6, Table 1

@@ -68,9 +68,12 @@ def test_robustified_loses_integral_action_like_the_paper(paper_design, paper_pa
     assert m['error_after_load_pct'] > 0.1          # a steady error remains after the load
 
 
-def test_integral_law_meets_weights_and_design_notes_peak(paper_analysis):
-    # Reference: design notes §2, exact loop peak 0.720 for the stable-Q route.
-    a = paper_analysis['robustified_integral']
+def test_integral_law_meets_weights_and_design_notes_peak(paper_params):
+    # Reference: design notes §2, exact loop peak 0.720 for the stable-Q route with
+    # Δ′ = 1 − 0.999 q⁻¹ (the expert override; the default integral time is faster, see
+    # test_integral_time.py).
+    d = design_all(dict(paper_params, **{'youla.rho': 0.999}))
+    a = d.analysis()['robustified_integral']
     assert a['w1sd_below_1_everywhere'] and a['w3sc_below_1_everywhere']
     assert a['mixed_peak'] <= 1.02 * 0.720
     assert a['max_tracking_difference'] < 1e-9

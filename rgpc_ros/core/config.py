@@ -16,7 +16,8 @@ import yaml
 
 from .errors import ConfigError
 
-__all__ = ['Field', 'FIELDS', 'load_yaml', 'flatten', 'validate', 'defaults', 'FIELD_BY_NAME']
+__all__ = ['Field', 'FIELDS', 'load_yaml', 'flatten', 'validate', 'defaults', 'FIELD_BY_NAME',
+           'youla_rho']
 
 
 @dataclass(frozen=True)
@@ -68,8 +69,12 @@ FIELDS = (
           'ε: move weight poles with Re ≥ −ε to −ε (0 = refuse unstable weights)', 0.0, 1e6),
     Field('hinf.time_budget', 'double', 10.0, 'seconds allowed to each H∞ bisection',
           0.01, 600.0),
-    Field('youla.rho', 'double', 0.999,
-          'Δ ≈ 1 − ρq⁻¹ inside the stable-Q design (Eq. 22) only', 0.5, 0.999999),
+    Field('youla.integral_time', 'double', 1.0,
+          'time constant of the integral action of robustified_integral in s '
+          '(ρ = exp(−Te/τ) in Δ′ = 1 − ρq⁻¹)', 1e-6, 1e6),
+    Field('youla.rho', 'double', 0.0,
+          'expert override of ρ in Δ′ = 1 − ρq⁻¹ (stable-Q design only); 0 = derive it from '
+          'youla.integral_time', 0.0, 0.999999),
     Field('youla.gamma_margin', 'double', 0.01,
           'stable-Q controller taken at (1 + margin)·γ_opt for conditioning', 0.0, 1.0),
     Field('youla.q_order', 'integer', 12,
@@ -205,5 +210,21 @@ def _cross_checks(p):
                           f"{p['limits.u_max']}: need u_min < u_max")
     if bool(p['model.num']) != bool(p['model.den']):
         raise ConfigError('model.num and model.den: give both or neither')
+    if 0.0 < p['youla.rho'] < 0.5:
+        raise ConfigError(f"youla.rho = {p['youla.rho']}: allowed are 0 (derive ρ from "
+                          'youla.integral_time) or [0.5, 0.999999]')
     if p['hinf.w2.den'] and not p['hinf.w2.num']:
         raise ConfigError('hinf.w2.den is set but hinf.w2.num is empty')
+
+
+def youla_rho(p):
+    """ρ of Δ′ = 1 − ρq⁻¹ in the stable-Q design, and where it came from.
+
+    ``youla.rho`` > 0 wins (expert override); otherwise ρ = exp(−Te/τ) with
+    τ = ``youla.integral_time``: the sampled image of a continuous mode with time constant τ,
+    which is where the design puts the integrator it cannot place at z = 1.
+    Returns ``(rho, source)``.
+    """
+    if p['youla.rho'] > 0.0:
+        return float(p['youla.rho']), 'youla.rho'
+    return math.exp(-p['plant.te'] / p['youla.integral_time']), 'youla.integral_time'

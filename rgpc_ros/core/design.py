@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_law, closed_loop_poles, frequency_grid
+from .config import youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
 from .hinf import Weights, check_weight, design_hinf
@@ -140,7 +141,7 @@ def design_all(p):
     failures, rep = {}, {}
     try:
         q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te,
-                                      rho=p['youla.rho'], order=p['youla.q_order'],
+                                      rho=youla_rho(p)[0], order=p['youla.q_order'],
                                       time_budget=p['hinf.time_budget'],
                                       margin=p['youla.gamma_margin'])
         law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2,
@@ -156,6 +157,8 @@ def design_all(p):
             rep['mixed_peak_full'] = analyze_law(full, model, weights, w)['mixed_peak']
             rep['mixed_peak_reduced'] = analyze_law(law2, model, weights, w)['mixed_peak']
             rep['mixed_peak_change'] = rep['mixed_peak_reduced'] - rep['mixed_peak_full']
+        rep['rho_source'] = youla_rho(p)[1]
+        rep['integral_time'] = -te / np.log(rep['rho'])      # τ with ρ = exp(−Te/τ)
         law2.info['q_reduction'] = {k: v for k, v in rep.items()
                                     if k not in ('removed_modes',)}
     except DesignError as exc:

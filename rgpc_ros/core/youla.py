@@ -15,7 +15,7 @@ Two ways to choose Q, served as two laws:
 * :func:`q_mixed_sensitivity` — "robustified_integral": Eq. (22) solved over stable Q, which
   keeps the integral action of the primary law.
 
-Q is kept as a discrete state-space filter in balanced coordinates (well conditioned even at
+Q is kept as a discrete state-space filter in (discrete) balanced coordinates (well conditioned even at
 order 30+, unlike expanded polynomials) and run that way.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import DesignError
 from .polynomials import DELTA, pmul, pshift, psub, padd
-from .statespace import from_wplane, ss_freqresp, to_wplane
+from .statespace import ss_freqresp
 
 __all__ = ['QParameter', 'q_from_controller', 'q_mixed_sensitivity', 'youla_polynomials']
 
@@ -109,24 +109,25 @@ def _stable_ss(num, den, te, what):
 def _balance(ss, te, order=0):
     """Balanced realization of a stable discrete filter, truncated to ``order`` (0 = all).
 
-    Balancing runs in the w-plane (python-control ``balred``, slycot ab09ad); the Hankel
-    singular values are invariant under the bilinear map.
+    Discrete-time square-root balanced truncation (slycot ab09ad, dico 'D') on the filter
+    itself.  (Balancing its w-plane image instead gave ill-conditioned Gramians — time scales
+    from 1 s to the Nyquist frequency — and, for some ρ, an unstable truncation.)  An order
+    above the minimal one is lowered to the minimal one.
     """
-    import control as ct
+    import slycot
     a, b, c, d = ss
     if not a.size:
         return ss
-    import warnings
     full = a.shape[0]
     target = full if not order or order >= full else order
+    import warnings
     with warnings.catch_warnings():
         # slycot lowers an order above the minimal one by itself (and says so): expected
-        warnings.filterwarnings('ignore', message='(?s).*greater.*minimal realization',
-                                category=UserWarning)
-        red = ct.balred(ct.ss(*to_wplane(a, b, c, d, te)), target, method='truncate')
-    out = from_wplane(np.asarray(red.A), np.asarray(red.B), np.asarray(red.C),
-                      np.asarray(red.D), te)
-    return tuple(np.asarray(x, float) for x in out)
+        warnings.filterwarnings('ignore', message='(?s).*greater.*minimal realization')
+        nr, ar, br, cr, _ = slycot.ab09ad('D', 'B', 'N', full, b.shape[1], c.shape[0],
+                                          a.copy(), b.copy(), c.copy(), nr=target, tol=0.0)
+    return (np.array(ar[:nr, :nr], float), np.array(br[:nr, :], float),
+            np.array(cr[:, :nr], float), np.array(d, float))
 
 
 def q_from_controller(R0, S0, A, B, Kn, Kd, te):
@@ -221,5 +222,5 @@ def _q_from_fictitious(kd, R0, S0, A, B, Pc, dl, te):
     if rad >= 1.0:
         raise DesignError('robustified_integral: the realization of Q has a mode with radius '
                           f'{rad:.6f} ≥ 1 (the fictitious-plant controller is unstable); '
-                          'try another youla.rho')
+                          'try another youla.integral_time')
     return qa, qb, qc, qd
