@@ -65,10 +65,48 @@ def _fmt_poly(p):
     return ' '.join(terms)
 
 
+def _export(args, d, out):
+    """``--export FORMAT --out FILE``: the exact state space and SOS of every law."""
+    from .core.export import export_document
+    if not args.out:
+        raise UsageError('--export needs --out FILE')
+    doc = export_document(d)
+    try:
+        with open(args.out, 'w', encoding='utf-8') as fh:
+            if args.export == 'json':
+                json.dump(doc, fh, indent=1)
+            else:
+                yaml.safe_dump(doc, fh, sort_keys=False, width=100)
+    except OSError as exc:
+        raise UsageError(f'--out {args.out}: cannot write ({exc.strerror})') from exc
+    if not args.json:
+        print(f'wrote {args.out} ({args.export}: A, B, C, D and SOS of {", ".join(d.laws)})',
+              file=out)
+
+
+def _warn_polynomials(d):
+    """One line on stderr when a law's direct-form polynomials are not the law that runs."""
+    from .core.export import POLYNOMIAL_WARNING
+    bad = []
+    for name, exp in d.exports().items():
+        errs = [f'{f} {exp.accuracy[f]["max"]:.1e}' for f in ('paper', 'implemented')
+                if exp.accuracy[f]['max'] > POLYNOMIAL_WARNING]
+        if errs:
+            bad.append(f'{name} ({", ".join(errs)})')
+    if bad:
+        print(f'rgpc design: warning: direct-form polynomials deviate from the running law by '
+              f'more than {POLYNOMIAL_WARNING:g} (max |ΔSd|, |ΔSc|, |ΔGc|): {"; ".join(bad)}; '
+              'export the state space instead (rgpc design --export json|yaml)',
+              file=sys.stderr)
+
+
 def cmd_design(args, out):
     p, _ = _params(args)
     d = design_all(p)
     doc = d.to_dict()
+    _warn_polynomials(d)
+    if args.export:
+        _export(args, d, out)
     if args.json:
         return doc
     print(f'Te = {d.te} s; polynomials ascend in q^-1; S(q^-1) Δu(t) = T(q^-1) w(t+lead) − '
@@ -96,6 +134,11 @@ def cmd_design(args, out):
                   f'pole radius {q["pole_radius"]:.5f}', file=out)
             print(f'  Q num = {_fmt_poly(q["num"])}', file=out)
             print(f'  Q den = {_fmt_poly(q["den"])}', file=out)
+        acc = ld['accuracy']
+        print(f'  accuracy (max |ΔSd|, |ΔSc|, |ΔGc| vs the running law): paper R, S, T '
+              f'{acc["paper"]["max"]:.1e}, implemented {acc["implemented"]["max"]:.1e}, '
+              f'state space (order {ld["state_space"]["order"]}) '
+              f'{acc["state_space"]["max"]:.1e}, SOS {acc["sos"]["max"]:.1e}', file=out)
     return None
 
 
@@ -209,7 +252,10 @@ def build_parser():
         sp.add_argument('--json', action='store_true', help='machine-readable output')
         return sp
 
-    common(sub.add_parser('design', help="every law's R, S, T, γ and Q"))
+    g = common(sub.add_parser('design', help="every law's R, S, T, γ, Q and exact state space"))
+    g.add_argument('--export', choices=('json', 'yaml'),
+                   help='write every law as state space (A, B, C, D) and SOS to --out')
+    g.add_argument('--out', help='file for --export')
     a = common(sub.add_parser('analyze', help='peaks, margins, poles, tracking invariance'))
     a.add_argument('--law', action='append', help='only these laws (repeatable)')
     s = common(sub.add_parser('simulate', help="the paper's scenario and Table 1 metrics"))

@@ -41,6 +41,15 @@ class Design:
     q_report: dict
     seconds: dict = field(default_factory=dict)
     failures: dict = field(default_factory=dict)   #: law → why it is not served
+    _exports: dict = field(default=None, repr=False)
+
+    def exports(self):
+        """law → :class:`~rgpc_ros.core.export.LawExport` (exact state space, SOS and the
+        measured accuracy of every served form); computed once."""
+        if self._exports is None:
+            from .export import export_law
+            self._exports = {n: export_law(law, self.model) for n, law in self.laws.items()}
+        return self._exports
 
     @property
     def te(self):
@@ -55,6 +64,9 @@ class Design:
 
     def to_dict(self):
         laws = {name: law.to_dict() for name, law in self.laws.items()}
+        for name, exp in self.exports().items():
+            laws[name]['state_space'] = exp.to_dict()
+            laws[name]['accuracy'] = exp.accuracy
         return {'te': self.te, 'laws': laws, 'failures': dict(self.failures),
                 'plant_model': {'A': self.model.A.tolist(), 'B': self.model.B.tolist()},
                 'design_model': {'A': self.design_model.A.tolist(),
