@@ -230,13 +230,21 @@ def cmd_report(args, out):
         md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
                   f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
                   f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+    rows = None
+    if 'robustified_integral' in d.laws:
+        from .core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
+        rows = integral_time_tradeoff(d)
+        figs.append(tradeoff_figure(rows, args.out))
+        md += ['', '## robustified_integral: integral time constant trade-off', '',
+               tradeoff_markdown(rows)]
     md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
                                     for f in figs]
     rpath = os.path.join(args.out, 'report.md')
     with open(rpath, 'w', encoding='utf-8') as fh:
         fh.write('\n'.join(md) + '\n')
     if args.json:
-        return {'report': rpath, 'figures': figs, 'laws': metrics}
+        return {'report': rpath, 'figures': figs, 'laws': metrics,
+                'integral_time_tradeoff': rows}
     print(f'wrote {rpath} and {len(figs)} figures', file=out)
     return None
 

@@ -144,6 +144,12 @@ def _report(out_dir, design, runs, walls, real_time):
         f'; robustified_integral γ = {q["gamma"]:.4f} (Q order {q["order"]} of '
         f'{q["order_full"]}).' if q else '.')]
     md += [f'- {n} not served: {why}' for n, why in design.failures.items()]
+    if 'robustified_integral' in design.laws:       # what a faster integral action costs
+        from .core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
+        rows = integral_time_tradeoff(design)
+        figs.append(tradeoff_figure(rows, out_dir))
+        md += ['', '## Integral time constant of robustified_integral (offline design)', '',
+               tradeoff_markdown(rows)]
     md += ['', '## Does the paper\'s claim hold?', '']
     for text, ok, ev in cl:
         md.append(f'- {"✅ reproduced" if ok else "❌ not reproduced"} — {text}: {ev}')

@@ -86,7 +86,7 @@ def test_report_writes_figures_and_table(tmp_path):
     assert code == 0
     names = sorted(os.path.basename(f) for f in doc['figures'])
     assert names == ['fig3_stability_robustness.png', 'fig4_nominal_performance.png',
-                     'fig5_outputs.png', 'fig6_control.png']
+                     'fig5_outputs.png', 'fig6_control.png', 'fig7_integral_time_tradeoff.png']
     for f in doc['figures']:
         with open(f, 'rb') as fh:
             assert fh.read(8) == b'\x89PNG\r\n\x1a\n'

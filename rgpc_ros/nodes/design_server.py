@@ -7,7 +7,10 @@
   names ``version``, ``laws`` and ``<law>.<key>`` with keys from
   :meth:`rgpc_ros.core.laws.Law.runtime_spec` (``kind``, ``lead``, ``te``, ``S``, ``R``,
   ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
-  ``<law>.gamma``.  Unknown names come back as PARAMETER_NOT_SET.
+  ``<law>.gamma``; the exact export ``<law>.state_space.{n,te,lead,inputs,output,A,B,C,D}``
+  (inputs [w(t+lead), y(t)], output u(t); matrices row-major), ``<law>.sos.{w,y}`` and
+  ``<law>.accuracy.{paper,implemented,state_space,sos}``.  Unknown names come back as
+  PARAMETER_NOT_SET.
 * ``/rgpc/redesign`` (std_srvs/Trigger) re-runs the design: success and message.
 * ``/rgpc/design`` (std_msgs/String, latched) announces each design: JSON with version,
   laws, γ and the design time.
@@ -15,6 +18,8 @@
 
 import json
 import time
+
+import numpy as np
 
 from . import common
 from .common import DESIGN, GET_LAW, LATCHED_QOS, REDESIGN
@@ -51,6 +56,23 @@ def to_parameter_value(v):
         pv.type = ParameterType.PARAMETER_DOUBLE_ARRAY
         pv.double_array_value = [float(x) for x in v]
     return pv
+
+
+def _export_values(name, exp):
+    """``<law>.state_space.*`` (A, B, C, D row-major, n, te, lead, inputs, output),
+    ``<law>.sos.w`` / ``<law>.sos.y`` (rows of 6, flattened) and ``<law>.accuracy.<form>``
+    (max deviation of Sd, Sc, Gc from the running law) of :mod:`rgpc_ros.core.export`."""
+    from ..core.export import INPUTS, OUTPUT
+    pre = f'{name}.state_space.'
+    out = {pre + 'n': exp.order, pre + 'te': float(exp.te), pre + 'lead': int(exp.lead),
+           pre + 'inputs': list(INPUTS), pre + 'output': OUTPUT}
+    for key, m in (('A', exp.a), ('B', exp.b), ('C', exp.c), ('D', exp.d)):
+        out[pre + key] = [float(x) for x in np.ravel(m)]
+    for key, inp in (('w', INPUTS[0]), ('y', INPUTS[1])):
+        out[f'{name}.sos.{key}'] = [float(x) for x in np.ravel(exp.sos[inp])]
+    for form, acc in exp.accuracy.items():
+        out[f'{name}.accuracy.{form}'] = float(acc['max'])
+    return out
 
 
 class DesignServer(Node):
@@ -93,6 +115,7 @@ class DesignServer(Node):
             g = law.info.get('gamma')
             if g is not None:
                 values[f'{name}.gamma'] = float(g)
+            values.update(_export_values(name, d.exports()[name]))
         self.version += 1
         values['version'] = self.version
         values['laws'] = list(d.laws)
