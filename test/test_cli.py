@@ -92,6 +92,8 @@ def test_report_writes_figures_and_table(tmp_path):
             assert fh.read(8) == b'\x89PNG\r\n\x1a\n'
     md = (tmp_path / 'report.md').read_text()
     assert '## Table 1' in md and 'paper 6335' in md
+    assert '## robustified_integral: integral time constant trade-off' in md
+    assert '(default)**' in md and len(doc['integral_time_tradeoff']) >= 5
 
 
 def test_shipped_configs_validate():

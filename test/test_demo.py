@@ -21,11 +21,11 @@ def test_demo_end_to_end(tmp_path):
     for law in ('primary', 'robustified', 'robustified_integral', 'hinf'):
         assert f'{law}.mcap' in names
     for fig in ('fig3_stability_robustness.png', 'fig4_nominal_performance.png',
-                'fig5_outputs.png', 'fig6_control.png'):
+                'fig5_outputs.png', 'fig6_control.png', 'fig7_integral_time_tradeoff.png'):
         assert fig in names
     md = (run / 'report.md').read_text()
     for section in ('## Runs', '## Table 1', '## Frequency domain', "## Does the paper's claim",
-                    '## Figures'):
+                    '## Integral time constant', '## Figures'):
         assert section in md
     assert '❌' not in md, md
     assert 'report:' in p.stdout and '| max u²(t) |' in p.stdout
