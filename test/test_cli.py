@@ -86,12 +86,14 @@ def test_report_writes_figures_and_table(tmp_path):
     assert code == 0
     names = sorted(os.path.basename(f) for f in doc['figures'])
     assert names == ['fig3_stability_robustness.png', 'fig4_nominal_performance.png',
-                     'fig5_outputs.png', 'fig6_control.png']
+                     'fig5_outputs.png', 'fig6_control.png', 'fig7_integral_time_tradeoff.png']
     for f in doc['figures']:
         with open(f, 'rb') as fh:
             assert fh.read(8) == b'\x89PNG\r\n\x1a\n'
     md = (tmp_path / 'report.md').read_text()
     assert '## Table 1' in md and 'paper 6335' in md
+    assert '## robustified_integral: integral time constant trade-off' in md
+    assert '(default)**' in md and len(doc['integral_time_tradeoff']) >= 5
 
 
 def test_shipped_configs_validate():

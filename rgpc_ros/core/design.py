@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_law, closed_loop_poles, frequency_grid
+from .config import youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
 from .hinf import Weights, check_weight, design_hinf
@@ -40,6 +41,15 @@ class Design:
     q_report: dict
     seconds: dict = field(default_factory=dict)
     failures: dict = field(default_factory=dict)   #: law → why it is not served
+    _exports: dict = field(default=None, repr=False)
+
+    def exports(self):
+        """law → :class:`~rgpc_ros.core.export.LawExport` (exact state space, SOS and the
+        measured accuracy of every served form); computed once."""
+        if self._exports is None:
+            from .export import export_law
+            self._exports = {n: export_law(law, self.model) for n, law in self.laws.items()}
+        return self._exports
 
     @property
     def te(self):
@@ -54,6 +64,9 @@ class Design:
 
     def to_dict(self):
         laws = {name: law.to_dict() for name, law in self.laws.items()}
+        for name, exp in self.exports().items():
+            laws[name]['state_space'] = exp.to_dict()
+            laws[name]['accuracy'] = exp.accuracy
         return {'te': self.te, 'laws': laws, 'failures': dict(self.failures),
                 'plant_model': {'A': self.model.A.tolist(), 'B': self.model.B.tolist()},
                 'design_model': {'A': self.design_model.A.tolist(),
@@ -140,7 +153,7 @@ def design_all(p):
     failures, rep = {}, {}
     try:
         q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te,
-                                      rho=p['youla.rho'], order=p['youla.q_order'],
+                                      rho=youla_rho(p)[0], order=p['youla.q_order'],
                                       time_budget=p['hinf.time_budget'],
                                       margin=p['youla.gamma_margin'])
         law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2,
@@ -156,6 +169,8 @@ def design_all(p):
             rep['mixed_peak_full'] = analyze_law(full, model, weights, w)['mixed_peak']
             rep['mixed_peak_reduced'] = analyze_law(law2, model, weights, w)['mixed_peak']
             rep['mixed_peak_change'] = rep['mixed_peak_reduced'] - rep['mixed_peak_full']
+        rep['rho_source'] = youla_rho(p)[1]
+        rep['integral_time'] = -te / np.log(rep['rho'])      # τ with ρ = exp(−Te/τ)
         law2.info['q_reduction'] = {k: v for k, v in rep.items()
                                     if k not in ('removed_modes',)}
     except DesignError as exc:
