@@ -20,6 +20,7 @@ from .hinf import Weights, check_weight, design_hinf
 from .laws import LAW_NAMES, Law
 from .plant import ContinuousPlant, discretize
 from .polynomials import DELTA, pmul
+from .excitation import excitation_from
 from .simulate import Scenario
 from .youla import q_from_controller, q_mixed_sensitivity, youla_polynomials
 
@@ -77,7 +78,8 @@ def scenario_from(p):
                     disturbance_amplitude=p['scenario.disturbance.amplitude'],
                     disturbance_time=p['scenario.disturbance.time'],
                     noise_variance=p['scenario.noise.variance'],
-                    noise_start=p['scenario.noise.start'], seed=p['scenario.noise.seed'])
+                    noise_start=p['scenario.noise.start'], seed=p['scenario.noise.seed'],
+                    excitation=excitation_from(p))
 
 
 def limits_from(p):

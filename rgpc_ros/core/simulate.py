@@ -32,6 +32,13 @@ class Scenario:
     noise_variance: float = 0.001
     noise_start: float = 2.5
     seed: int = 0
+    #: identification excitation (:class:`~rgpc_ros.core.excitation.Excitation`) or None;
+    #: with ``target == 'reference'`` it is added to the reference
+    excitation: object = None
+
+    def _ref_excitation(self):
+        e = self.excitation
+        return e if e is not None and e.active and e.target == 'reference' else None
 
     def n_samples(self, te):
         return int(round(self.duration / te)) + 1
@@ -39,7 +46,9 @@ class Scenario:
     def reference(self, t):
         """w(t), vectorized."""
         t = np.asarray(t, float)
-        return np.where(t >= self.reference_time - 1e-12, self.reference_amplitude, 0.0)
+        w = np.where(t >= self.reference_time - 1e-12, self.reference_amplitude, 0.0)
+        e = self._ref_excitation()
+        return w if e is None else w + e.at_time(t)
 
     def disturbance(self, t):
         t = np.asarray(t, float)
@@ -54,7 +63,9 @@ class Scenario:
         (k an int gives a float, computed without numpy: the per-sample path of the nodes)."""
         if isinstance(k, (int, np.integer)):
             t = k * te + lead * te
-            return self.reference_amplitude if t >= self.reference_time - 1e-12 else 0.0
+            w = self.reference_amplitude if t >= self.reference_time - 1e-12 else 0.0
+            e = self._ref_excitation()
+            return w if e is None else w + e.at(k + lead)
         return self.reference(np.asarray(k) * te + lead * te)
 
 

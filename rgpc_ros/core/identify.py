@@ -1,0 +1,540 @@
+"""Identification of the actuator from an experiment: model, validation, uncertainty, W3.
+
+Model structure (polynomials in q⁻¹ ascending, Te in s)::
+
+    y(k) = q^-nk · B(q⁻¹)/A(q⁻¹) · u(k) + v(k),   A = 1 + a1 q⁻¹ + … + a_na q^-na,
+                                                   B = b0 + b1 q⁻¹ + … + b_(nb−1) q^-(nb−1)
+
+so in the package's CARIMA convention (q⁻¹·B'/A, :class:`~rgpc_ros.core.plant.SampledModel`)
+B' = nk − 1 zeros followed by B.
+
+Method — the **prediction-error method** (PEM) with the output-error noise model H = 1:
+an ARX least-squares estimate starts a Gauss–Newton/Levenberg–Marquardt refinement
+(:func:`scipy.optimize.least_squares`) of the simulation error y − (q^-nk B/A) u, with the
+model simulated from rest at the first sample of the record (the experiment starts at rest).
+
+Why this is consistent:
+
+* **Open loop** (excitation on the command): u is independent of v, so the output-error
+  estimate of B/A is consistent for *any* stationary output noise v, white or not (only its
+  covariance figure assumes white residuals; the whiteness test below says whether it holds).
+* **Closed loop** (excitation on the reference, any served law): u depends on past noise
+  through the feedback, so an estimator is consistent only if its noise model is right
+  (direct PEM, Ljung §13.4) or it uses an instrument independent of the noise (IV with the
+  reference).  We use the direct PEM: the noise of this loop is the measurement noise η,
+  white, added to the output the controller reads, so H = 1 *is* the true noise model; the
+  prediction error at θ₀ is η(k), uncorrelated with u(k − j), j ≥ 1 (the loop has at least
+  one sample of delay), and the criterion's minimum is the true plant.  The direct PEM uses
+  every sample of u (lower variance than IV, and it gives a frequency-weighted fit and a
+  parameter covariance directly).  When the disturbance is coloured (a real rig's load),
+  set ``noise_order`` > 0: the Box–Jenkins noise model C/D of that order is estimated with
+  the plant and the direct PEM is again consistent; the residual whiteness test below is the
+  check that the noise model is adequate.
+
+Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a
+(3, 3, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion N·log V + 2p of the PEM fit
+on the estimation part (the validation fit of each candidate is reported).
+
+Validation, on the held-out last part of the record (the model simulated over the whole
+record, so initial conditions are exact): fit % = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); residual
+whiteness (Ljung–Box portmanteau on 25 lags, 99 %) and input–residual independence for lags
+τ = 0 … 24 (Ljung's χ² test with the input's own correlation, 99 %; negative lags are not
+tested: in closed loop the input depends on past residuals by design).
+
+Continuous equivalent (inverse ZOH): the discrete state space [[Ad, Bd], [0, 1]] =
+expm([[Ac, Bc], [0, 0]]·Te) is inverted by the matrix logarithm; the remaining nk − 1 whole
+samples of delay become a Padé approximant of that order.  The representation error of that
+continuous plant (re-sampled by ZOH) against the discrete model is part of the W3 bound.
+
+Uncertainty: the parameter covariance P = σ̂²(JᵀJ)⁻¹ of the PEM estimate maps through the
+gradient of G(e^jωTe) to a 2×2 covariance of (Re, Im) at each ω; the band radius is
+r(ω) = √χ²₂(0.99)·√λmax / |Ĝ| (relative, 99 %).  The proposed W3 (first order, read on the
+Tustin-warped axis as the sampled design reads it) covers
+``margin``·(e_c + r·(1 + e_c)), e_c the continuous representation error, at every ω up to π/Te.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import linalg, optimize, signal, stats
+
+from .errors import RgpcError
+from .polynomials import evaluate
+from .statespace import warp
+
+__all__ = ['IdentificationError', 'IdData', 'PemModel', 'Identification', 'check_data',
+           'fit_arx', 'fit_pem', 'select_delay', 'validate_model', 'identify',
+           'continuous_equivalent', 'propose_w3', 'etfe', 'CHI2_99_2', 'W3_MARGIN']
+
+CHI2_99_2 = float(np.sqrt(stats.chi2.ppf(0.99, 2)))   #: 99 % radius factor of a 2-D Gaussian
+W3_MARGIN = 1.5            #: |W3| ≥ margin × estimated relative error (stated in the report)
+LAGS = 25                  #: lags of the residual tests
+
+
+class IdentificationError(RgpcError, ValueError):
+    """The data cannot give a model (no excitation, too short, saturated, lost samples, an
+    order the data cannot support); the message says which and what to do."""
+
+
+@dataclass
+class IdData:
+    """Signals of an experiment, sample k at t = k·Te, k = 0 … N−1 from rest.
+
+    ``u`` applied command, ``y`` measured output, ``r`` the excitation's reference (closed
+    loop) or None (open loop), ``limits`` (u_min, u_max) the actuator's limits if known.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    te: float
+    r: np.ndarray = None
+    limits: tuple = (-np.inf, np.inf)
+    excitation: str = ''
+
+    @property
+    def closed_loop(self):
+        return self.r is not None
+
+
+@dataclass
+class PemModel:
+    """y = q^-nk B/A u (+ C/D e): estimate, covariance of θ = (a1…a_na, b0…b_(nb−1))."""
+
+    A: np.ndarray
+    Bq: np.ndarray        #: B itself (b0 multiplies u(k − nk))
+    nk: int
+    te: float
+    cov: np.ndarray       #: covariance of (a, b)
+    sigma2: float         #: residual variance on the estimation part
+    C: np.ndarray = field(default_factory=lambda: np.ones(1))
+    D: np.ndarray = field(default_factory=lambda: np.ones(1))
+    n_est: int = 0
+
+    @property
+    def na(self):
+        return len(self.A) - 1
+
+    @property
+    def nb(self):
+        return len(self.Bq)
+
+    @property
+    def num(self):
+        """Numerator q^-nk B as one ascending polynomial."""
+        return np.concatenate([np.zeros(self.nk), self.Bq])
+
+    @property
+    def carima_B(self):
+        """B' of the package's q⁻¹B'/A convention."""
+        return np.concatenate([np.zeros(self.nk - 1), self.Bq])
+
+    def simulate(self, u):
+        return signal.lfilter(self.num, self.A, u)
+
+    def freqresp(self, w):
+        z = np.exp(1j * np.asarray(w, float) * self.te)
+        return evaluate(self.num, z) / evaluate(self.A, z)
+
+    def gradient(self, w):
+        """dG/dθ at each ω: array (len(w), na + nb), complex."""
+        z = np.exp(1j * np.asarray(w, float) * self.te)
+        A = evaluate(self.A, z)
+        G = evaluate(self.num, z) / A
+        cols = [-z ** -(i + 1) * G / A for i in range(self.na)]
+        cols += [z ** -(self.nk + i) / A for i in range(self.nb)]
+        return np.stack(cols, axis=1)
+
+    def band(self, w, level=CHI2_99_2):
+        """Relative radius r(ω) of the 99 % uncertainty disc around Ĝ(e^jωTe)."""
+        g = self.gradient(w)
+        gr = np.concatenate([g.real[:, :, None], g.imag[:, :, None]], axis=2)  # (n, p, 2)
+        c = np.einsum('npi,pq,nqj->nij', gr, self.cov, gr)
+        lam = np.linalg.eigvalsh(c)[:, -1]
+        return level * np.sqrt(np.maximum(lam, 0.0)) / np.abs(self.freqresp(w))
+
+    def poles(self):
+        return np.roots(self.A) if self.na else np.zeros(0)
+
+    def order_str(self):
+        return f'na={self.na} nb={self.nb} nk={self.nk}'
+
+
+# -- data checks --------------------------------------------------------------------------------
+def check_data(data, n_params=0):
+    """Raise IdentificationError with one clear line when the data cannot give a model."""
+    u, y = np.asarray(data.u, float), np.asarray(data.y, float)
+    n = len(u)
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        bad = int(np.sum(~np.isfinite(u)) + np.sum(~np.isfinite(y)))
+        raise IdentificationError(f'{bad} non-finite samples of u or y: lost or corrupted '
+                                  'samples; record the experiment again')
+    if n < 200:
+        raise IdentificationError(f'too short: {n} samples; identification needs at least '
+                                  '200 (a run of several slowest time constants)')
+    exc = data.r if data.closed_loop else u
+    src = 'reference' if data.closed_loop else 'command'
+    d = np.abs(np.diff(exc))
+    scale = max(np.max(np.abs(exc)), 1e-300)
+    changes = int(np.sum(d > 1e-9 * scale))
+    if changes < 10 or np.std(exc) <= 1e-12 * max(1.0, scale):
+        raise IdentificationError(
+            f'no excitation: the {src} changes at {changes} sample(s) only; run an '
+            'identification experiment (scenario.excitation.shape: prbs or multisine)')
+    lo, hi = data.limits
+    if np.isfinite(lo) or np.isfinite(hi):
+        tol = 1e-9 * max(1.0, np.max(np.abs(u)))
+        sat = int(np.sum((u <= lo + tol) | (u >= hi - tol)))
+        if sat > 0.01 * n:
+            raise IdentificationError(
+                f'saturated: the command sits on its limit [{lo:g}, {hi:g}] at {sat} of {n} '
+                'samples; lower the excitation amplitude')
+    if n_params and n_params * 10 > int(n * 2 / 3):
+        raise IdentificationError(
+            f'order the data cannot support: {n_params} parameters from {int(n * 2 / 3)} '
+            'estimation samples (need ≥ 10 samples per parameter): lower the order or '
+            'record longer')
+
+
+# -- estimators -----------------------------------------------------------------------------------
+def _regressor(u, y, na, nb, nk):
+    n = len(y)
+    k0 = max(na, nk + nb - 1)
+    rows = np.arange(k0, n)
+    cols = [-y[rows - i] for i in range(1, na + 1)]
+    cols += [u[rows - nk - i] for i in range(nb)]
+    return np.column_stack(cols) if cols else np.zeros((len(rows), 0)), y[rows]
+
+
+def fit_arx(u, y, na, nb, nk):
+    """Least-squares ARX; returns (A, B, loss).  IdentificationError when rank deficient."""
+    phi, yy = _regressor(u, y, na, nb, nk)
+    sv = np.linalg.svd(phi, compute_uv=False)
+    if sv.size == 0 or sv[-1] <= 1e-10 * sv[0]:
+        raise IdentificationError(
+            f'order the data cannot support: na={na} nb={nb} nk={nk} is not identifiable '
+            f'from this input (regression rank deficient, condition {sv[0] / max(sv[-1], 1e-300):.1e}); '
+            'lower the order or excite more frequencies')
+    th, *_ = np.linalg.lstsq(phi, yy, rcond=None)
+    e = yy - phi @ th
+    return np.concatenate([[1.0], th[:na]]), th[na:], float(np.mean(e ** 2))
+
+
+def _stabilize(a):
+    """Reflect roots of A outside the unit circle inside it (a stable start for PEM)."""
+    r = np.roots(a)
+    if r.size and np.max(np.abs(r)) >= 1.0:
+        r = np.where(np.abs(r) >= 1.0, 1.0 / np.conj(r), r)
+        r = np.where(np.abs(r) >= 0.999, 0.999 * r / np.abs(r), r)
+        a = np.real(np.poly(r))
+    return a
+
+
+def fit_pem(u, y, na, nb, nk, te, n_est=None, noise_order=0):
+    """PEM (output error, or Box–Jenkins with ``noise_order`` > 0) on samples 0 … n_est−1."""
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    n_est = len(y) if n_est is None else int(n_est)
+    ue, ye = u[:n_est], y[:n_est]
+    a0, b0, _ = fit_arx(ue, ye, na, nb, nk)
+    a0 = _stabilize(a0)
+    # B re-fitted by least squares with A fixed (a better start than ARX's biased B)
+    xs = signal.lfilter([1.0], a0, ue)
+    cols = [np.concatenate([np.zeros(nk + i), xs[:n_est - nk - i]]) for i in range(nb)]
+    b0 = np.linalg.lstsq(np.column_stack(cols), ye, rcond=None)[0]
+    nc = int(noise_order)
+    x0 = np.concatenate([a0[1:], b0, np.zeros(2 * nc)])
+    scale = max(np.std(ye), 1e-12)
+
+    def split(th):
+        a = np.concatenate([[1.0], th[:na]])
+        b = th[na:na + nb]
+        c = np.concatenate([[1.0], th[na + nb:na + nb + nc]])
+        dd = np.concatenate([[1.0], th[na + nb + nc:]])
+        return a, b, c, dd
+
+    def resid(th):
+        a, b, c, dd = split(th)
+        e = ye - signal.lfilter(np.concatenate([np.zeros(nk), b]), a, ue)
+        if nc:
+            e = signal.lfilter(dd, c, e)
+        return np.clip(np.nan_to_num(e / scale, nan=1e10, posinf=1e10, neginf=-1e10),
+                       -1e10, 1e10)
+
+    sol = optimize.least_squares(resid, x0, method='lm', x_scale='jac', max_nfev=400 * len(x0),
+                                 xtol=1e-12, ftol=1e-12)
+    th = sol.x
+    a, b, c, dd = split(th)
+    e = resid(th) * scale
+    dof = max(n_est - len(th), 1)
+    sigma2 = float(e @ e / dof)
+    J = sol.jac * scale
+    try:
+        cov_full = sigma2 * np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError as exc:
+        raise IdentificationError(f'order the data cannot support: {na} {nb} {nk} gives a '
+                                  'singular information matrix') from exc
+    p = na + nb
+    return PemModel(A=a, Bq=b, nk=nk, te=te, cov=cov_full[:p, :p], sigma2=sigma2, C=c, D=dd,
+                    n_est=n_est)
+
+
+def select_delay(u, y, te, nk_max=10, n_est=None, order=3):
+    """nk in 1 … nk_max minimizing the output-error loss of an (order, order, nk) model on
+    the estimation part (ARX losses are biased by the noise and pick too long delays)."""
+    n_est = len(y) if n_est is None else n_est
+    losses = {}
+    for nk in range(1, nk_max + 1):
+        try:
+            losses[nk] = fit_pem(u, y, order, order, nk, te, n_est).sigma2
+        except IdentificationError:
+            continue
+    if not losses:
+        raise IdentificationError('no delay in 1 … {nk_max} gives a model of this data')
+    return min(losses, key=losses.get), losses
+
+
+# -- validation --------------------------------------------------------------------------------
+def _xcorr(a, b, lags):
+    """Normalized r_ab(τ) = Σ a(k) b(k − τ) / (N σa σb) for τ in lags (≥ 0)."""
+    a = a - a.mean()
+    b = b - b.mean()
+    n = len(a)
+    den = n * a.std() * b.std()
+    return np.array([a[t:] @ b[:n - t] / den for t in lags])
+
+
+def validate_model(model, u, y, n_est, noise_order=0):
+    """Fit %, residual whiteness and input–residual tests on samples n_est … N−1."""
+    yhat = model.simulate(u)
+    e = y - yhat
+    if noise_order:
+        e = signal.lfilter(model.D, model.C, e)
+    yv, ev, uv = y[n_est:], e[n_est:], u[n_est:]
+    n = len(ev)
+    fit = 100.0 * (1.0 - np.linalg.norm(y[n_est:] - yhat[n_est:]) /
+                   max(np.linalg.norm(yv - yv.mean()), 1e-300))
+    lags = np.arange(1, LAGS + 1)
+    ree = _xcorr(ev, ev, lags)
+    q_lb = float(n * (n + 2) * np.sum(ree ** 2 / (n - lags)))
+    q_lb_lim = float(stats.chi2.ppf(0.99, LAGS))
+    lags_u = np.arange(0, LAGS)
+    reu = _xcorr(ev, uv, lags_u)
+    ru = _xcorr(uv, uv, np.arange(0, LAGS))
+    Ru = linalg.toeplitz(ru)
+    x = np.sqrt(n) * reu
+    q_xu = float(x @ np.linalg.lstsq(Ru, x, rcond=None)[0])
+    q_xu_lim = float(stats.chi2.ppf(0.99, LAGS))
+    bound = float(stats.norm.ppf(0.995) / np.sqrt(n))
+    return {'fit_pct': float(fit), 'samples': int(n),
+            'whiteness': {'lags': lags.tolist(), 'r': ree.tolist(), 'bound_99': bound,
+                          'ljung_box': q_lb, 'limit_99': q_lb_lim, 'passed': q_lb < q_lb_lim},
+            'input_residual': {'lags': lags_u.tolist(), 'r': reu.tolist(), 'bound_99': bound,
+                               'chi2': q_xu, 'limit_99': q_xu_lim, 'passed': q_xu < q_xu_lim},
+            'passed': bool(q_lb < q_lb_lim and q_xu < q_xu_lim),
+            'residual_std': float(np.std(ev))}
+
+
+# -- continuous equivalent and W3 ------------------------------------------------------------------
+def continuous_equivalent(model):
+    """(num, den) descending s of the inverse ZOH of q^-nk B/A, the nk − 1 extra samples of
+    delay as a Padé approximant of order nk − 1.  IdentificationError when no real
+    continuous equivalent exists (a discrete pole on the negative real axis or at 0)."""
+    te = model.te
+    na = model.na
+    if model.nb > na:
+        raise IdentificationError(f'{model.order_str()}: nb > na has no continuous '
+                                  'equivalent under ZOH (use nb ≤ na)')
+    p = model.poles()
+    if np.any(np.abs(p) < 1e-8) or np.any((np.abs(p.imag) < 1e-9) & (p.real < 0)):
+        raise IdentificationError(f'{model.order_str()}: a discrete pole at or left of 0 '
+                                  f'({p[np.argmin(p.real)]:.3g}) has no continuous '
+                                  'equivalent; lower the order or Te')
+    # q⁻¹ (b0 + … ) / A in z: numerator z^(na−1)… padded to na coefficients after z^na
+    numz = np.zeros(na + 1)
+    numz[1:1 + model.nb] = model.Bq
+    ad, bd, cd, dd = signal.tf2ss(numz, model.A)
+    m = ad.shape[0]
+    big = np.zeros((m + 1, m + 1))
+    big[:m, :m], big[:m, m:] = ad, bd
+    big[m, m] = 1.0
+    lg = linalg.logm(big) / te
+    if np.max(np.abs(lg.imag)) > 1e-6 * max(1.0, np.max(np.abs(lg.real))):
+        raise IdentificationError(f'{model.order_str()}: the matrix logarithm is complex: no '
+                                  'real continuous equivalent')
+    lg = lg.real
+    num, den = signal.ss2tf(lg[:m, :m], lg[:m, m:], cd, dd)
+    num = np.atleast_2d(num)[0]
+    num[np.abs(num) < 1e-12 * np.max(np.abs(num))] = 0.0
+    num = np.trim_zeros(num, 'f')
+    if model.nk > 1:
+        import control
+        pn, pd = control.pade((model.nk - 1) * te, model.nk - 1)
+        num, den = np.polymul(num, pn), np.polymul(den, pd)
+    return num / den[0], den / den[0]
+
+
+def continuous_error(model, num, den, w):
+    """e_c(ω) = |Ĝ − G_c|/|G_c|, G_c = ZOH of the continuous (num, den)."""
+    numd, dend, _ = signal.cont2discrete((num, den), model.te, method='zoh')
+    numd = np.atleast_2d(numd)[0]
+    z = np.exp(1j * np.asarray(w, float) * model.te)
+    gc = np.polyval(numd, z) / np.polyval(dend, z)
+    return np.abs(model.freqresp(w) - gc) / np.abs(gc), gc
+
+
+def propose_w3(w, target, te):
+    """First-order W3(s) = k0(1 + s/ωa)/(1 + s/ωb) with |W3(jν(ω))| ≥ target(ω) on the grid
+    (ν the warped frequency) and the least mean log-magnitude; (num, den) descending s."""
+    nu = warp(w, te)
+    best = None
+    for wa in np.geomspace(nu[0], max(nu[-1], nu[0] * 10), 60):
+        for ratio in np.geomspace(1.0, 1e4, 50):
+            wb = wa * ratio
+            shape = np.sqrt((1 + (nu / wa) ** 2) / (1 + (nu / wb) ** 2))
+            k0 = float(np.max(target / shape)) * (1 + 1e-9)
+            cost = float(np.mean(np.log(k0 * shape)))
+            if best is None or cost < best[0]:
+                best = (cost, k0, wa, wb)
+    _, k0, wa, wb = best
+    return np.array([k0 / wa, k0]), np.array([1.0 / wb, 1.0])
+
+
+def w3_magnitude(num, den, w, te):
+    s = 1j * warp(w, te)
+    return np.abs(np.polyval(num, s) / np.polyval(den, s))
+
+
+def etfe(data, nperseg=512):
+    """Non-parametric frequency response (Welch): S_yu/S_uu open loop, S_yr/S_ur closed
+    loop (consistent under feedback); returns (w [rad/s], G, coherence)."""
+    fs = 1.0 / data.te
+    x = data.r if data.closed_loop else data.u
+    nper = min(nperseg, len(x) // 4)
+    f, sxy = signal.csd(x, data.y, fs=fs, nperseg=nper)
+    _, sxu = signal.csd(x, data.u, fs=fs, nperseg=nper)
+    _, coh = signal.coherence(x, data.y, fs=fs, nperseg=nper)
+    keep = f > 0
+    return 2 * np.pi * f[keep], (sxy / sxu)[keep], coh[keep]
+
+
+# -- the whole identification ----------------------------------------------------------------------
+@dataclass
+class Identification:
+    model: PemModel
+    validation: dict
+    num: np.ndarray
+    den: np.ndarray
+    w3_num: np.ndarray
+    w3_den: np.ndarray
+    w: np.ndarray
+    band: np.ndarray          #: relative 99 % radius r(ω)
+    cont_error: np.ndarray    #: e_c(ω)
+    target: np.ndarray        #: margin × (e_c + r(1 + e_c))
+    margin: float
+    method: str
+    candidates: list
+    n_est: int
+    data: IdData = None
+
+    def to_dict(self):
+        m = self.model
+        return {'order': {'na': m.na, 'nb': m.nb, 'nk': m.nk}, 'te': m.te,
+                'method': self.method,
+                'discrete': {'A': m.A.tolist(), 'B': m.carima_B.tolist(),
+                             'convention': 'q^-1 B/A, ascending q^-1'},
+                'covariance': m.cov.tolist(), 'sigma2': m.sigma2,
+                'plant': {'num': self.num.tolist(), 'den': self.den.tolist()},
+                'w3': {'num': self.w3_num.tolist(), 'den': self.w3_den.tolist(),
+                       'margin': self.margin},
+                'band_max_rel': float(np.max(self.band)),
+                'continuous_error_max': float(np.max(self.cont_error)),
+                'validation': self.validation, 'estimation_samples': self.n_est,
+                'candidates': self.candidates}
+
+
+def _grid(te, n=400):
+    return np.logspace(np.log10(0.1), np.log10(np.pi / te * (1 - 1e-6)), n)
+
+
+def identify(data, order=None, nk_max=10, na_max=4, val_fraction=1 / 3, noise_order=0,
+             margin=W3_MARGIN):
+    """Identify from ``data``; ``order`` = (na, nb, nk) or None for the automatic choice."""
+    n = len(data.y)
+    n_est = int(round(n * (1 - val_fraction)))
+    u, y = np.asarray(data.u, float), np.asarray(data.y, float)
+    check_data(data, n_params=sum(order[:2]) + 2 * noise_order if order else 0)
+    candidates = []
+    if order is None:
+        nk, _ = select_delay(u, y, data.te, nk_max, n_est, min(3, na_max))
+        best = None
+        for na in range(1, na_max + 1):
+            for nb in range(1, na + 1):
+                try:
+                    m = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
+                except IdentificationError:
+                    continue
+                aic = n_est * np.log(m.sigma2) + 2 * (na + nb)
+                fitv = validate_model(m, u, y, n_est, noise_order)['fit_pct']
+                candidates.append({'na': na, 'nb': nb, 'nk': nk, 'aic': float(aic),
+                                   'fit_pct': fitv})
+                if best is None or aic < best[0]:
+                    best = (aic, m)
+        if best is None:
+            raise IdentificationError('no model order up to na = {na_max} fits this data')
+        model = best[1]
+    else:
+        na, nb, nk = (int(v) for v in order)
+        if na < 0 or nb < 1 or nk < 1:
+            raise IdentificationError(f'--order {na} {nb} {nk}: need na ≥ 0, nb ≥ 1, nk ≥ 1')
+        model = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
+    if np.any(np.abs(model.poles()) >= 1.0):
+        raise IdentificationError(f'{model.order_str()}: the identified model is unstable '
+                                  f'(pole radius {np.max(np.abs(model.poles())):.4f})')
+    val = validate_model(model, u, y, n_est, noise_order)
+    num, den = continuous_equivalent(model)
+    w = _grid(data.te)
+    band = model.band(w)
+    ec, _ = continuous_error(model, num, den, w)
+    target = margin * (ec + band * (1 + ec))
+    w3n, w3d = propose_w3(w, target, data.te)
+    method = ('PEM, output-error noise model' if not noise_order else
+              f'PEM, Box–Jenkins noise model of order {noise_order}') + \
+        (', closed loop (direct)' if data.closed_loop else ', open loop')
+    return Identification(model, val, num, den, w3n, w3d, w, band, ec, target, margin, method,
+                          candidates, n_est, data)
+
+
+def parameter_yaml(ident, base, source=''):
+    """ROS 2 parameter YAML: ``base`` (flat validated params) with the identified plant and
+    the proposed W3; the experiment's excitation switched off.  The simulated rig
+    (``plant`` node section) keeps the recording's plant."""
+    import yaml
+    flat = dict(base)
+    rig = {'num': list(flat['plant.num']), 'den': list(flat['plant.den'])}
+    flat['plant.num'] = [float(v) for v in ident.num]
+    flat['plant.den'] = [float(v) for v in ident.den]
+    flat['model.num'], flat['model.den'] = [], []
+    flat['hinf.w3.num'] = [float(v) for v in ident.w3_num]
+    flat['hinf.w3.den'] = [float(v) for v in ident.w3_den]
+    flat['scenario.excitation.shape'] = 'none'
+    flat = {k: v for k, v in flat.items()
+            if not (isinstance(v, float) and not np.isfinite(v))}
+    tree = {}
+    for key, val in sorted(flat.items()):
+        node = tree
+        parts = key.split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = val
+    m = ident.model
+    head = (f'# Identified by rgpc identify from {source}\n'
+            f'# {ident.method}; {m.order_str()}, Te = {m.te} s; validation fit '
+            f'{ident.validation["fit_pct"]:.2f} %, residual tests '
+            f'{"passed" if ident.validation["passed"] else "FAILED"}.\n'
+            f'# plant.num/den: inverse ZOH of the discrete model (descending s).\n'
+            f'# hinf.w3: covers {ident.margin} x the estimated relative model error '
+            '(99 % parameter band + continuous representation error) up to pi/Te.\n'
+            '# The `plant` section keeps the simulated rig (plant_node) on the recorded plant.\n')
+    doc = {'/**': {'ros__parameters': tree},
+           'plant': {'ros__parameters': {'plant': rig}}}
+    return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
