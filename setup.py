@@ -31,6 +31,7 @@ setup(
             'recorder_node = rgpc_ros.nodes.recorder:main',
             'player_node = rgpc_ros.nodes.player:main',
             'rgpc_loop = rgpc_ros.nodes.loop:main',
+            'excitation_node = rgpc_ros.nodes.excitation:main',
         ],
     },
 )

@@ -219,11 +219,21 @@ def build_parser():
     r.add_argument('--out', required=True, help='output directory')
     from . import replay_cli
     replay_cli.add_parser(sub)
+    from . import identify_cli
+    identify_cli.add_parser(sub)
     return ap
 
 
 COMMANDS = {'design': cmd_design, 'analyze': cmd_analyze, 'simulate': cmd_simulate,
             'report': cmd_report}
+
+
+def _cmd_identify(args, out):
+    from .identify_cli import cmd_identify
+    return cmd_identify(args, out)
+
+
+COMMANDS['identify'] = _cmd_identify
 
 
 def main(argv=None, out=None):

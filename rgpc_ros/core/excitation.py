@@ -24,7 +24,7 @@ from functools import cached_property
 import numpy as np
 from scipy import signal
 
-__all__ = ['Excitation', 'excitation_from', 'SHAPES', 'TARGETS']
+__all__ = ['Excitation', 'excitation_from', 'simulate_open_loop', 'SHAPES', 'TARGETS']
 
 SHAPES = ('none', 'prbs', 'multisine')
 TARGETS = ('reference', 'command')
@@ -122,3 +122,23 @@ def excitation_from(p):
                       length=p['scenario.excitation.length'],
                       seed=p['scenario.excitation.seed'], te=te,
                       n_total=int(round(p['scenario.duration'] / te)) + 1)
+
+
+def simulate_open_loop(plant, te, scenario, limits=None):
+    """The open-loop experiment as excitation_node and plant_node run it (exact ZOH): u(k) =
+    excitation at k clipped to the limits, y = plant output + d, y_m = y + η.  Signals."""
+    from .plant import ZOHSimulator
+    from .simulate import Signals
+    limits = limits or {}
+    lo, hi = limits.get('u_min', -np.inf), limits.get('u_max', np.inf)
+    n = scenario.n_samples(te)
+    t = np.arange(n) * te
+    u = np.clip(scenario.excitation.at(np.arange(n)), lo, hi)
+    d = scenario.disturbance(t)
+    eta = scenario.noise(te)
+    sim = ZOHSimulator(plant, te)
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = sim.output() + d[k]
+        sim.advance(u[k])
+    return Signals(t=t, w=np.zeros(n), y=y, ym=y + eta, u=u, d=d, eta=eta)

@@ -32,7 +32,7 @@ Why this is consistent:
   check that the noise model is adequate.
 
 Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a
-(3, 3, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion N·log V + 2p of the PEM fit
+(na_max, na_max, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion N·log V + 2p of the PEM fit
 on the estimation part (the validation fit of each candidate is reported).
 
 Validation, on the held-out last part of the record (the model simulated over the whole
@@ -260,8 +260,22 @@ def fit_pem(u, y, na, nb, nk, te, n_est=None, noise_order=0):
         return np.clip(np.nan_to_num(e / scale, nan=1e10, posinf=1e10, neginf=-1e10),
                        -1e10, 1e10)
 
-    sol = optimize.least_squares(resid, x0, method='lm', x_scale='jac', max_nfev=400 * len(x0),
-                                 xtol=1e-12, ftol=1e-12)
+    def _shift(x, m):
+        return np.concatenate([np.zeros(m), x[:len(x) - m]]) if m else x
+
+    def jac(th):
+        a, b, _, _ = split(th)
+        yh = signal.lfilter(np.concatenate([np.zeros(nk), b]), a, ue)
+        fy = signal.lfilter([1.0], a, yh)
+        fu = signal.lfilter([1.0], a, ue)
+        cols = [_shift(fy, i) for i in range(1, na + 1)]
+        cols += [-_shift(fu, nk + i) for i in range(nb)]
+        return np.nan_to_num(np.column_stack(cols) / scale)
+
+    with np.errstate(all='ignore'):
+        sol = optimize.least_squares(resid, x0, jac=jac if nc == 0 else '2-point',
+                                     method='lm', x_scale='jac', max_nfev=100 * len(x0),
+                                     xtol=1e-10, ftol=1e-10)
     th = sol.x
     a, b, c, dd = split(th)
     e = resid(th) * scale
@@ -456,7 +470,7 @@ def _grid(te, n=400):
     return np.logspace(np.log10(0.1), np.log10(np.pi / te * (1 - 1e-6)), n)
 
 
-def identify(data, order=None, nk_max=10, na_max=4, val_fraction=1 / 3, noise_order=0,
+def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_order=0,
              margin=W3_MARGIN):
     """Identify from ``data``; ``order`` = (na, nb, nk) or None for the automatic choice."""
     n = len(data.y)
@@ -465,13 +479,16 @@ def identify(data, order=None, nk_max=10, na_max=4, val_fraction=1 / 3, noise_or
     check_data(data, n_params=sum(order[:2]) + 2 * noise_order if order else 0)
     candidates = []
     if order is None:
-        nk, _ = select_delay(u, y, data.te, nk_max, n_est, min(3, na_max))
+        nk, _ = select_delay(u, y, data.te, nk_max, n_est, na_max)
         best = None
         for na in range(1, na_max + 1):
             for nb in range(1, na + 1):
                 try:
                     m = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
+                    continuous_equivalent(m)       # a candidate must have one
                 except IdentificationError:
+                    continue
+                if np.any(np.abs(m.poles()) >= 1.0):
                     continue
                 aic = n_est * np.log(m.sigma2) + 2 * (na + nb)
                 fitv = validate_model(m, u, y, n_est, noise_order)['fit_pct']

@@ -16,18 +16,28 @@ from rclpy.executors import ExternalShutdownException  # noqa: E402
 __all__ = ['build_loop', 'spin_until_done', 'drain_recorder', 'main']
 
 
-def build_loop(context=None, overrides=None, recorder=None):
-    """The four loop nodes (and a recorder when ``recorder`` is a dict of its options)."""
+def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
+    """The four loop nodes (and a recorder when ``recorder`` is a dict of its options).
+
+    ``open_loop``: the identification experiment with the excitation on the command —
+    excitation_node (key ``excitation``) replaces the design server and the controller."""
     from .controller import ControllerNode
     from .design_server import DesignServer
     from .disturbance import DisturbanceNode
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
     ov = overrides or {}
-    nodes = {'design_server': DesignServer(parameter_overrides=ov.get('design_server', []), **kw),
-             'disturbance': DisturbanceNode(parameter_overrides=ov.get('disturbance', []), **kw),
-             'controller': ControllerNode(parameter_overrides=ov.get('controller', []), **kw),
-             'plant': PlantNode(parameter_overrides=ov.get('plant', []), **kw)}
+    if open_loop:
+        from .excitation import ExcitationNode
+        nodes = {'excitation': ExcitationNode(parameter_overrides=ov.get('excitation', []),
+                                              **kw)}
+    else:
+        nodes = {'design_server': DesignServer(parameter_overrides=ov.get('design_server', []),
+                                               **kw),
+                 'controller': ControllerNode(parameter_overrides=ov.get('controller', []), **kw)}
+    nodes.update(
+        {'disturbance': DisturbanceNode(parameter_overrides=ov.get('disturbance', []), **kw),
+         'plant': PlantNode(parameter_overrides=ov.get('plant', []), **kw)})
     if recorder is not None:
         from .recorder import RecorderNode
         nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
@@ -52,7 +62,7 @@ def drain_recorder(executor, nodes, timeout=5.0):
     t_end = time.monotonic() + timeout
     while rec.counts.get('/rgpc/command', 0) < n and time.monotonic() < t_end:
         executor.spin_once(timeout_sec=0.02)
-    nodes['controller'].publish_diagnostics()
+    nodes.get('controller', nodes.get('excitation')).publish_diagnostics()
     executor.spin_once(timeout_sec=0.05)
 
 
@@ -64,19 +74,32 @@ def main(args=None):
     ex = None
     try:
         record = os.environ.get('RGPC_LOOP_RECORD') == '1'
-        nodes = build_loop(recorder={} if record else None)
+        nodes = build_loop(recorder={} if record else None, open_loop=_open_loop())
         ex = common.make_executor()
         for n in nodes.values():
             ex.add_node(n)
         plant = nodes['plant']
         common.spin_while_ok(ex, until=lambda: plant.done)
-        if rclpy.ok():
+        if rclpy.ok() and 'controller' in nodes:
             nodes['controller'].publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         common.shutdown(nodes.values(), ex)
         rclpy.try_shutdown()
+
+
+def _open_loop():
+    """True when the parameters ask for an open-loop experiment (excitation on the command):
+    read through a probe node, so the --params-file/-p rules are rclpy's own."""
+    from rclpy.node import Node
+    probe = Node('rgpc_loop_probe')
+    try:
+        shape = probe.declare_parameter('scenario.excitation.shape', 'none').value
+        target = probe.declare_parameter('scenario.excitation.target', 'reference').value
+    finally:
+        probe.destroy_node()
+    return shape != 'none' and target == 'command'
 
 
 if __name__ == '__main__':
