@@ -50,7 +50,8 @@ Uncertainty: the parameter covariance P = σ̂²(JᵀJ)⁻¹ of the PEM estimate
 gradient of G(e^jωTe) to a 2×2 covariance of (Re, Im) at each ω; the band radius is
 r(ω) = √χ²₂(0.99)·√λmax / |Ĝ| (relative, 99 %).  The proposed W3 (first order, read on the
 Tustin-warped axis as the sampled design reads it) covers
-``margin``·(e_c + r·(1 + e_c)), e_c the continuous representation error, at every ω up to π/Te.
+``margin``·(e_c + r·(1 + e_c)), e_c the continuous representation error, at every ω up to π/Te,
+and never less than ``floor`` (10 %: see :data:`W3_FLOOR`).
 """
 
 from dataclasses import dataclass, field
@@ -64,10 +65,13 @@ from .statespace import warp
 
 __all__ = ['IdentificationError', 'IdData', 'PemModel', 'Identification', 'check_data',
            'fit_arx', 'fit_pem', 'select_delay', 'validate_model', 'identify',
-           'continuous_equivalent', 'propose_w3', 'etfe', 'CHI2_99_2', 'W3_MARGIN']
+           'continuous_equivalent', 'propose_w3', 'etfe', 'CHI2_99_2', 'W3_MARGIN', 'W3_FLOOR']
 
 CHI2_99_2 = float(np.sqrt(stats.chi2.ppf(0.99, 2)))   #: 99 % radius factor of a 2-D Gaussian
 W3_MARGIN = 1.5            #: |W3| ≥ margin × estimated relative error (stated in the report)
+#: |W3| ≥ this everywhere too: what one experiment cannot see (drift, nonlinearity, other
+#: operating points) is not bounded by its covariance
+W3_FLOOR = 0.1
 LAGS = 25                  #: lags of the residual tests
 
 
@@ -471,7 +475,7 @@ def _grid(te, n=400):
 
 
 def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_order=0,
-             margin=W3_MARGIN):
+             margin=W3_MARGIN, floor=W3_FLOOR):
     """Identify from ``data``; ``order`` = (na, nb, nk) or None for the automatic choice."""
     n = len(data.y)
     n_est = int(round(n * (1 - val_fraction)))
@@ -512,7 +516,7 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
     w = _grid(data.te)
     band = model.band(w)
     ec, _ = continuous_error(model, num, den, w)
-    target = margin * (ec + band * (1 + ec))
+    target = np.maximum(margin * (ec + band * (1 + ec)), floor)
     w3n, w3d = propose_w3(w, target, data.te)
     method = ('PEM, output-error noise model' if not noise_order else
               f'PEM, Box–Jenkins noise model of order {noise_order}') + \

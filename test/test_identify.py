@@ -1,0 +1,144 @@
+"""Identification on seeded simulated experiments (η noise), paper plant and second plant,
+open and closed loop.  References are the TRUE plants of config/paper.yaml and
+config/cylinder.yaml, sampled by exact ZOH (an independent computation of the truth)."""
+
+import numpy as np
+import pytest
+
+from rgpc_ros.core.analysis import analyze_law, frequency_grid
+from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.core.design import design_all, scenario_from
+from rgpc_ros.core.excitation import simulate_open_loop
+from rgpc_ros.core.identify import (IdData, IdentificationError, continuous_error, identify,
+                                    w3_magnitude)
+from rgpc_ros.core.plant import ContinuousPlant, discretize
+from rgpc_ros.core.polynomials import evaluate
+from rgpc_ros.core.simulate import simulate
+from rgpc_ros.paths import config_path
+
+pytestmark = pytest.mark.timeout(180)
+
+CASES = [('paper.yaml', 'command'), ('paper.yaml', 'reference'),
+         ('cylinder.yaml', 'command'), ('cylinder.yaml', 'reference')]
+
+
+def experiment(cfg, target, **extra):
+    flat = load_yaml(config_path(cfg))
+    flat.update(load_yaml(config_path('identify_experiment.yaml')))
+    flat['scenario.excitation.target'] = target
+    flat.update(extra)
+    p = validate(flat)
+    plant = ContinuousPlant.from_lists(p['plant.num'], p['plant.den'])
+    sc = scenario_from(p)
+    if target == 'command':
+        s = simulate_open_loop(plant, p['plant.te'], sc)
+        return p, IdData(u=s.u, y=s.ym, te=p['plant.te'])
+    d = design_all(p)            # closed loop under the H∞ law designed on the true plant
+    s = simulate(d.laws['hinf'], d.plant, p['plant.te'], sc)
+    return p, IdData(u=s.u, y=s.ym, te=p['plant.te'], r=s.w)
+
+
+def true_response(p, w):
+    m = discretize(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']), p['plant.te'])
+    z = np.exp(1j * w * p['plant.te'])
+    return evaluate(m.qB, z) / evaluate(m.A, z), m
+
+
+def identified_params(p, ident):
+    flat = dict(p)
+    flat.update({'plant.num': list(ident.num), 'plant.den': list(ident.den),
+                 'hinf.w3.num': list(ident.w3_num), 'hinf.w3.den': list(ident.w3_den),
+                 'scenario.excitation.shape': 'none'})
+    return validate(flat)
+
+
+@pytest.fixture(scope='module', params=CASES, ids=lambda c: f'{c[0][:-5]}-{c[1]}')
+def case(request):
+    cfg, target = request.param
+    p, data = experiment(cfg, target)
+    ident = identify(data)
+    return cfg, target, p, data, ident
+
+
+def test_validation_passes_and_frequency_response_within_5pct(case):
+    cfg, target, p, data, ident = case
+    assert ident.validation['passed'], ident.validation
+    assert ident.validation['fit_pct'] > 75      # noise-limited: η is 3–10 % of y here
+    # closed-loop bandwidth: where |Sc| of the H∞ law (on the true plant) falls below 1/√2
+    d = design_all(p)
+    w = frequency_grid(p['plant.te'], 800)
+    g0, m0 = true_response(p, w)
+    from rgpc_ros.core.analysis import loop_responses
+    sc = np.abs(loop_responses(d.laws['hinf'], m0, w)['Sc'])
+    w_bw = w[np.flatnonzero(sc < 1 / np.sqrt(2))[0]]
+    rel = np.abs(ident.model.freqresp(w) - g0) / np.abs(g0)
+    assert np.max(rel[w <= w_bw]) < 0.05, (w_bw, np.max(rel[w <= w_bw]))
+    # the true plant inside the reported 99 % band up to Nyquist
+    band = ident.model.band(w)
+    assert np.all(rel <= band), float(np.max(rel / band))
+
+
+def test_proposed_w3_covers_the_true_relative_error(case):
+    cfg, target, p, data, ident = case
+    w = frequency_grid(p['plant.te'], 800)
+    g0, _ = true_response(p, w)
+    _, gc = continuous_error(ident.model, ident.num, ident.den, w)   # the design's plant
+    true_rel = np.abs(g0 - gc) / np.abs(gc)
+    assert np.all(w3_magnitude(ident.w3_num, ident.w3_den, w, p['plant.te']) >= true_rel)
+
+
+def test_laws_from_identified_model_meet_bounds_on_true_plant(case):
+    """The claim W3 makes: a law meeting |W1·Sd| < 1 and |W3·Sc| < 1 on the identified model
+    meets them closed around the TRUE plant.  robustified_integral must be among them (the
+    sampled H∞ law's own low-frequency bound is fragile in core/hinf.py for some W3: its
+    nominal |W1·Sd| can exceed 1 while γ < 1 — reported, not hidden: such a law is not
+    counted as meeting the bounds on the model)."""
+    cfg, target, p, data, ident = case
+    q = identified_params(p, ident)
+    d = design_all(q)
+    _, m0 = true_response(p, frequency_grid(p['plant.te'], 10))
+    ok_nominal = []
+    for name, law in d.laws.items():
+        nom = analyze_law(law, d.model, d.weights)
+        if not (nom['w1sd_peak'] < 1 and nom['w3sc_peak'] < 1):
+            continue
+        ok_nominal.append(name)
+        a = analyze_law(law, m0, d.weights)
+        assert a['stable'], name
+        assert a['w1sd_peak'] < 1 and a['w3sc_peak'] < 1, (name, a['w1sd_peak'],
+                                                             a['w3sc_peak'])
+    assert 'robustified_integral' in ok_nominal, ok_nominal
+
+
+def test_validation_flags_a_wrong_order():
+    p, data = experiment('paper.yaml', 'command')
+    bad = identify(data, order=(1, 1, 1))
+    assert not bad.validation['passed']
+    assert not bad.validation['whiteness']['passed']
+    wrong_delay = identify(data, order=(3, 3, 4))
+    assert not wrong_delay.validation['passed']
+
+
+def _data(n=3000, seed=0):
+    p, data = experiment('paper.yaml', 'command')
+    return data
+
+
+@pytest.mark.parametrize('mutate, match', [
+    (lambda d: IdData(u=np.zeros_like(d.u), y=d.y, te=d.te), 'no excitation'),
+    (lambda d: IdData(u=d.u, y=d.y, te=d.te, r=np.ones_like(d.u)), 'no excitation'),
+    (lambda d: IdData(u=d.u[:150], y=d.y[:150], te=d.te), 'too short'),
+    (lambda d: IdData(u=d.u, y=d.y, te=d.te, limits=(-0.5, 0.5)), 'saturated'),
+    (lambda d: IdData(u=d.u, y=np.where(np.arange(len(d.y)) == 50, np.nan, d.y), te=d.te),
+     'lost'),
+])
+def test_bad_data_one_clear_error(mutate, match):
+    with pytest.raises(IdentificationError, match=match):
+        identify(mutate(_data()))
+
+
+def test_order_the_data_cannot_support():
+    d = _data()
+    short = IdData(u=d.u[:600], y=d.y[:600], te=d.te)
+    with pytest.raises(IdentificationError, match='order the data cannot support'):
+        identify(short, order=(20, 20, 1))
