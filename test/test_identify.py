@@ -141,4 +141,4 @@ def test_order_the_data_cannot_support():
     d = _data()
     short = IdData(u=d.u[:600], y=d.y[:600], te=d.te)
     with pytest.raises(IdentificationError, match='order the data cannot support'):
-        identify(short, order=(20, 20, 1))
+        identify(short, order=(30, 30, 1))

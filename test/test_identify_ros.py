@@ -82,36 +82,48 @@ def test_open_loop_experiment_identified_from_the_mcap_alone(open_run, tmp_path,
         assert (rep / f).stat().st_size > 10_000
 
 
-def test_closed_loop_experiment_under_hinf(tmp_path, capsys):
-    path = tmp_path / 'closed.mcap'
-    log, p = record(path, open_loop=False, duration=30.0)
+@pytest.fixture(scope='module')
+def closed_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp('id') / 'closed.mcap'
+    record(path, open_loop=False, duration=30.0)
+    return path
+
+
+@pytest.fixture(scope='module')
+def bad_runs(tmp_path_factory):
+    """Recorded before any capsys (rclpy's EventsExecutor needs a real stderr)."""
+    d = tmp_path_factory.mktemp('bad')
+    record(d / 'plain.mcap', open_loop=False, duration=3.0,
+           **{'scenario.excitation.shape': 'none'})
+    record(d / 'short.mcap', open_loop=True, duration=1.0)
+    record(d / 'sat.mcap', open_loop=True, duration=5.0,
+           **{'limits.u_min': -0.3, 'limits.u_max': 0.3})
+    return d
+
+
+def test_closed_loop_experiment_under_hinf(closed_run, capsys):
+    path = closed_run
     assert main(['identify', str(path), '--json']) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc['closed_loop'] and doc['validation']['passed'], doc['validation']
     assert doc['order']['nk'] == 1
 
 
-def test_bad_recordings_one_clear_line(open_run, tmp_path, capsys):
+def test_bad_recordings_one_clear_line(open_run, bad_runs, capsys):
     path, _, _ = open_run
     # an order the data cannot support
     assert main(['identify', str(path), '--order', '150', '150', '1']) == 2
     err = capsys.readouterr().err.strip()
     assert err.count('\n') == 0 and 'order the data cannot support' in err
     # a run without excitation (the paper's step scenario)
-    plain = tmp_path / 'plain.mcap'
-    record(plain, open_loop=False, duration=3.0, **{'scenario.excitation.shape': 'none'})
-    assert main(['identify', str(plain)]) == 2
+    assert main(['identify', str(bad_runs / 'plain.mcap')]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count('\n') == 0 and 'no excitation' in err
     # too short
-    short = tmp_path / 'short.mcap'
-    record(short, open_loop=True, duration=1.0)
-    assert main(['identify', str(short)]) == 2
+    assert main(['identify', str(bad_runs / 'short.mcap')]) == 2
     assert 'too short' in capsys.readouterr().err
     # saturated: limits narrower than the PRBS
-    sat = tmp_path / 'sat.mcap'
-    record(sat, open_loop=True, duration=5.0, **{'limits.u_min': -0.3, 'limits.u_max': 0.3})
-    assert main(['identify', str(sat)]) == 2
+    assert main(['identify', str(bad_runs / 'sat.mcap')]) == 2
     assert 'saturated' in capsys.readouterr().err
 
 
