@@ -30,19 +30,26 @@ NODE_NAMES = ('design_server', 'disturbance', 'controller', 'plant')
 DRAIN_TIMEOUT = 5.0
 
 
-def build_loop(context=None, overrides=None, recorder=None):
+def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
     """The four loop nodes (and a recorder when ``recorder`` is a dict of its options);
-    ``overrides`` maps node name → rclpy ``Parameter`` list."""
+    ``overrides`` maps node name → rclpy ``Parameter`` list.
+
+    ``open_loop``: the identification experiment with the excitation on the command —
+    excitation_node (key ``excitation``) replaces the design server and the controller."""
     from .controller import ControllerNode
     from .design_server import DesignServer
     from .disturbance import DisturbanceNode
+    from .excitation import ExcitationNode
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
     ov = overrides or {}
     classes = {'design_server': DesignServer, 'disturbance': DisturbanceNode,
                'controller': ControllerNode, 'plant': PlantNode}
-    nodes = {name: classes[name](parameter_overrides=ov.get(name, []), **kw)
-             for name in NODE_NAMES}
+    if open_loop:
+        del classes['design_server'], classes['controller']
+        classes['excitation'] = ExcitationNode
+    nodes = {name: cls(parameter_overrides=ov.get(name, []), **kw)
+             for name, cls in classes.items()}
     if recorder is not None:
         from .recorder import RecorderNode
         nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
@@ -54,7 +61,7 @@ def loop_overrides(flat, law=None, mode=None, **per_node):
     """Overrides of every loop node from one flat parameter dict (as ``load_yaml`` gives it):
     ``law`` goes to the controller, ``mode`` to the plant, ``per_node`` maps a node name to a
     dict of further values for that node alone."""
-    extra = {name: {} for name in NODE_NAMES + ('recorder',)}
+    extra = {name: {} for name in NODE_NAMES + ('excitation', 'recorder')}
     if law is not None:
         extra['controller']['law'] = law
     if mode is not None:
@@ -78,10 +85,10 @@ class LoopRun:
     """
 
     def __init__(self, flat=None, law=None, mode=None, recorder=None, context=None,
-                 executor='events', overrides=None, **per_node):
+                 executor='events', overrides=None, open_loop=False, **per_node):
         if overrides is None and flat is not None:
             overrides = loop_overrides(flat, law, mode, **per_node)
-        self._overrides, self._recorder = overrides, recorder
+        self._overrides, self._recorder, self._open_loop = overrides, recorder, open_loop
         self._executor_kind, self.context = executor, context
         self.nodes, self.executor, self.wall = {}, None, None
 
@@ -91,7 +98,8 @@ class LoopRun:
             self.context = rclpy.Context()
             self.context.init()
         try:
-            self.nodes = build_loop(self.context, self._overrides, self._recorder)
+            self.nodes = build_loop(self.context, self._overrides, self._recorder,
+                                    self._open_loop)
             self.executor = make_executor(self._executor_kind, self.context)
             for n in self.nodes.values():
                 self.executor.add_node(n)
@@ -138,8 +146,14 @@ class LoopRun:
         t_end = time.monotonic() + timeout
         while rec.counts.get(COMMAND, 0) < n and time.monotonic() < t_end:
             self.executor.spin_once(timeout_sec=0.02)
-        self.nodes['controller'].publish_diagnostics()
+        self.commander.publish_diagnostics()
         self.executor.spin_once(timeout_sec=0.05)
+
+    @property
+    def commander(self):
+        """The node that sends the commands: the controller, or the excitation node of an
+        open-loop experiment."""
+        return self.nodes.get('controller') or self.nodes['excitation']
 
     @property
     def log(self):
@@ -158,18 +172,32 @@ def main(args=None):
     rclpy.init(args=args if args is not None else sys.argv)
     record = os.environ.get('RGPC_LOOP_RECORD') == '1'
     try:
-        with LoopRun(recorder={} if record else None,
+        with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
             run.spin()
             if run.context.ok():
                 if record:
                     run.drain_recorder()
                 else:
-                    run['controller'].publish_diagnostics()
+                    run.commander.publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         rclpy.try_shutdown()
+
+
+
+def _open_loop():
+    """True when the parameters ask for an open-loop experiment (excitation on the command):
+    read through a probe node, so the --params-file/-p rules are rclpy's own."""
+    from rclpy.node import Node
+    probe = Node('rgpc_loop_probe')
+    try:
+        shape = probe.declare_parameter('scenario.excitation.shape', 'none').value
+        target = probe.declare_parameter('scenario.excitation.target', 'reference').value
+    finally:
+        probe.destroy_node()
+    return shape != 'none' and target == 'command'
 
 
 if __name__ == '__main__':
