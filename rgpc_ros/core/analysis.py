@@ -63,28 +63,96 @@ def peak(fun, w, values=None):
     return float(vals[i]), float(w[i])
 
 
-def margins(L, w):
-    """Gain margin (ratio), phase margin (deg) and modulus margin from L(e^(jωTe)) on a grid."""
-    ph = np.unwrap(np.angle(L))
+def margins(L, w, loop=None, w_nyquist=None):
+    """Stability margins of the loop L(e^(jωTe)) as python-control's ``stability_margins``.
+
+    ``L`` holds the loop on the grid ``w`` (rad/s, up to just below π/Te); ``loop(w)`` evaluates
+    it anywhere, to refine each crossing (without it the grid values are used).  At every
+    −180° crossing (Im L = 0, Re L < 0, the Nyquist frequency included) the gain margin is
+    1/|L|; ``gain_margin`` is the one closest to 1 (|log GM| least, python-control's choice),
+    ``gain_margin_upper`` the least one above 1 (how much the gain may grow) and
+    ``gain_margin_lower`` the largest one below 1 (how much it may shrink; conditionally
+    stable loops); z = −1 counts as a crossing when ``w_nyquist`` = π/Te is given and L is
+    negative there, and so does z = 1 (ω = 0) when L is finite and negative there.  The phase margin is the one of least |PM| over the |L| = 1 crossings,
+    PM = (∠L mod 360°) − 180°; the modulus (stability) margin is min |1 + L|.
+    """
+    from scipy.optimize import brentq, minimize_scalar
+    w = np.asarray(w, float)
+    L = np.asarray(L, complex)
+    f = loop if loop is not None else (lambda x: np.interp(x, w, L.real) + 1j * np.interp(
+        x, w, L.imag))
+
+    def refine(g, i):
+        try:
+            return brentq(lambda x: g(complex(f(np.array([x]))[0])), w[i], w[i + 1],
+                          xtol=1e-12 * w[i + 1])
+        except ValueError:
+            return w[i]
+
+    w180 = [refine(lambda v: v.imag, i) for i in np.flatnonzero(np.diff(np.sign(L.imag)))
+            if L.real[i] < 0 or L.real[i + 1] < 0]
+    r180 = [complex(f(np.array([x]))[0]) for x in w180]
+    keep = [k for k, v in enumerate(r180) if v.real <= 0]
+    w180, r180 = [w180[k] for k in keep], [r180[k] for k in keep]
+    if loop is not None:                         # z = 1 (ω = 0): L is real there
+        with np.errstate(all='ignore'):
+            l0 = complex(loop(np.array([0.0]))[0])
+        if np.isfinite(l0) and l0.real < 0:
+            w180.insert(0, 0.0)
+            r180.insert(0, l0)
+    if loop is not None and w_nyquist:          # z = −1: L is real there
+        ln = complex(loop(np.array([w_nyquist]))[0])
+        if np.isfinite(ln) and ln.real < 0 and not (w180 and w_nyquist - w180[-1] < 1e-6 *
+                                                    w_nyquist):
+            w180.append(float(w_nyquist))
+            r180.append(ln)
+    gms = np.array([1 / abs(v) if abs(v) > 0 else np.inf for v in r180])
+    out = {'phase_crossings': [[float(x), float(g)] for x, g in zip(w180, gms)],
+           'gain_margin': np.inf, 'gain_margin_w': None, 'gain_margin_upper': np.inf,
+           'gain_margin_upper_w': None, 'gain_margin_lower': 0.0, 'gain_margin_lower_w': None}
+    if gms.size and np.isfinite(gms).any():
+        k = int(np.argmin(np.abs(np.log(gms))))
+        out['gain_margin'], out['gain_margin_w'] = float(gms[k]), float(w180[k])
+        up = [(g, x) for g, x in zip(gms, w180) if g > 1]
+        lo = [(g, x) for g, x in zip(gms, w180) if g < 1]
+        if up:
+            out['gain_margin_upper'], out['gain_margin_upper_w'] = map(float, min(up))
+        if lo:
+            out['gain_margin_lower'], out['gain_margin_lower_w'] = map(float, max(lo))
     mag = np.abs(L)
-    gm, w_gm = np.inf, None
-    # phase crossings of −180° (mod 360)
-    k = np.floor((ph + np.pi) / (2 * np.pi))
-    cross = np.flatnonzero(np.diff(k) != 0)
-    for i in cross:
-        m = mag[i]
-        if m > 0 and 1 / m < gm:
-            gm, w_gm = 1 / m, w[i]
-    pm, w_pm = np.inf, None
-    cross = np.flatnonzero(np.diff(np.sign(mag - 1)) != 0)
-    for i in cross:
-        p = np.degrees(np.angle(L[i])) % 360 - 180
-        if abs(p) < abs(pm):
-            pm, w_pm = p, w[i]
-    mm = float(np.min(np.abs(1 + L)))
-    return {'gain_margin': float(gm), 'gain_margin_db': float(20 * np.log10(gm)) if np.isfinite(gm) else None,
-            'gain_margin_w': w_gm, 'phase_margin_deg': float(pm) if np.isfinite(pm) else None,
-            'phase_margin_w': w_pm, 'modulus_margin': mm}
+    wc = [refine(lambda v: abs(v) - 1, i) for i in np.flatnonzero(np.diff(np.sign(mag - 1)))]
+    pms = [np.remainder(np.degrees(np.angle(complex(f(np.array([x]))[0]))), 360) - 180
+           for x in wc]
+    pm, w_pm = None, None
+    if pms:
+        k = int(np.argmin(np.abs(pms)))
+        pm, w_pm = float(pms[k]), float(wc[k])
+    d = np.abs(1 + L)
+    i = int(np.argmin(d))
+    mm, w_mm = float(d[i]), float(w[i])
+    if loop is not None and 0 < i < len(w) - 1:
+        r = minimize_scalar(lambda x: abs(1 + complex(loop(np.array([x]))[0])),
+                            bounds=(w[i - 1], w[i + 1]), method='bounded',
+                            options={'xatol': 1e-10 * w[i + 1]})
+        if r.fun < mm:
+            mm, w_mm = float(r.fun), float(r.x)
+
+    def db(g):
+        return float(20 * np.log10(g)) if 0 < g < np.inf else None
+
+    out.update(gain_margin_db=db(out['gain_margin']),
+               gain_margin_upper_db=db(out['gain_margin_upper']),
+               gain_margin_lower_db=db(out['gain_margin_lower']),
+               phase_margin_deg=pm, phase_margin_w=w_pm, modulus_margin=mm,
+               modulus_margin_w=w_mm)
+    out['gain_margin'] = float(out['gain_margin'])
+    out['gain_margin_upper'] = float(out['gain_margin_upper'])
+    return out
+
+
+def _loop(law, model, w):
+    z = np.exp(1j * np.asarray(w, float) * model.te)
+    return evaluate(model.qB, z) / evaluate(model.A, z) * law.feedback(z)
 
 
 def closed_loop_poles(law, model):
@@ -139,7 +207,8 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
             out[f'{name}_peak_w'] = wp
         out['w1sd_below_1_everywhere'] = bool(np.all(np.abs(grid['W1Sd']) < 1))
         out['w3sc_below_1_everywhere'] = bool(np.all(np.abs(grid['W3Sc']) < 1))
-    out.update(margins(r['G'] * r['K'], w))
+    out.update(margins(r['G'] * r['K'], w, loop=lambda ww: _loop(law, model, ww),
+                       w_nyquist=np.pi / te))
     poles = closed_loop_poles(law, model)
     out['closed_loop_pole_radius'] = float(np.max(np.abs(poles))) if poles.size else 0.0
     out['stable'] = bool(out['closed_loop_pole_radius'] < 1.0)

@@ -19,7 +19,7 @@ here, so every call is a bounded computation and the whole search has a time bud
 
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import signal
@@ -32,7 +32,7 @@ from .statespace import from_wplane, residualize_fast, to_wplane
 
 __all__ = ['Weights', 'HinfResult', 'HinfDesign', 'generalized_plant', 'check_assumptions',
            'hinfsyn_bounded', 'design_hinf', 'check_weight', 'sampled_mixsyn',
-           'ss_to_qpoly']
+           'ss_to_qpoly', 'shift_axis_poles', 'central_controller', 'ROUTES']
 
 #: w-plane modes faster than this multiple of 2/Te are treated as spurious (they map to
 #: |z + 1| < ~2e-3, a controller mode on the unit circle) and residualized.
@@ -59,6 +59,10 @@ class HinfResult:
     controller: tuple
     calls: int
     seconds: float
+    gamma_opt: float = None        #: smallest feasible γ of the bisection
+    route: str = ''                #: how the served controller was obtained (see ROUTES)
+    tried: tuple = ()              #: (route, reason) of the routes refused before it
+    shifted_poles: tuple = ()      #: plant poles on the imaginary axis moved by the shift
 
 
 @dataclass
@@ -77,6 +81,11 @@ class HinfDesign:
     regularization: float = 0.0   #: ε added as W2 = ε, 0 when none was needed
     solver_calls: int = 0
     solver_seconds: float = 0.0
+    gamma_opt: float = None       #: smallest feasible γ (gamma ≥ gamma_opt: the served level)
+    route: str = ''               #: route that produced the served, verified controller
+    tried: tuple = ()             #: (route, reason) of routes whose law failed verification
+    shifted_poles: tuple = ()     #: plant poles on the imaginary axis shifted for the problem
+    axis_shift: float = 0.0
 
 
 def check_weight(name, w, pole_shift=0.0):
@@ -263,26 +272,109 @@ def ss_to_qpoly(a, b, c, d):
     return strip(num / den[0]), strip(np.asarray(den) / den[0])
 
 
+#: Routes to a served controller, tried in order until one passes verification: the central
+#: controller at γ_opt·(1 + δ) (backing off the optimum removes the near-singular
+#: I − γ⁻²XY that puts a spurious pole near w = −∞) with fast modes residualized in balanced,
+#: ordered-Schur coordinates; last the controller at γ_opt itself.
+ROUTES = ((1e-4, 'central controller at γ_opt·(1 + 1e-4)'),
+          (1e-3, 'central controller at γ_opt·(1 + 1e-3)'),
+          (5e-3, 'central controller at γ_opt·(1 + 5e-3)'),
+          (0.0, 'central controller at γ_opt, fast modes residualized'))
+
+#: A pole with |Re λ| ≤ this × max(1, |λ|) lies on the imaginary axis.
+AXIS_POLE_RTOL = 1e-9
+
+
+def shift_axis_poles(ss, shift):
+    """Move the poles of a SISO (a, b, c, d) on the imaginary axis to Re = −shift.
+
+    Used only inside an H∞ problem (an axis pole of the plant makes P21 lose rank there,
+    assumption A4); the resulting law is verified on the true plant.  Returns
+    ``(ss, shifted_poles)``; nothing changes when there is no axis pole or shift = 0.
+    """
+    a, b, c, d = (np.atleast_2d(np.asarray(x, float)) for x in ss)
+    if not a.size or shift <= 0:
+        return (a, b, c, d), ()
+    eig = np.linalg.eigvals(a)
+    on_axis = np.abs(eig.real) <= AXIS_POLE_RTOL * np.maximum(1.0, np.abs(eig))
+    if not np.any(on_axis):
+        return (a, b, c, d), ()
+    num, den = signal.ss2tf(a, b, c, d)
+    r = np.roots(den)
+    axis = np.abs(r.real) <= 1e-6 * np.maximum(1.0, np.abs(r))
+    r = np.where(axis, -shift + 1j * r.imag, r)
+    den2 = np.real(np.poly(r)) * den[0]
+    out = signal.tf2ss(np.atleast_2d(num)[0], den2)
+    return tuple(np.atleast_2d(np.asarray(x, float)) for x in out), \
+        tuple(complex(x) for x in eig[on_axis])
+
+
+def central_controller(pw, gamma, nmeas=1, ncon=1):
+    """Central controller (a, b, c, d) of the problem ``pw`` at level γ (one sb10ad call),
+    or None when γ is not feasible."""
+    from slycot import sb10ad
+    from slycot.exceptions import SlycotArithmeticError
+    a, b, c, d = pw
+    try:
+        out = sb10ad(a.shape[0], b.shape[1], c.shape[0], ncon, nmeas, gamma, a, b, c, d,
+                     job=4)
+    except (SlycotArithmeticError, ValueError):
+        return None
+    return tuple(np.asarray(x, float) for x in out[1:5])
+
+
 def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-plane)',
-                   margin=0.0):
+                   margin=0.0, accept=None, axis_shift=0.0):
     """Mixed-sensitivity H∞ design for the sampled plant qB/A (ascending q⁻¹) in the w-plane.
 
     Returns ``(kd, result, removed)``: the discrete controller (a, b, c, d) with its spurious
-    fast modes residualized, the :class:`HinfResult` of the w-plane problem and the removed
-    w-plane eigenvalues.
+    fast modes residualized, the :class:`HinfResult` of the w-plane problem (``gamma`` is the
+    level of the returned controller, ``route`` how it was obtained) and the removed w-plane
+    eigenvalues.
+
+    ``accept(kd, gamma)`` verifies a candidate law as it will run and returns None or the
+    reason it fails; the :data:`ROUTES` are then tried in order and DesignError names the
+    reasons when none passes.  Without ``accept`` the controller at (1 + margin)·γ_opt is
+    returned unverified.  Plant poles on the imaginary axis are moved to Re w = −axis_shift
+    (reported in ``result.shifted_poles``).
     """
     n = max(len(qB), len(A))   # equal lengths: ascending q⁻¹ ≡ descending z
     num = np.trim_zeros(np.pad(qB, (0, n - len(qB))), 'f')   # leading zeros: same polynomial
     a, b, c, d = signal.tf2ss(num, np.pad(A, (0, n - len(A))))
-    gw = to_wplane(a, b, c, d, te)
+    gw, shifted = shift_axis_poles(to_wplane(a, b, c, d, te), axis_shift)
     pw = generalized_plant(gw, weights)
     check_assumptions(*pw, context=context)
     res = hinfsyn_bounded(*pw, time_budget=time_budget, context=context, margin=margin)
-    ak, bk, ck, dk, removed = residualize_fast(*res.controller, FAST_MODE_FACTOR * 2.0 / te)
-    return from_wplane(ak, bk, ck, dk, te), res, removed
+    thr = FAST_MODE_FACTOR * 2.0 / te
+    if accept is None:
+        ak, bk, ck, dk, removed = residualize_fast(*res.controller, thr)
+        return (from_wplane(ak, bk, ck, dk, te),
+                replace(res, gamma_opt=res.gamma, route='central controller',
+                        shifted_poles=shifted), removed)
+    tried = []
+    for delta, route in ROUTES:
+        gam = res.gamma * (1 + delta)
+        k = res.controller if delta == 0 else central_controller(pw, gam)
+        if k is None:
+            tried.append((route, 'γ not feasible'))
+            continue
+        try:
+            ak, bk, ck, dk, removed = residualize_fast(*k, thr)
+            kd = from_wplane(ak, bk, ck, dk, te)
+        except (DesignError, np.linalg.LinAlgError, ValueError) as exc:
+            tried.append((route, str(exc)))
+            continue
+        why = accept(kd, gam)
+        if why is None:
+            return kd, replace(res, gamma=gam, gamma_opt=res.gamma, route=route,
+                               tried=tuple(tried), shifted_poles=shifted), removed
+        tried.append((route, why))
+    raise DesignError(f'{context}: no route gives a law that meets its γ = {res.gamma:.6g} '
+                      f'(best tried: {tried[0][1]})')
 
 
-def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_budget=5.0):
+def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_budget=5.0,
+                accept=None, axis_shift=0.0):
     """Design the discrete H∞ law for the sampled loop.
 
     Parameters
@@ -299,6 +391,13 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_bu
         ε ≥ 0: when the continuous problem is singular for lack of W2, add W2 = ε.
     time_budget : float
         Seconds allowed to each bisection.
+    accept : callable, optional
+        ``accept(kd, gamma)`` → None or the reason a candidate law fails verification
+        (see :func:`sampled_mixsyn`); in the continuous domain γ is None (the sampled loop
+        has no γ of its own there).
+    axis_shift : float
+        Plant poles on the imaginary axis are moved to Re = −axis_shift inside the H∞
+        problems only (0 = refuse them); reported in ``shifted_poles``.
     """
     te = model.te
     if domain not in ('sampled', 'continuous'):
@@ -309,7 +408,7 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_bu
     if weights.w2 is None and regularize > 0:
         cont_w, eps_used = _with_w2(weights, regularize), float(regularize)
     cont_gamma, cont_note, cont_res = None, '', None
-    g_ss = signal.tf2ss(plant.num, plant.den)
+    g_ss, _ = shift_axis_poles(signal.tf2ss(plant.num, plant.den), axis_shift)
     try:
         pc = generalized_plant(g_ss, cont_w)
         check_assumptions(*pc, context='continuous')
@@ -324,18 +423,26 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_bu
         eps_used = 0.0
 
     if domain == 'continuous':
-        res = cont_res
+        res = replace(cont_res, gamma_opt=cont_res.gamma, route='Tustin of the continuous '
+                      'central controller, fast modes residualized')
         k = res.controller
         thr = FAST_MODE_FACTOR * 2.0 / te
         ak, bk, ck, dk, removed = residualize_fast(*k, thr)
         kd = from_wplane(ak, bk, ck, dk, te)
+        if accept is not None:
+            why = accept(kd, None)
+            if why is not None:
+                raise DesignError(f'continuous H∞ law: {why}')
         gamma = res.gamma
     else:
-        kd, res, removed = sampled_mixsyn(model.qB, model.A, te, weights, time_budget)
+        kd, res, removed = sampled_mixsyn(model.qB, model.A, te, weights, time_budget,
+                                          accept=accept, axis_shift=axis_shift)
         gamma = res.gamma
     num, den = ss_to_qpoly(*kd)
     return HinfDesign(num=num, den=den, te=te, gamma=float(gamma), domain=domain,
                       controller_ss=kd, removed_modes=[complex(x) for x in removed],
                       continuous_gamma=cont_gamma, continuous_note=cont_note,
                       regularization=eps_used if domain == 'continuous' or cont_gamma else 0.0,
-                      solver_calls=res.calls, solver_seconds=res.seconds)
+                      solver_calls=res.calls, solver_seconds=res.seconds,
+                      gamma_opt=float(res.gamma_opt), route=res.route, tried=res.tried,
+                      shifted_poles=res.shifted_poles, axis_shift=float(axis_shift))

@@ -57,13 +57,17 @@ def residualize_fast(a, b, c, d, threshold):
 
     The state matrix is brought to ordered real Schur form (slow modes first), the fast block
     is decoupled with a Sylvester solve, and its static gain −C₂A₂₂⁻¹B₂ is folded into D.
-    Returns ``(a, b, c, d, removed_eigenvalues)``.
+    The realization is balanced first (diagonal similarity, LAPACK gebal): an H∞ central
+    controller near γ_opt can carry entries of 1e12 and a Schur form of the raw matrix loses
+    its static gain.  Returns ``(a, b, c, d, removed_eigenvalues)``.
     """
     a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
     eig = np.linalg.eigvals(a)
     fast = np.abs(eig) > threshold
     if not np.any(fast):
         return a, b, c, d, np.array([], dtype=complex)
+    _, (sc, _) = linalg.matrix_balance(a, permute=False, separate=True)
+    a, b, c = a / sc[:, None] * sc[None, :], b / sc[:, None], c * sc[None, :]
     t, u, sdim = linalg.schur(a, output='real',
                               sort=lambda re, im: abs(complex(re, im)) <= threshold)
     k = sdim
