@@ -90,6 +90,7 @@ def cmd_design(args, out):
             cg = ld.get('continuous_gamma')
             print(f'  continuous-design γ: {cg:.6g}' if cg else
                   f'  continuous design: {ld.get("continuous_note", "")}', file=out)
+        _print_verdict(ld, out)
         if 'Q' in ld:
             q = ld['Q']
             print(f'  Q: order {q["order"]} (full {q["order_full"]}), driven by {q["drive"]}, '
@@ -97,6 +98,25 @@ def cmd_design(args, out):
             print(f'  Q num = {_fmt_poly(q["num"])}', file=out)
             print(f'  Q den = {_fmt_poly(q["den"])}', file=out)
     return None
+
+
+def _print_verdict(ld, out):
+    """One verdict line per law (core/verify.py), then its warnings."""
+    v = ld.get('verdict')
+    if not v:
+        return
+    gm = v.get('gain_margin_db')
+    pm = v.get('phase_margin_deg')
+    claim = (f'peak {v["mixed_peak"]:.6g} vs γ {v["gamma"]:.6g}' if v.get('gamma') is not None
+             else f'mixed peak {v["mixed_peak"]:.6g}')
+    print(f'  verdict: {"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole '
+          f'radius {v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
+          f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
+          f' modulus margin {v["modulus_margin"]:.3f}', file=out)
+    if 'axis_pole_shift' in ld:
+        print(f'  note: {ld["axis_pole_shift"]["note"]}', file=out)
+    for w in v.get('warnings', []):
+        print(f'  warning: {w}', file=out)
 
 
 def cmd_analyze(args, out):

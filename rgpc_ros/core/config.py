@@ -66,6 +66,10 @@ FIELDS = (
           0.0, 1e3),
     Field('hinf.weight_pole_shift', 'double', 0.0,
           'ε: move weight poles with Re ≥ −ε to −ε (0 = refuse unstable weights)', 0.0, 1e6),
+    Field('hinf.axis_pole_shift', 'double', 0.01,
+          'ε in rad/s: plant poles on the imaginary axis (integrators) move to Re = −ε inside '
+          'the H∞ problems only; every law is verified on the true plant (0 = refuse them)',
+          0.0, 1e3),
     Field('hinf.time_budget', 'double', 10.0, 'seconds allowed to each H∞ bisection',
           0.01, 600.0),
     Field('youla.rho', 'double', 0.999,

@@ -16,11 +16,12 @@ import numpy as np
 from .analysis import analyze_law, closed_loop_poles, frequency_grid
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
-from .hinf import Weights, check_weight, design_hinf
+from .hinf import Weights, check_weight, design_hinf, ss_to_qpoly
 from .laws import LAW_NAMES, Law
 from .plant import ContinuousPlant, discretize
 from .polynomials import DELTA, pmul
 from .simulate import Scenario
+from .verify import failure_reason, hinf_acceptor, slow_loop_check, verify_law, weight_slip_hint
 from .youla import q_from_controller, q_mixed_sensitivity, youla_polynomials
 
 __all__ = ['Design', 'design_all', 'scenario_from', 'limits_from']
@@ -88,8 +89,11 @@ def limits_from(p):
 def design_all(p):
     """Design every law from validated flat parameters ``p``; raise DesignError on failure.
 
-    A law is refused (DesignError naming it) when its loop on the analysis plant is not
-    stable or its Youla parameter is unstable beyond the intended integrator.
+    The primary GPC is refused (DesignError) when its loop on the analysis plant is not
+    stable or near-marginal; every other law is verified as served (stable loop, achieved
+    mixed-sensitivity peak within 1 % of its γ: :mod:`rgpc_ros.core.verify`) and, when it
+    fails, left out with its reason in ``failures``.  Each served law carries its verdict in
+    ``info['verdict']``.
     """
     t0 = time.perf_counter()
     secs = {}
@@ -110,62 +114,147 @@ def design_all(p):
     laws = {'primary': Law('primary', te, g.R, g.S, g.T, g.lead,
                            info={'gains': g.gains.tolist()})}
     _require_stable(laws['primary'], model, 'primary GPC')
+    _require_not_marginal(laws['primary'], model, dmodel, p)
+    _verdict(laws['primary'], model, weights, None)
     secs['gpc'] = time.perf_counter() - t0
 
+    # Every other law is verified as served (core/verify.py); a law that fails is refused
+    # with its reason and the others are still served.
+    failures, rep = {}, {}
     t1 = time.perf_counter()
-    h = design_hinf(plant, model, weights, domain=p['hinf.domain'],
-                    regularize=p['hinf.regularize'], time_budget=p['hinf.time_budget'])
-    hinf_info = {'gamma': h.gamma, 'domain': h.domain, 'continuous_gamma': h.continuous_gamma,
-                 'continuous_note': h.continuous_note, 'regularization': h.regularization,
-                 'removed_modes': [[z.real, z.imag] for z in h.removed_modes],
-                 'K': {'num': h.num.tolist(), 'den': h.den.tolist()}}
-    laws['hinf'] = Law('hinf', te, pmul(h.num, DELTA), h.den, pmul(h.num, DELTA), 0,
-                       info=hinf_info)
-    _require_stable(laws['hinf'], model, 'H∞')
+    base = (g.R, g.S, g.T)
+    h = None
+
+    def hinf_law(kd):
+        num, den = ss_to_qpoly(*kd)
+        return Law('hinf', te, pmul(num, DELTA), den, pmul(num, DELTA), 0)
+
+    accept = hinf_acceptor(model, weights, hinf_law)
+    try:
+        h = design_hinf(plant, model, weights, domain=p['hinf.domain'],
+                        regularize=p['hinf.regularize'], time_budget=p['hinf.time_budget'],
+                        accept=accept, axis_shift=p['hinf.axis_pole_shift'])
+        hinf_info = {'gamma': h.gamma, 'gamma_opt': h.gamma_opt, 'domain': h.domain,
+                     'route': h.route, 'routes_refused': [list(t) for t in h.tried],
+                     'continuous_gamma': h.continuous_gamma,
+                     'continuous_note': h.continuous_note, 'regularization': h.regularization,
+                     'removed_modes': [[z.real, z.imag] for z in h.removed_modes],
+                     'K': {'num': h.num.tolist(), 'den': h.den.tolist()}}
+        if h.shifted_poles:
+            hinf_info['axis_pole_shift'] = {
+                'shift': h.axis_shift, 'poles': [[z.real, z.imag] for z in h.shifted_poles],
+                'note': f'plant poles on the imaginary axis moved to Re = −{h.axis_shift:g} '
+                        'inside the H∞ problem only; the law is verified on the true plant'}
+        law = Law('hinf', te, pmul(h.num, DELTA), h.den, pmul(h.num, DELTA), 0,
+                  info=hinf_info)
+        _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
+                 refuse_label='H∞')
+        laws['hinf'] = law
+    except DesignError as exc:
+        failures['hinf'] = str(exc)
+        failures['robustified'] = f'needs the H∞ law, which is not served ({exc})'
     secs['hinf'] = time.perf_counter() - t1
 
     t1 = time.perf_counter()
-    base = (g.R, g.S, g.T)
-    q = q_from_controller(g.R, g.S, model.A, model.B, h.num, h.den, te)
-    laws['robustified'] = _youla_law('robustified', te, base, g.lead, model, q,
-                                     {'q_route': 'inversion of the H∞ law (Q has a pole at z = 1)'})
+    if 'hinf' in laws:
+        try:
+            q = q_from_controller(g.R, g.S, model.A, model.B, h.num, h.den, te)
+            law = _youla_law('robustified', te, base, g.lead, model, q,
+                             {'q_route': 'inversion of the H∞ law (Q has a pole at z = 1)',
+                              'gamma': h.gamma})
+            _require_stable(law, model, 'robustified')
+            _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
+                     refuse_label='robustified')
+            laws['robustified'] = law
+        except DesignError as exc:
+            failures['robustified'] = str(exc)
     secs['youla_inversion'] = time.perf_counter() - t1
-
-    _require_stable(laws['robustified'], model, 'robustified')
 
     # The stable-Q law is an addition to the paper: when its problem cannot be solved the
     # other laws are still served and the reason is reported (a controller asking for it is
-    # refused with that reason).
+    # refused with that reason).  Nothing is stored before every check has passed.
     t1 = time.perf_counter()
-    failures, rep = {}, {}
-    try:
-        q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te,
-                                      rho=p['youla.rho'], order=p['youla.q_order'],
-                                      time_budget=p['hinf.time_budget'],
-                                      margin=p['youla.gamma_margin'])
-        law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2,
-                          {'q_route': 'Eq. (22) over stable Q', 'gamma': rep['gamma']})
-        _require_stable(law2, model, 'robustified_integral')
-        laws['robustified_integral'] = law2
-        rep = dict(rep)
-        q_full = rep.pop('q_full')
-        if rep['order'] < rep['order_full']:
-            # what the reduction costs: mixed-sensitivity peak of the full and reduced Q
-            w = frequency_grid(te, 800)
-            full = _youla_law('robustified_integral_full', te, base, g.lead, model, q_full, {})
-            rep['mixed_peak_full'] = analyze_law(full, model, weights, w)['mixed_peak']
-            rep['mixed_peak_reduced'] = analyze_law(law2, model, weights, w)['mixed_peak']
-            rep['mixed_peak_change'] = rep['mixed_peak_reduced'] - rep['mixed_peak_full']
-        law2.info['q_reduction'] = {k: v for k, v in rep.items()
-                                    if k not in ('removed_modes',)}
-    except DesignError as exc:
-        failures['robustified_integral'] = str(exc)
-        rep = {}                       # nothing served: no figures of it either
+    rho = p['youla.rho']
+    tried = []
+    for r in (rho, 1 - (1 - rho) / 10):
+        # Δ′ = 1 − ρq⁻¹ stands for Δ inside the Eq. (22) problem only; when the law that
+        # runs (exact Δ) misses γ, ρ moves ten times closer to 1 (reported as rho)
+        try:
+            law2, rep = _stable_q_law(g, base, model, weights, te, p, r)
+            if tried:
+                rep['rho_refused'] = tried
+                law2.info['q_reduction'] = dict(law2.info['q_reduction'], rho_refused=tried)
+            laws['robustified_integral'] = law2
+            break
+        except DesignError as exc:
+            tried.append([r, str(exc)])
+            rep = {}                   # nothing served: no figures of it either
+    if 'robustified_integral' not in laws:
+        failures['robustified_integral'] = tried[0][1] + (
+            f' (also with youla.rho = {tried[-1][0]:g})' if len(tried) > 1 else '')
     secs['youla_stable_q'] = time.perf_counter() - t1
     secs['total'] = time.perf_counter() - t0
     laws = {k: laws[k] for k in LAW_NAMES if k in laws}
+    hint = weight_slip_hint(weights)
+    for law in laws.values():
+        if hint and law.info['verdict']['warnings']:
+            law.info['verdict']['warnings'].append(f'hint: {hint}')
     return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
                   laws=laws, hinf=h, q_report=rep, seconds=secs, failures=failures)
+
+
+def _stable_q_law(g, base, model, weights, te, p, rho):
+    """robustified_integral for one ρ: (law, report), verified; DesignError when refused."""
+    q2, rep = q_mixed_sensitivity(g.R, g.S, model.A, model.B, weights, te, rho=rho,
+                                  order=p['youla.q_order'], time_budget=p['hinf.time_budget'],
+                                  margin=p['youla.gamma_margin'],
+                                  axis_shift=p['hinf.axis_pole_shift'])
+    rep = dict(rep)
+    q_full = rep.pop('q_full')
+    info = {'q_route': 'Eq. (22) over stable Q', 'gamma': rep['gamma']}
+    law2 = _youla_law('robustified_integral', te, base, g.lead, model, q2, info)
+    _require_stable(law2, model, 'robustified_integral')
+    v = verify_law(law2, model, weights, rep['gamma'], gamma_label='γ (Eq. 22)')
+    if rep['order'] < rep['order_full']:
+        # what the reduction costs: mixed-sensitivity peak of the full and reduced Q
+        full = _youla_law('robustified_integral', te, base, g.lead, model, q_full, dict(info))
+        vf = verify_law(full, model, weights, rep['gamma'], gamma_label='γ (Eq. 22)')
+        rep['mixed_peak_full'] = vf['mixed_peak']
+        rep['mixed_peak_reduced'] = v['mixed_peak']
+        rep['mixed_peak_change'] = rep['mixed_peak_reduced'] - rep['mixed_peak_full']
+        if not v['spec_met'] and vf['spec_met']:
+            # the reduced Q misses γ: serve the full one, and say so
+            law2, v, rep['order'] = full, vf, rep['order_full']
+            rep['reduction_refused'] = ('the reduced Q misses γ by more than 1 %: the '
+                                        'full-order Q is served')
+    why = failure_reason(v, 'robustified_integral')
+    if why:
+        raise DesignError(why)
+    law2.info['verdict'] = v
+    law2.info['q_reduction'] = {k: val for k, val in rep.items() if k != 'removed_modes'}
+    return law2, rep
+
+
+def _verdict(law, model, weights, gamma, refuse_label=None):
+    """Attach the verdict of ``law`` to its info; raise DesignError when it refuses it."""
+    v = verify_law(law, model, weights, gamma)
+    why = failure_reason(v, refuse_label or law.name)
+    if why:
+        raise DesignError(why)
+    law.info['verdict'] = v
+    return v
+
+
+def _require_not_marginal(law, model, dmodel, p):
+    """Refuse a primary loop that barely moves (slowest mode ≫ the horizon), with a λ hint."""
+    from scipy.signal import lfilter
+    poles = closed_loop_poles(law, model)
+    rad = float(np.max(np.abs(poles))) if poles.size else 0.0
+    step = lfilter(dmodel.qB, dmodel.A, np.ones(p['gpc.n2'] + 1))
+    gsq = float(np.sum(step[p['gpc.n1']:p['gpc.n2'] + 1] ** 2))
+    refuse, msg = slow_loop_check(rad, model.te, p['gpc.n2'], p['gpc.lambda'], gsq)
+    if refuse:
+        raise DesignError(msg)
 
 
 def _youla_law(name, te, base, lead, model, q, info):

@@ -224,8 +224,9 @@ def hinfsyn_bounded(a, b, c, d, nmeas=1, ncon=1, rtol=1e-6, time_budget=5.0,
             out = sb10ad(n, m, p, ncon, nmeas, gam, a, b, c, d, job=4)
         except SlycotArithmeticError as exc:
             if getattr(exc, 'info', 6) in (1, 2, 3, 4, 5):
+                msg = ' '.join(str(exc).replace('::', ' ').split())   # one line
                 raise SingularProblemError(f'{context} H∞ problem rejected by sb10ad: '
-                                           f'{exc}') from exc
+                                           f'{msg}') from exc
             return None
         except ValueError:
             return None
@@ -281,12 +282,14 @@ ROUTES = ((1e-4, 'central controller at γ_opt·(1 + 1e-4)'),
           (5e-3, 'central controller at γ_opt·(1 + 5e-3)'),
           (0.0, 'central controller at γ_opt, fast modes residualized'))
 
-#: A pole with |Re λ| ≤ this × max(1, |λ|) lies on the imaginary axis.
-AXIS_POLE_RTOL = 1e-9
+#: A pole with Re λ ≤ this × max(1, |λ|) counts as lying on the imaginary axis (it is not
+#: unstable): with the shift ε, poles with −ε < Re λ ≤ that move to Re λ = −ε.
+AXIS_POLE_RTOL = 1e-6
 
 
 def shift_axis_poles(ss, shift):
-    """Move the poles of a SISO (a, b, c, d) on the imaginary axis to Re = −shift.
+    """Move the poles of a SISO (a, b, c, d) on (or within ``shift`` left of) the imaginary
+    axis to Re = −shift.
 
     Used only inside an H∞ problem (an axis pole of the plant makes P21 lose rank there,
     assumption A4); the resulting law is verified on the true plant.  Returns
@@ -295,14 +298,25 @@ def shift_axis_poles(ss, shift):
     a, b, c, d = (np.atleast_2d(np.asarray(x, float)) for x in ss)
     if not a.size or shift <= 0:
         return (a, b, c, d), ()
+    def near_axis(lam):
+        return (lam.real > -shift) & (lam.real <= AXIS_POLE_RTOL * np.maximum(1.0, np.abs(lam)))
+
     eig = np.linalg.eigvals(a)
-    on_axis = np.abs(eig.real) <= AXIS_POLE_RTOL * np.maximum(1.0, np.abs(eig))
+    on_axis = near_axis(eig)
     if not np.any(on_axis):
         return (a, b, c, d), ()
-    num, den = signal.ss2tf(a, b, c, d)
+    lam, v = np.linalg.eig(a)
+    k = near_axis(lam)
+    if np.linalg.cond(v[:, k]) < 1e8 and len(set(np.round(lam[k], 9))) == int(k.sum()):
+        # simple axis poles: a rank-one update per pole moves it and leaves every other
+        # eigenvalue where it is (w_i·v_j = 0), in the given, well-scaled realization
+        wl = np.linalg.inv(v)
+        a2 = a + np.real(sum((-shift - lam[i].real) * np.outer(v[:, i], wl[i])
+                             for i in np.flatnonzero(k)))
+        return (a2, b, c, d), tuple(complex(x) for x in eig[on_axis])
+    num, den = signal.ss2tf(a, b, c, d)           # repeated axis poles (e.g. 1/s²)
     r = np.roots(den)
-    axis = np.abs(r.real) <= 1e-6 * np.maximum(1.0, np.abs(r))
-    r = np.where(axis, -shift + 1j * r.imag, r)
+    r = np.where(near_axis(r), -shift + 1j * r.imag, r)
     den2 = np.real(np.poly(r)) * den[0]
     out = signal.tf2ss(np.atleast_2d(num)[0], den2)
     return tuple(np.atleast_2d(np.asarray(x, float)) for x in out), \

@@ -154,7 +154,7 @@ def youla_polynomials(R0, S0, T0, A, B, q):
 
 
 def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_budget=10.0,
-                        margin=0.01):
+                        margin=0.01, axis_shift=0.0):
     """Solve Eq. (22) over stable Q; return (QParameter, report dict).
 
     With Pc = AΔS0 + q⁻¹BR0 and M = q⁻¹ABΔ/Pc, Eq. (17)/(19) give Sd1 = Sd0 − MQ and
@@ -174,7 +174,9 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
     Sd = DfYf − DfNfQ = Sd0 − M′Q.  Kf comes
     from the sampled w-plane design, and Q = (KfYf − Xf)/(Df + NfKf) =
     (Kn·ΔS0·Pc − R0·Kd·Δ′) / (Δ′·(AΔ′Kd + q⁻¹B·Pc·Kn)) is stable because Kf stabilizes Gf.
-    Q is reduced by balanced truncation to ``order`` states (0 = keep all).
+    Q is reduced by balanced truncation to ``order`` states (0 = keep all).  Poles of the
+    fictitious plant on the unit circle (an integrating plant's A) are shifted inside the
+    w-plane problem by ``axis_shift`` (see :func:`rgpc_ros.core.hinf.shift_axis_poles`).
     """
     from .hinf import Weights, sampled_mixsyn
     dl = np.array([1.0, -rho])
@@ -183,7 +185,7 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
     kd, res, removed = sampled_mixsyn(pshift(pmul(B, Pc), 1), pmul(A, dl), te, wts,
                                       time_budget,
                                       context='robustified_integral (Eq. 22, w-plane)',
-                                      margin=margin)
+                                      margin=margin, axis_shift=axis_shift)
     ss = _q_from_fictitious(kd, R0, S0, A, B, Pc, dl, te)
     full = ss[0].shape[0]
     report = {'gamma': float(res.gamma), 'order_full': int(full), 'rho': rho,
