@@ -70,7 +70,7 @@ def test_w2_hinf_law_reaches_sampled_optimum(w2_design):
     assert an['mixed_peak'] == pytest.approx(0.847, rel=0.01)
     h = w2_design.laws['hinf'].info
     assert h['continuous_gamma'] <= 1.005 * 0.8078
-    assert an['law_pole_radius'] <= 0.995
+    assert an['law_pole_radius'] <= 0.996   # served at γ_opt·(1 + 1e-4), verified (issue 16)
 
 
 def test_mixsyn_sign_convention():

@@ -1,0 +1,207 @@
+"""Designs a user can trust on their own plant (issue 16): a sweep over seeded plants.
+
+35 plants of seven kinds (the paper's plant with every coefficient ±30 %, lightly damped
+servos, dead time as a first-order Padé factor, integrating cylinders, non-minimum-phase and
+open-loop-unstable plants), generated from seeds — not picked to pass — at every Te in
+{1, 2, 5, 10, 20} ms with N2 scaled to the paper's horizon N2·Te = 60 ms.
+
+Independent check of every served law, from what is served (``runtime_spec``), against the
+true plant sampled by ``control.sample_system`` (ZOH), not the design's own model:
+the closed loop of the served law (every internal state of its runtime form) is stable,
+and an H∞-derived law's mixed-sensitivity peak max √(|W1·Sd|² + |W3·Sc|²) (weights read on
+the Tustin-warped axis, the design's criterion) is within 1 % of its reported γ.  A law that
+is not served has a one-line reason; no law is both served and refused.
+
+Set RGPC_SWEEP_TABLE=path to write the table of verdicts (markdown) the README quotes.
+"""
+
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import control as ct
+
+from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.core.design import design_all
+from rgpc_ros.core.errors import RgpcError
+from rgpc_ros.paths import config_path
+
+TES = (0.001, 0.002, 0.005, 0.01, 0.02)
+KINDS = ('paper±30%', 'servo', 'dead time', 'integrator', 'NMP', 'unstable', 'paper±30%')
+HORIZON = 0.06                      # N2·Te of the paper: 6 × 10 ms
+N_CASES = 35
+H_INF_LAWS = ('hinf', 'robustified', 'robustified_integral')
+
+
+def plant_of(seed):
+    """(kind, num, den, te) of case ``seed``: kind = seed mod 7, Te = seed mod 5."""
+    rng = np.random.default_rng(1000 + seed)
+    kind = KINDS[seed % len(KINDS)]
+    te = TES[seed % len(TES)]
+    f = lambda: rng.uniform(0.7, 1.3)                                   # noqa: E731
+    if kind == 'paper±30%':
+        num, den = [9000.0 * f()], [1.0, 30.0 * f(), 700.0 * f(), 1000.0 * f()]
+    elif kind == 'servo':                 # K ω² / ((s² + 2ζω s + ω²)(τ s + 1))
+        w, z, tau, k = rng.uniform(15, 60), rng.uniform(0.05, 0.3), rng.uniform(0.005, 0.05), \
+            rng.uniform(2, 20)
+        num, den = [k * w * w], list(np.polymul([1.0, 2 * z * w, w * w], [tau, 1.0]))
+    elif kind == 'dead time':             # paper plant × first-order Padé of 1–3 samples
+        d = rng.integers(1, 4) * te
+        num = list(np.polymul([9000.0 * f()], [-d / 2, 1.0]))
+        den = list(np.polymul([1.0, 30.0 * f(), 700.0 * f(), 1000.0 * f()], [d / 2, 1.0]))
+    elif kind == 'integrator':            # cylinder: k / (s (τ s + 1))
+        k, tau = rng.uniform(5, 40), rng.uniform(0.02, 0.1)
+        num, den = [k], [tau, 1.0, 0.0]
+    elif kind == 'NMP':                   # k (1 − s/z) / ((s/p1 + 1)(s/p2 + 1))
+        z, p1, p2, k = rng.uniform(20, 80), rng.uniform(2, 10), rng.uniform(20, 60), \
+            rng.uniform(2, 10)
+        num = [-k / z, k]
+        den = list(np.polymul([1 / p1, 1.0], [1 / p2, 1.0]))
+    else:                                 # k / ((s − a)(s + b))
+        a, b, k = rng.uniform(1, 8), rng.uniform(30, 80), rng.uniform(80, 400)
+        num, den = [k], list(np.polymul([1.0, -a], [1.0, b]))
+    return kind, [float(x) for x in num], [float(x) for x in den], te
+
+
+_CACHE = {}
+
+
+def case(seed):
+    """Design once per case (module-level cache): (kind, num, den, te, design or error)."""
+    if seed not in _CACHE:
+        kind, num, den, te = plant_of(seed)
+        flat = load_yaml(config_path('default.yaml'))
+        flat.update({'plant.num': num, 'plant.den': den, 'plant.te': te,
+                     'gpc.n2': max(2, int(round(HORIZON / te)))})
+        try:
+            out = design_all(validate(flat))
+        except RgpcError as exc:
+            out = exc
+        _CACHE[seed] = (kind, num, den, te, out)
+    return _CACHE[seed]
+
+
+def _fir(p, te):
+    """Polynomial ascending in q⁻¹ as a discrete transfer function."""
+    p = np.asarray(p, float)
+    return ct.tf(p, np.r_[1.0, np.zeros(len(p) - 1)], te)
+
+
+def served_closed_loop(spec, gz, te):
+    """The loop a served runtime spec closes around the plant ``gz`` (w = 0), as it runs:
+    RST: S u = −R y; Youla: S0Δ u = −R0 y − Qf·x, x = Δε or ε, ε = A y − q⁻¹B u.
+    Returns (closed-loop state space with every internal state, loop gain L(z) function)."""
+    def ss(sys, name, inp, out):
+        return ct.ss(sys, name=name, inputs=inp, outputs=out)
+
+    plant = ss(gz, 'P', 'u', 'y')
+    s = np.asarray(spec['S'])
+    h1 = ss(ct.tf(np.r_[1.0, np.zeros(len(s) - 1)], s, te), 'H', 'e', 'u')
+    blocks = [plant, h1, ss(-1 * _fir(spec['R'], te), 'R', 'y', 'r')]
+    if spec['kind'] == 'rst':
+        sums = [ct.summing_junction(['r'], 'e', dt=te)]
+    else:
+        n = spec['q_n']
+        qf = ct.ss(np.reshape(spec['q_a'], (n, n)), np.reshape(spec['q_b'], (n, 1)),
+                   np.reshape(spec['q_c'], (1, n)), np.reshape(spec['q_d'], (1, 1)), te)
+        drive = _fir([1.0, -1.0] if spec['q_drive'] == 'delta_eps' else [1.0], te)
+        blocks += [ss(_fir(spec['A'], te), 'A', 'y', 'ay'),
+                   ss(_fir(np.r_[0.0, spec['B']], te), 'B', 'u', 'bu'),
+                   ss(drive, 'D', 'eps', 'x'), ss(-1 * qf, 'Q', 'x', 'v')]
+        sums = [ct.summing_junction(['ay', '-bu'], 'eps', dt=te),
+                ct.summing_junction(['r', 'v'], 'e', dt=te)]
+    cl = ct.interconnect(blocks + sums, inplist=['u'], outlist=['y'], dt=te)
+
+    def loop(z):                                  # L = G·K, K = (R0 + D·Qf·A)/(S − D·Qf·q⁻¹B)
+        ev = lambda p: np.polyval(np.asarray(p, float)[::-1], 1 / z)   # noqa: E731
+        if spec['kind'] == 'rst':
+            k = ev(spec['R']) / ev(spec['S'])
+        else:
+            dq = (1 - 1 / z if spec['q_drive'] == 'delta_eps' else 1) * qf(z)
+            k = (ev(spec['R']) + dq * ev(spec['A'])) / (ev(spec['S']) - dq * ev(spec['B']) / z)
+        return gz(z) * k
+    return cl, loop
+
+
+def independent_check(d, name, num, den, te):
+    """(closed-loop pole radius, mixed peak) of a served law on control.sample_system(G)."""
+    law = d.laws[name]
+    gz = ct.ss(ct.sample_system(ct.tf(num, den), te, 'zoh'))
+    cl, loop = served_closed_loop(law.runtime_spec(), gz, te)
+    rad = float(np.max(np.abs(np.linalg.eigvals(cl.A))))
+    w = np.geomspace(1e-3, np.pi / te * (1 - 1e-6), 6000)
+    nu = 2 / te * np.tan(w * te / 2)
+
+    def mixed(ww, nn):
+        L = loop(np.exp(1j * ww * te))
+        w1 = np.polyval(d.weights.w1.num, 1j * nn) / np.polyval(d.weights.w1.den, 1j * nn)
+        w3 = np.polyval(d.weights.w3.num, 1j * nn) / np.polyval(d.weights.w3.den, 1j * nn)
+        return np.sqrt(np.abs(w1 / (1 + L)) ** 2 + np.abs(w3 * L / (1 + L)) ** 2)
+
+    m = mixed(w, nu)
+    i = int(np.argmax(m))
+    fine = np.geomspace(w[max(i - 1, 0)], w[min(i + 1, len(w) - 1)], 400)
+    return rad, float(max(m[i], np.max(mixed(fine, 2 / te * np.tan(fine * te / 2)))))
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize('seed', range(N_CASES))
+def test_every_served_law_meets_its_claim(seed):
+    kind, num, den, te, d = case(seed)
+    if isinstance(d, RgpcError):                     # the whole design refused: one line
+        assert str(d) and '\n' not in str(d)
+        return
+    assert not set(d.laws) & set(d.failures), 'a law is both served and refused'
+    assert 'primary' in d.laws
+    for name, why in d.failures.items():
+        assert why and '\n' not in why and '_full' not in why
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        for name, law in d.laws.items():
+            v = law.info['verdict']
+            assert v['spec_met'] and v['stable']
+            rad, peak = independent_check(d, name, num, den, te)
+            assert rad < 1.0, f'{name}: closed-loop pole radius {rad} on the true plant'
+            if name in H_INF_LAWS:
+                gamma = law.info['gamma']
+                assert peak <= 1.01 * gamma, f'{name}: peak {peak} vs γ {gamma}'
+                assert v['mixed_peak'] == pytest.approx(peak, rel=2e-3)
+
+
+def test_sweep_has_the_kinds_and_sample_times_asked_for():
+    cases = [plant_of(s) for s in range(N_CASES)]
+    assert len(cases) >= 30
+    assert {c[0] for c in cases} == set(KINDS)
+    assert {c[3] for c in cases} == set(TES)
+    for kind in set(KINDS):          # every kind at every Te
+        assert {c[3] for c in cases if c[0] == kind} == set(TES)
+
+
+def teardown_module(module):
+    path = os.environ.get('RGPC_SWEEP_TABLE')
+    if not path or len(_CACHE) < N_CASES:
+        return
+    rows = ['| seed | kind | Te [ms] | N2 | primary | hinf γ / peak | robustified | '
+            'robustified_integral γ / peak | refused |', '|' + '---|' * 9]
+    for seed in range(N_CASES):
+        kind, num, den, te, d = _CACHE[seed]
+        if isinstance(d, RgpcError):
+            rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {max(2, round(HORIZON / te))} | '
+                        f'refused | — | — | — | {str(d)[:90]} |')
+            continue
+
+        def cell(n):
+            if n not in d.laws:
+                return 'refused'
+            v = d.laws[n].info['verdict']
+            if v['gamma'] is None:
+                return f'stable, GM {v["gain_margin_db"] or float("inf"):.1f} dB'
+            return f'{v["gamma"]:.4f} / {v["mixed_peak"]:.4f}'
+        why = '; '.join(f'{k}: {v[:70]}' for k, v in d.failures.items())
+        rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {max(2, round(HORIZON / te))} | '
+                    f'{cell("primary")} | {cell("hinf")} | {cell("robustified")} | '
+                    f'{cell("robustified_integral")} | {why or "—"} |')
+    with open(path, 'w', encoding='utf-8') as fh:
+        fh.write('\n'.join(rows) + '\n')
