@@ -151,6 +151,8 @@ def design_all(p):
                  refuse_label='H∞')
         laws['hinf'] = law
     except DesignError as exc:
+        if p['hinf.domain'] == 'continuous':
+            raise                      # the problem the user asked for cannot be solved
         failures['hinf'] = str(exc)
         failures['robustified'] = f'needs the H∞ law, which is not served ({exc})'
     secs['hinf'] = time.perf_counter() - t1
