@@ -66,7 +66,8 @@ def integral_time_tradeoff(design, times=None):
             q, rep = q_mixed_sensitivity(prim.R, prim.S, m.A, m.B, design.weights, te, rho=rho,
                                          order=p['youla.q_order'],
                                          time_budget=p['hinf.time_budget'],
-                                         margin=p['youla.gamma_margin'])
+                                         margin=p['youla.gamma_margin'],
+                                         axis_shift=p['hinf.axis_pole_shift'])
             law = _youla_law('robustified_integral', te, base, prim.lead, m, q, {})
         except DesignError as exc:
             row['error'] = str(exc)
