@@ -2,9 +2,10 @@
 
 The GPC needs nothing special.  Inside the H∞ problems the plant's pole at s = 0 (w = 0) is
 moved to Re = −hinf.axis_pole_shift (default 0.01 rad/s) — reported in the law's info — and
-every law is verified on the true, integrating plant: stable, mixed-sensitivity peak within
-1 % of γ (computed by the design's own verification on the exact ZOH sample of the true plant),
-and no steady error after the load step of the scenario (noise off).
+all four laws are served and verified on the true, integrating plant: stable, |W1·Sd| < 1 and
+|W3·Sc| < 1, the H∞-derived hinf/robustified within 1 % of their γ (computed by the design's own
+verification on the exact ZOH sample of the true plant), and no steady error after the load
+step (noise off) for the laws with integral action.
 """
 
 import warnings
@@ -36,15 +37,18 @@ def _design(num, den, **extra):
 def test_cylinder_laws_served_verified_and_without_steady_error(name):
     num, den = CYLINDERS[name]
     d = _design(num, den)
-    for law in ('primary', 'hinf', 'robustified'):
+    for law in ('primary', 'hinf', 'robustified', 'robustified_integral'):
         assert law in d.laws, d.failures.get(law)
     shift = d.laws['hinf'].info['axis_pole_shift']
     assert shift['shift'] == 0.01 and abs(complex(*shift['poles'][0])) < 1e-5
     for n, law in d.laws.items():
         v = law.info['verdict']
         assert v['stable'] and v['closed_loop_pole_radius'] < 1
-        if n != 'primary':
+        if n in ('hinf', 'robustified'):
             assert v['mixed_peak'] <= 1.01 * law.info['gamma']
+        if n != 'primary':      # the robust bounds, on the true integrating plant
+            assert v['w1sd_below_1_everywhere'] and v['w3sc_below_1_everywhere'], n
+            assert v['spec_met'], n
     p = d.params
     sc = scenario_from(p)
     with warnings.catch_warnings():
