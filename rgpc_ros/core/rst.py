@@ -63,7 +63,7 @@ class RuntimeLaw:
 
     def __init__(self, S, R, T, lead=0, q_ss=None, q_drive=None, A=None, B=None,
                  u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law',
-                 anti_windup=True):
+                 anti_windup=True, observer=None):
         self.name = name
         self.anti_windup = bool(anti_windup)
         self.S = [float(v) for v in S]
@@ -85,6 +85,7 @@ class RuntimeLaw:
         self._eps_prev = 0.0
         self.saturated = False
         self._applied = 0.0
+        self.set_observer(observer)
 
     @classmethod
     def from_spec(cls, spec, u_min=-math.inf, u_max=math.inf, du_max=math.inf, name='law',
@@ -140,6 +141,59 @@ class RuntimeLaw:
         self._y = _fill(self._y, y_hist)
         self._w = _fill(self._w, w_hist)
 
+    def set_observer(self, ao):
+        """Use the observer polynomial ``ao`` (monic, ascending q⁻¹) for the transfer.
+
+        While the law does not drive the actuator (:meth:`track`, :meth:`hold`,
+        :meth:`applied`), it runs in the observer form of Åström & Wittenmark::
+
+            Ao v(t) = T w(t + lead) − R y(t) − Qx(t) + (Ao − S) u(t)
+
+        with u the command really applied and v its own output; the mismatch e = v − u
+        then decays with the roots of Ao.  Driving the actuator (u = v) it is exactly the
+        served law again after deg Ao samples.  ``None``: Ao = 1 (memory = applied u).
+        """
+        ao = [1.0] if ao is None else [float(v) for v in ao]
+        if abs(ao[0] - 1.0) > 1e-12:
+            raise ValueError('RuntimeLaw: the observer polynomial must be monic (Ao[0] = 1)')
+        self._ao = ao[1:] or [0.0]
+        self._e = [0.0] * len(self._ao)      # e(t−1), e(t−2), … with e = v − u applied
+        self._v = 0.0
+
+    @property
+    def observer(self):
+        """Ao, ascending q⁻¹."""
+        return [1.0] + list(self._ao)
+
+    def track(self, y, w_lead, u_applied):
+        """One sample while another source drives the actuator: compute this law's own
+        command v(t) (returned, not applied) and remember that ``u_applied`` was applied."""
+        self.step(y, w_lead)
+        v = self._v
+        self.applied(u_applied)
+        return v
+
+    def applied(self, u):
+        """The actuator received ``u`` at the last sample instead of what :meth:`step`
+        returned: condition the memory on it (the mismatch goes through Ao)."""
+        u = float(u)
+        self._e[0] = self._v - u
+        self._u[0] = u
+        self._applied = u
+
+    def condition(self, u_hist, y_hist, w_hist):
+        """Initialise from past signals (oldest first, ending at t − 1, as :meth:`seed`):
+        start at rest at the oldest sample, then :meth:`track` every sample."""
+        u_hist, y_hist, w_hist = (list(map(float, h)) for h in (u_hist, y_hist, w_hist))
+        n = min(len(u_hist), len(y_hist), len(w_hist))
+        if n == 0:
+            return
+        u_hist, y_hist, w_hist = u_hist[-n:], y_hist[-n:], w_hist[-n:]
+        self.seed(u_hist[:1], y_hist[:1], w_hist[:1])
+        self._e = [0.0] * len(self._e)
+        for u, y, w in zip(u_hist[1:], y_hist[1:], w_hist[1:]):
+            self.track(y, w, u)
+
     def _drive_q(self, eps):
         if self.q_drive == 'eps':
             x = eps
@@ -173,6 +227,10 @@ class RuntimeLaw:
                 eps -= c * uu
             acc -= self._drive_q(eps)
         u = acc / self.S[0]
+        es = self._e
+        if es[0] or any(es):
+            for c, e in zip(self._ao, es):
+                u -= c * e
         return self._apply_limits(u)
 
     def _apply_limits(self, u):
@@ -187,10 +245,14 @@ class RuntimeLaw:
         elif lim < self.u_min:
             lim = self.u_min
         self.saturated = lim != u
+        self._v = u
         self._applied = lim
         us = self._u
         us.insert(0, lim if self.anti_windup else u)
         us.pop()
+        es = self._e
+        es.insert(0, 0.0)
+        es.pop()
         return lim
 
     def hold(self, u):
@@ -199,8 +261,7 @@ class RuntimeLaw:
         Used while the measurement is bad: the memory stays consistent with what the
         actuator really received, so the law resumes without a bump.
         """
-        self.step(self._y[0], self._w[0])
-        self._u[0] = float(u)
+        self.track(self._y[0], self._w[0], u)
         return float(u)
 
     @property

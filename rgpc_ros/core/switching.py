@@ -1,0 +1,300 @@
+"""Law switching: every law runs at once, one drives the actuator, a switch is a short blend.
+
+Bumpless here is a property of the **output** (see the README, "Bumpless switching"): over
+the 2 s after a switch, max |y − w| stays within 2 × the larger of the two laws' own max
+|y − w| over the same samples, and the command's rate stays that of the laws run alone.
+
+The mechanism (:class:`LawSwitcher`, what the controller node runs):
+
+* every law that does not drive the actuator runs all the time in the observer form of an RST
+  law (Åström & Wittenmark's anti-windup form, :meth:`RuntimeLaw.track`), conditioned on the
+  command really applied, with the observer polynomial Ao of :func:`observer_polynomial`:
+  its own command v stays close to the applied u and its Youla filter sees the true residual;
+* at a switch the applied command goes from the old law's to the new law's along a raised
+  cosine over ``blend`` samples (both laws conditioned on the blended command); after
+  ``blend + deg Ao`` samples the new law runs exactly its served recursion;
+* leaving a held or safe output and a controller restart are the same transfer, from a
+  constant command instead of a law (:meth:`LawSwitcher.transfer_from`).
+
+Offline (:func:`simulate_switches`): the runtime law objects on the exact ZOH plant with the
+scenario's d and η, a switch at sample k meaning samples k, k+1, … are the new law's (the
+controller node's convention).  The methods compared in the README are ``METHODS``.
+"""
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .plant import ZOHSimulator
+from .polynomials import roots
+from .simulate import seed_at_rest
+
+__all__ = ['METHODS', 'BLEND_SAMPLES', 'OBSERVER_RADIUS', 'observer_polynomial',
+           'blend_weight', 'LawSwitcher', 'SwitchRun', 'run_alone', 'simulate_switches',
+           'switch_ratios']
+
+#: 'observer_blend' is what runs; the others are kept to compare (README, bench_switching).
+METHODS = ('observer_blend', 'observer', 'history', 'operating_point', 'blend')
+
+#: Roots of a law's S further out than this are pulled in to it in its observer polynomial.
+OBSERVER_RADIUS = 0.8
+#: Length of the command blend at a switch [samples].
+BLEND_SAMPLES = 60
+
+
+def observer_polynomial(S, radius=OBSERVER_RADIUS):
+    """Ao for a law's u-form S (ascending q⁻¹): S with every root of modulus > ``radius``
+    moved radially to ``radius`` (integrator and slow poles included), monic.
+
+    At high frequency Ao ≈ S, so a latent law hardly follows the other law's noisy command;
+    at low frequency it is conditioned on the applied command, so its integrator and slow
+    poles cannot drift.  ``radius`` 0 gives Ao = 1 (memory = applied command).
+    """
+    S = np.asarray(S, float) / float(S[0])
+    r = roots(S)
+    mag = np.abs(r)
+    moved = np.where(mag > radius, r / np.where(mag > 0, mag, 1.0) * radius, r)
+    ao = np.real(np.poly(moved)) if moved.size else np.array([1.0])
+    return [float(v) for v in ao]
+
+
+def blend_weight(j, n):
+    """Weight of the new command j samples after the switch (j = 0: the switch sample) in a
+    blend over n samples: a raised cosine from 0 to 1 (1 for j ≥ n), so the command's rate
+    at the switch is the old source's and the weight changes by at most π/(2n) per sample."""
+    if n <= 0 or j >= n:
+        return 1.0
+    return 0.5 - 0.5 * math.cos(math.pi * j / n)
+
+
+class LawSwitcher:
+    """Several :class:`~rgpc_ros.core.rst.RuntimeLaw` objects, one driving the actuator.
+
+    ``laws``: name → RuntimeLaw (their memory already initialised).  Each gets its observer
+    polynomial (``radius``).  Per sample call :meth:`step` with the measurement and a function
+    ``w_at(lead)`` → w(t + lead).
+    """
+
+    def __init__(self, laws, active, blend=BLEND_SAMPLES, radius=OBSERVER_RADIUS):
+        self.laws = dict(laws)
+        if active not in self.laws:
+            raise KeyError(active)
+        self.blend = int(blend)
+        self.radius = float(radius)
+        for rt in self.laws.values():
+            rt.set_observer(observer_polynomial(rt.S, self.radius))
+        self.active = active
+        self._source = None          # RuntimeLaw or float the command is leaving
+        self._j = 0                  # samples into the transfer
+
+    @property
+    def law(self):
+        """The RuntimeLaw driving the actuator (after a transfer, alone)."""
+        return self.laws[self.active]
+
+    @property
+    def transferring(self):
+        return self._source is not None
+
+    def switch(self, name, law=None):
+        """Start a transfer to ``name`` (``law``: a new RuntimeLaw for it, e.g. a reloaded
+        design, conditioned already); the old law blends out over ``blend`` samples."""
+        old = self.law
+        if law is not None:
+            law.set_observer(observer_polynomial(law.S, self.radius))
+            self.laws[name] = law
+        if name == self.active and law is None:
+            return
+        self.active = name
+        self._source, self._j = old, 0
+
+    def transfer_from(self, u):
+        """Start a transfer from the constant command ``u`` (a held/safe output, or the
+        command a restarted controller finds applied)."""
+        self._source, self._j = float(u), 0
+
+    def step(self, y, w_at):
+        """u(t) from the measurement y(t); every law's memory conditioned on it."""
+        act = self.law
+        u = act.step(y, w_at(act.lead))
+        src = self._source
+        if src is not None:
+            lam = blend_weight(self._j, self.blend)
+            if isinstance(src, float):
+                u_src = src
+            else:
+                u_src = src.step(y, w_at(src.lead))
+            if lam < 1.0:
+                u = (1.0 - lam) * u_src + lam * u
+                act.applied(u)
+            self._j += 1
+            if lam >= 1.0:
+                self._source = None
+        for name, rt in self.laws.items():
+            if rt is not act and rt is not src:
+                rt.track(y, w_at(rt.lead), u)
+        if src is not None and not isinstance(src, float):
+            src.applied(u)
+        return u
+
+    def hold(self, u):
+        """Advance every law one sample with ``u`` applied and no new measurement."""
+        for rt in self.laws.values():
+            rt.hold(u)
+        if self._source is not None and not isinstance(self._source, float) and \
+                self._source not in self.laws.values():
+            self._source.hold(u)
+        return float(u)
+
+    def applied(self, u):
+        """The actuator got ``u`` at the last sample (a safe output): tell every law."""
+        for rt in self.laws.values():
+            rt.applied(u)
+
+
+@dataclass
+class SwitchRun:
+    """Signals of one run over samples ``k0`` … ``k0 + len(y) − 1``."""
+
+    k0: int
+    y: np.ndarray     #: plant output incl. load disturbance
+    u: np.ndarray     #: applied command
+    w: np.ndarray     #: reference
+
+
+class _Scenario:
+    def __init__(self, te, scenario, n):
+        self.te, self.scenario, self.n = te, scenario, n
+        t = np.arange(n) * te
+        self.w = scenario.reference(t)
+        self.d = scenario.disturbance(t)
+        self.eta = scenario.noise(te, n)
+        self._leads = {}
+
+    def w_lead(self, lead):
+        if lead not in self._leads:
+            self._leads[lead] = self.scenario.reference_preview(np.arange(self.n), self.te,
+                                                                lead)
+        return self._leads[lead]
+
+
+def _run(sc, ctl, sim, k0, k1, u, y, snap=()):
+    """Samples k0 … k1−1; ``ctl`` is a LawSwitcher or a RuntimeLaw.  Snapshots (plant,
+    controller) at the samples of ``snap``, taken before the sample is run."""
+    snaps = {}
+    for k in range(k0, k1):
+        if k in snap:
+            snaps[k] = (copy.deepcopy(sim), copy.deepcopy(ctl))
+        yk = sim.output() + sc.d[k]
+        ym = yk + sc.eta[k]
+        if isinstance(ctl, LawSwitcher):
+            uk = ctl.step(ym, lambda lead: sc.w_lead(lead)[k])
+        else:
+            uk = ctl.step(ym, sc.w_lead(ctl.lead)[k])
+        sim.advance(uk)
+        u[k], y[k] = uk, yk
+    return snaps
+
+
+def _at_rest(law, scenario, te):
+    rt = law.runtime()
+    seed_at_rest(rt, scenario, te, rt.lead)
+    return rt
+
+
+def run_alone(laws, plant, te, scenario, n=None):
+    """Each law alone over the scenario: {name: SwitchRun} (the runtime law as it runs)."""
+    n = n or scenario.n_samples(te)
+    sc = _Scenario(te, scenario, n)
+    out = {}
+    for name, law in laws.items():
+        u, y = np.empty(n), np.empty(n)
+        _run(sc, _at_rest(law, scenario, te), ZOHSimulator(plant, te), 0, n, u, y)
+        out[name] = SwitchRun(0, y, u, sc.w.copy())
+    return out
+
+
+def simulate_switches(laws, plant, te, scenario, old, switch_at, window,
+                      method='observer_blend', n=None, radius=OBSERVER_RADIUS,
+                      blend=BLEND_SAMPLES):
+    """Switch from ``old`` to every other law at each sample of ``switch_at``.
+
+    Returns {(new, k): SwitchRun over k−1 … k+window−1} (the sample before the switch
+    included, for Δu at the switch).  The old law's run up to the switches is computed once
+    and the loop continued from snapshots.
+    """
+    if method not in METHODS:
+        raise ValueError(f'method {method!r}: choose one of {", ".join(METHODS)}')
+    n = n or scenario.n_samples(te)
+    ks = sorted(int(k) for k in switch_at)
+    if ks[0] < 1 or ks[-1] + window > n:
+        raise ValueError(f'switch samples must lie in 1 … {n - window}')
+    sc = _Scenario(te, scenario, n)
+    rts = {name: _at_rest(law, scenario, te) for name, law in laws.items()}
+    if method.startswith('observer'):
+        ctl = LawSwitcher(rts, old, blend=blend if method == 'observer_blend' else 0,
+                          radius=radius)
+    else:
+        ctl = rts[old]
+    u_old, y_old = np.empty(n), np.empty(n)
+    snaps = _run(sc, ctl, ZOHSimulator(plant, te), 0, ks[-1] + 1, u_old, y_old, set(ks))
+    ym_old = y_old + sc.eta
+    out = {}
+    for k in ks:
+        sim0, ctl0 = snaps[k]
+        for name in laws:
+            if name == old:
+                continue
+            sim = copy.deepcopy(sim0)
+            if method.startswith('observer'):
+                new = copy.deepcopy(ctl0)
+                # the other latent laws do not change the command: leave them out
+                new.laws = {m: new.laws[m] for m in (old, name)}
+                new.switch(name)
+            else:
+                rt = laws[name].runtime()
+                wl = sc.w_lead(rt.lead)
+                if method == 'history':
+                    rt.seed(u_old[:k], ym_old[:k], wl[:k])
+                else:
+                    h = rt.history_needed
+                    rt.seed([u_old[k - 1]] * h, [ym_old[k - 1]] * h, wl[max(0, k - h):k])
+                new = rt
+                if method == 'blend':
+                    # the old law continues from its own run and is blended out
+                    old_rt = laws[old].runtime()
+                    old_rt.seed(u_old[:k], ym_old[:k], sc.w_lead(old_rt.lead)[:k])
+                    new = LawSwitcher({old: old_rt, name: rt}, old, blend=blend, radius=0.0)
+                    new.switch(name)
+            u, y = np.empty(n), np.empty(n)
+            u[k - 1], y[k - 1] = u_old[k - 1], y_old[k - 1]
+            _run(sc, new, sim, k, k + window, u, y)
+            sl = slice(k - 1, k + window)
+            out[(name, k)] = SwitchRun(k - 1, y[sl], u[sl], sc.w[sl])
+    return out
+
+
+def switch_ratios(sw, alone, old, new, k, window, du_span=20, transfer=0):
+    """The bound's ratios for one switch at sample ``k`` (``sw`` from
+    :func:`simulate_switches`, ``alone`` from :func:`run_alone`):
+
+    * ``output``: max |y − w| over k … k+window−1 switched, over the larger of the two laws'
+      max |y − w| alone over the same samples (bound: ≤ 2);
+    * ``du_switch``: |u(k) − u(k−1)| switched, over the largest |Δu| of the two unswitched
+      runs within k ± ``du_span`` (bound: ≤ 1);
+    * ``du_transfer``: the largest |Δu| over the ``transfer`` samples from the switch, over
+      the largest |Δu| of the unswitched runs from k − du_span to k + transfer + du_span.
+    """
+    err = np.max(np.abs(sw.y[1:] - sw.w[1:]))
+    ref = max(np.max(np.abs(alone[m].y[k:k + window] - alone[m].w[k:k + window]))
+              for m in (old, new))
+
+    def du_ref(hi):
+        lo = max(1, k - du_span)
+        return max(np.max(np.abs(np.diff(alone[m].u[lo - 1:hi + 1]))) for m in (old, new))
+    du = abs(sw.u[1] - sw.u[0])
+    du_t = np.max(np.abs(np.diff(sw.u[:transfer + 2])))
+    return {'output': err / ref, 'du_switch': du / du_ref(k + du_span),
+            'du_transfer': du_t / du_ref(k + transfer + du_span)}
