@@ -110,6 +110,15 @@ class LawSwitcher:
         self.active = name
         self._source, self._j = old, 0
 
+    def replace(self, name, law):
+        """Put ``law`` (conditioned already) in place of ``name``'s; when ``name`` drives the
+        actuator, the old object blends out as at a switch."""
+        if name == self.active:
+            self.switch(name, law=law)
+        else:
+            law.set_observer(observer_polynomial(law.S, self.radius))
+            self.laws[name] = law
+
     def transfer_from(self, u):
         """Start a transfer from the constant command ``u`` (a held/safe output, or the
         command a restarted controller finds applied)."""

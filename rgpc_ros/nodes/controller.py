@@ -2,10 +2,12 @@
 
 The law is chosen by the parameter ``law`` and loaded only from the design service
 (/rgpc/get_law) — at start, and again whenever the design server announces a new design.
-Switching through the standard set_parameters service is **bumpless**: the new law's memory is
-seeded from the recorded history of applied u, measured y and the reference, so the command
-does not jump.  An unknown law, or one the server does not provide, is refused with the reason
-and the loop goes on with the law it had.
+Switching through the standard set_parameters service is **bumpless** in the output: every
+served law runs all the time, conditioned on the applied command (observer form), and a switch
+blends the command from the old law to the new over a short window
+(:class:`rgpc_ros.core.switching.LawSwitcher`); a reloaded design, leaving the safe output and a
+restart mid-run are the same transfer.  An unknown law, or one the server does not provide, is
+refused with the reason and the loop goes on with the law it had.
 
 Per sample: measurement k in → u(k) = law(y(k), w(k + lead)) → command k out (JointState:
 position = reference w(k), effort = u(k)).  Reference and limits come from the shared
@@ -37,6 +39,7 @@ from ..core.design import limits_from, scenario_from  # noqa: E402
 from ..core.laws import LAW_NAMES  # noqa: E402
 from ..core.rst import RuntimeLaw  # noqa: E402
 from ..core.simulate import seed_at_rest  # noqa: E402
+from ..core.switching import LawSwitcher  # noqa: E402
 
 __all__ = ['ControllerNode', 'main']
 
@@ -72,6 +75,7 @@ class ControllerNode(Node):
         self.specs = {}                # law → runtime spec (from the design service)
         self.version = 0
         self.rt = None                 # active RuntimeLaw
+        self.switcher = None           # every served law, one driving (LawSwitcher)
         self.pending = None            # measurement that arrived before a law was loaded
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
@@ -114,6 +118,9 @@ class ControllerNode(Node):
                 self.counts['plant_silent'] += 1
                 self.get_logger().warning(f'no measurement for {self.timeout} s: plant silent,'
                                           f' commanding safe output {self.safe_output}')
+                if self.switcher is not None:
+                    # the laws remember what the actuator was told (conditioned on it)
+                    self.switcher.applied(self.safe_output)
             self._publish_command(self._last_k + 1, self.safe_output, math.nan)
 
     def _fetch(self):
@@ -141,14 +148,17 @@ class ControllerNode(Node):
             self.get_logger().info('design service has no laws yet', throttle_duration_sec=5.0)
             self._next_fetch = time.monotonic() + self._retry
             return
+        old_specs = self.specs
         old = self.specs.get(self.law_name)
         self.specs, self.version = specs, int(version)
         self._retry = 0.1
         self.get_logger().info(f'loaded design {self.version}: {", ".join(specs)}')
-        if self.law_name in specs and (self.rt is None or specs[self.law_name] != old):
-            if self.rt is not None:
-                self.counts['reloads'] += 1
+        if self.law_name in specs and self.switcher is None:
             self._activate(self.law_name)
+        elif self.switcher is not None:
+            if self.law_name in specs and specs[self.law_name] != old:
+                self.counts['reloads'] += 1
+            self._reload(old_specs)
         if self.pending is not None and self.rt is not None:
             msg, self.pending = self.pending, None
             self._on_measurement(msg)
@@ -166,8 +176,9 @@ class ControllerNode(Node):
     def _build(self, name):
         return RuntimeLaw.from_spec(self.specs[name], name=name, **self.limits)
 
-    def _activate(self, name):
-        """Make ``name`` the running law, its memory seeded from the history (bumpless)."""
+    def _conditioned(self, name):
+        """A fresh runtime law for ``name``, its memory conditioned on the history of applied
+        u and measured y (at rest when there is none)."""
         rt = self._build(name)
         if self.history:
             ks = [h[0] for h in self.history]
@@ -175,11 +186,35 @@ class ControllerNode(Node):
             n = len(ks)
             w_hist = self.scenario.reference_preview(np.arange(k_next - n, k_next), self.te,
                                                      rt.lead)
-            rt.seed([h[1] for h in self.history], [h[2] for h in self.history], w_hist)
+            rt.condition([h[1] for h in self.history], [h[2] for h in self.history], w_hist)
         else:
             seed_at_rest(rt, self.scenario, self.te, rt.lead)
-        self.rt = rt
+        return rt
+
+    def _activate(self, name, transfer_from=None):
+        """Make ``name`` the running law.  At the first load every law starts at rest (or on
+        the history); later a switch blends between two laws that have both been running
+        (bumpless, see the module doc).  ``transfer_from``: start every law anew on the
+        history and blend from that command (a restart mid-run)."""
+        if self.switcher is None or transfer_from is not None:
+            self.switcher = LawSwitcher({n: self._conditioned(n) for n in self.specs}, name)
+            if transfer_from is not None:
+                self.switcher.transfer_from(transfer_from)
+        else:
+            self.switcher.switch(name)
+        self.rt = self.switcher.law
         self.law_name = name
+
+    def _reload(self, old_specs):
+        """New specs from the design server: the laws whose spec changed are rebuilt on the
+        history; the running one hands over to its new design through the blend."""
+        sw = self.switcher
+        for n in [n for n in sw.laws if n not in self.specs and n != self.law_name]:
+            del sw.laws[n]
+        for n, spec in self.specs.items():
+            if spec != old_specs.get(n) or n not in sw.laws:
+                sw.replace(n, self._conditioned(n))
+        self.rt = sw.law
 
     def _on_set(self, params):
         for prm in params:
@@ -208,6 +243,7 @@ class ControllerNode(Node):
     # -- one sample -------------------------------------------------------------------------------
     def _on_measurement(self, msg):
         self._last_meas_wall = time.monotonic()
+        resumed = self.plant_silent
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
@@ -220,22 +256,29 @@ class ControllerNode(Node):
         except ValueError:
             i = 0
         y = float(msg.position[i]) if len(msg.position) > i else math.nan
+        u_held = float(msg.effort[0]) if len(msg.effort) else math.nan
         if not self.history and k > 0:
-            # (re)started mid-run: assume the operating point is steady
-            u_prev = float(msg.effort[0]) if len(msg.effort) else 0.0
+            # (re)started mid-run: the laws start at the operating point (the held command
+            # u(k−1) is in the measurement) and the command blends from the held one
+            u_prev = u_held if math.isfinite(u_held) else 0.0
             if math.isfinite(y):
-                for j in range(min(64, self.history.maxlen)):
-                    self.history.append((k - 64 + j, u_prev, y))
-                self._activate(self.law_name)
-        rt = self.rt
-        w = self.scenario.reference_preview(k, self.te, rt.lead)
+                n = min(64, self.history.maxlen)
+                for j in range(n):
+                    self.history.append((k - n + j, u_prev, y))
+                self._activate(self.law_name, transfer_from=u_prev)
+        elif resumed:
+            # leaving the safe output: from what the actuator holds, through the blend
+            u_prev = u_held if math.isfinite(u_held) else self.safe_output
+            self.switcher.applied(u_prev)
+            self.switcher.transfer_from(u_prev)
+        sw = self.switcher
         t0 = time.perf_counter()
         if math.isfinite(y):
-            u = rt.step(y, w)
+            u = sw.step(y, lambda lead: self.scenario.reference_preview(k, self.te, lead))
         else:
             self.counts['bad_measurements'] += 1
-            u = rt.hold(rt.last_u)
-            y = rt.last_y
+            u = sw.hold(self.rt.last_u)
+            y = self.rt.last_y
         self.compute.append(time.perf_counter() - t0)
         self.history.append((k, u, y))
         self._last_k = k
