@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .analysis import analyze_law, closed_loop_poles, frequency_grid
+from .analysis import analyze_law, closed_loop_poles
 from .config import youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
