@@ -8,8 +8,11 @@ open-loop-unstable plants), generated from seeds — not picked to pass — at e
 Independent check of every served law, from what is served (``runtime_spec``), against the
 true plant sampled by ``control.sample_system`` (ZOH), not the design's own model:
 the closed loop of the served law (every internal state of its runtime form) is stable,
-and an H∞-derived law's mixed-sensitivity peak max √(|W1·Sd|² + |W3·Sc|²) (weights read on
-the Tustin-warped axis, the design's criterion) is within 1 % of its reported γ.  A law that
+and an H∞ law's (hinf, robustified) mixed-sensitivity peak max √(|W1·Sd|² + |W3·Sc|²)
+(weights read on the Tustin-warped axis, the design's criterion) is within 1 % of its reported
+γ.  robustified_integral solves Eq. (22) with Δ′ = 1 − ρq⁻¹ for the user's integral time, so
+its γ bounds that problem, not the exact-Δ law; what it claims — and what is checked — is
+|W1·Sd| < 1 and |W3·Sc| < 1 on the true plant, its peak as the verdict reports.  A law that
 is not served has a one-line reason; no law is both served and refused.
 
 Set RGPC_SWEEP_TABLE=path to write the table of verdicts (markdown) the README quotes.
@@ -32,7 +35,7 @@ TES = (0.001, 0.002, 0.005, 0.01, 0.02)
 KINDS = ('paper±30%', 'servo', 'dead time', 'integrator', 'NMP', 'unstable', 'paper±30%')
 HORIZON = 0.06                      # N2·Te of the paper: 6 × 10 ms
 N_CASES = 35
-H_INF_LAWS = ('hinf', 'robustified', 'robustified_integral')
+H_INF_LAWS = ('hinf', 'robustified')
 
 
 def plant_of(seed):
@@ -126,7 +129,8 @@ def served_closed_loop(spec, gz, te):
 
 
 def independent_check(d, name, num, den, te):
-    """(closed-loop pole radius, mixed peak) of a served law on control.sample_system(G)."""
+    """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of a served law on
+    control.sample_system(G)."""
     law = d.laws[name]
     gz = ct.ss(ct.sample_system(ct.tf(num, den), te, 'zoh'))
     cl, loop = served_closed_loop(law.runtime_spec(), gz, te)
@@ -134,16 +138,22 @@ def independent_check(d, name, num, den, te):
     w = np.geomspace(1e-3, np.pi / te * (1 - 1e-6), 6000)
     nu = 2 / te * np.tan(w * te / 2)
 
-    def mixed(ww, nn):
+    def parts(ww, nn):
         L = loop(np.exp(1j * ww * te))
         w1 = np.polyval(d.weights.w1.num, 1j * nn) / np.polyval(d.weights.w1.den, 1j * nn)
         w3 = np.polyval(d.weights.w3.num, 1j * nn) / np.polyval(d.weights.w3.den, 1j * nn)
-        return np.sqrt(np.abs(w1 / (1 + L)) ** 2 + np.abs(w3 * L / (1 + L)) ** 2)
+        return np.abs(w1 / (1 + L)), np.abs(w3 * L / (1 + L))
+
+    def mixed(ww, nn):
+        a, b = parts(ww, nn)
+        return np.sqrt(a ** 2 + b ** 2)
 
     m = mixed(w, nu)
     i = int(np.argmax(m))
     fine = np.geomspace(w[max(i - 1, 0)], w[min(i + 1, len(w) - 1)], 400)
-    return rad, float(max(m[i], np.max(mixed(fine, 2 / te * np.tan(fine * te / 2)))))
+    w1sd, w3sc = parts(w, nu)
+    return (rad, float(max(m[i], np.max(mixed(fine, 2 / te * np.tan(fine * te / 2))))),
+            float(np.max(w1sd)), float(np.max(w3sc)))
 
 
 @pytest.mark.timeout(120)
@@ -162,11 +172,14 @@ def test_every_served_law_meets_its_claim(seed):
         for name, law in d.laws.items():
             v = law.info['verdict']
             assert v['spec_met'] and v['stable']
-            rad, peak = independent_check(d, name, num, den, te)
+            rad, peak, w1sd, w3sc = independent_check(d, name, num, den, te)
             assert rad < 1.0, f'{name}: closed-loop pole radius {rad} on the true plant'
             if name in H_INF_LAWS:
                 gamma = law.info['gamma']
                 assert peak <= 1.01 * gamma, f'{name}: peak {peak} vs γ {gamma}'
+            if name == 'robustified_integral':
+                assert w1sd < 1 and w3sc < 1, f'{name}: max |W1·Sd| {w1sd}, |W3·Sc| {w3sc}'
+            if name != 'primary':
                 assert v['mixed_peak'] == pytest.approx(peak, rel=2e-3)
 
 

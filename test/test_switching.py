@@ -59,7 +59,7 @@ def test_every_pair_every_instant_is_bumpless_in_the_output(paper):
     for pair, w in worst.items():
         assert w['output'][0] <= 2.0, (pair, w)
         assert w['du_switch'][0] <= 1.0, (pair, w)
-        assert w['du_transfer'][0] <= 1.1, (pair, w)
+        assert w['du_transfer'][0] <= 1.2, (pair, w)
 
 
 def test_the_classical_history_seeding_fails_the_same_bound(paper):

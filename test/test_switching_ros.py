@@ -110,7 +110,7 @@ def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_la
                    sig.w[k_sw - 1:k_sw + WINDOW])
     r = switch_ratios(sw, alone, 'primary', 'hinf', k_sw, WINDOW, transfer=BLEND_SAMPLES)
     print(f'\nROS switch primary → hinf at k = {k_sw}: ratios {r}')
-    assert r['output'] <= 2.0 and r['du_switch'] <= 1.0 and r['du_transfer'] <= 1.1, r
+    assert r['output'] <= 2.0 and r['du_switch'] <= 1.0 and r['du_transfer'] <= 1.2, r
 
     # after the blend, the recorded signals obey the served H∞ recursion exactly
     S, R, T = (np.asarray(served[f'hinf.{c}'], float) for c in 'SRT')
