@@ -10,6 +10,7 @@ it (with descriptors carrying the same ranges).
 """
 
 from dataclasses import dataclass
+import difflib
 import math
 
 import yaml
@@ -137,7 +138,10 @@ def load_yaml(path, node=None):
     except OSError as exc:
         raise ConfigError(f'{path}: cannot read ({exc.strerror})') from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(f'{path}: not valid YAML ({str(exc).splitlines()[0]})') from exc
+        mark = getattr(exc, 'problem_mark', None)
+        where = f':{mark.line + 1}:{mark.column + 1}' if mark is not None else ''
+        what = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        raise ConfigError(f'{path}{where}: not valid YAML ({what})') from exc
     if not isinstance(doc, dict):
         raise ConfigError(f'{path}: expected a ROS 2 parameter file '
                           "('/**: {ros__parameters: {...}}')")
@@ -200,6 +204,14 @@ def defaults():
             for f in FIELDS}
 
 
+def did_you_mean(name):
+    """' (did you mean gpc.lambda?)' for a misspelled parameter name, or ''."""
+    names = list(FIELD_BY_NAME)
+    near = [f.name for f in FIELDS if f.name.split('.')[-1] == name.split('.')[-1]]
+    near = near or difflib.get_close_matches(name, names, n=1, cutoff=0.75)
+    return f' (did you mean {near[0]}?)' if near else ''
+
+
 def validate(flat, strict=True):
     """Defaults overlaid with ``flat``, every value checked; unknown names are errors when
     ``strict``.  Returns the complete flat dict."""
@@ -208,9 +220,7 @@ def validate(flat, strict=True):
         field = FIELD_BY_NAME.get(name)
         if field is None:
             if strict:
-                near = [f.name for f in FIELDS if f.name.split('.')[-1] == name.split('.')[-1]]
-                hint = f' (did you mean {near[0]}?)' if near else ''
-                raise ConfigError(f'{name}: unknown parameter{hint}')
+                raise ConfigError(f'{name}: unknown parameter{did_you_mean(name)}')
             continue
         out[name] = _check(field, value)
     _cross_checks(out)
