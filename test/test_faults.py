@@ -93,9 +93,9 @@ def test_design_server_refuses_bad_values_with_reasons(rig):
 
 def test_nan_measurement_held_counted_and_recovered(rig):
     rig.add(DesignServer)
-    rig.add(DisturbanceNode, nan_samples=[100, 101, 250])
+    rig.add(DisturbanceNode)
     ctrl = rig.add(ControllerNode, law='robustified')
-    plant = rig.add(PlantNode)
+    plant = rig.add(PlantNode, nan_samples=[100, 101, 250])
     assert rig.spin(lambda: plant.done, 60)
     u = np.array(plant.log)[:, 3]
     assert ctrl.counts['bad_measurements'] == 3

@@ -88,6 +88,11 @@ FIELDS = (
     Field('limits.u_max', 'double', _INF, 'highest command (inf = none)', -_INF, _INF),
     Field('limits.du_max', 'double', _INF, 'largest command change per sample (inf = none)',
           0.0, _INF),
+    Field('limits.u_abs_max', 'double', 1e6, 'largest |u| a node accepts in a command '
+          '(physical bound; a larger one is refused)', 1e-12, _INF),
+    Field('limits.y_abs_max', 'double', 1e6, 'largest |y|, |d|, |η| a node accepts in a '
+          'measurement or disturbance sample (physical bound; a larger one is refused)',
+          1e-12, _INF),
 )
 FIELD_BY_NAME = {f.name: f for f in FIELDS}
 

@@ -1,7 +1,9 @@
 """controller_node: runs the primary GPC, a robustified GPC or the H∞ law.
 
 The law is chosen by the parameter ``law`` and loaded only from the design service
-(/rgpc/get_law) — at start, and again whenever the design server announces a new design.
+(/rgpc/get_law) — at start, and again whenever the design server announces a design whose
+identity (``design_id``: content hash and the server's start time) differs from the one it
+runs, whatever the version counter says (a restarted server counts from 1 again).
 Switching through the standard set_parameters service is **bumpless**: the new law's memory is
 seeded from the recorded history of applied u, measured y and the reference, so the command
 does not jump.  An unknown law, or one the server does not provide, is refused with the reason
@@ -9,8 +11,16 @@ and the loop goes on with the law it had.
 
 Per sample: measurement k in → u(k) = law(y(k), w(k + lead)) → command k out (JointState:
 position = reference w(k), effort = u(k)).  Reference and limits come from the shared
-parameters (``scenario.reference.*``, ``limits.*``).  A NaN/inf measurement holds the last
-command, is counted, and the law resumes on the next good sample.
+parameters (``scenario.reference.*``, ``limits.*``).
+
+Each measurement is checked first (:mod:`rgpc_ros.validation`).  Wrong joint names or
+lengths, or a stamp that is not the sample to answer now (``mode`` lock_step: exactly the
+next one; real_time: after the last answered and at most REAL_TIME_WINDOW ahead; a sample
+answered before never again), are refused, counted by reason, logged (throttled) and not
+answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the expected sample
+holds the last command, is counted, and the law resumes on the next good sample.  When no
+measurement was answered for RESYNC_AFTER s, the next well-formed one is followed whatever its
+stamp (a restarted plant).
 """
 
 import json
@@ -33,8 +43,8 @@ from ..core.design import limits_from, scenario_from
 from ..core.laws import LAW_NAMES
 from ..core.rst import RuntimeLaw
 from ..core.simulate import seed_at_rest
-from .. import interface
-from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT, Y_MEASURED
+from .. import interface, validation
+from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime
 from .qos import LATCHED_QOS, LOOP_QOS
 
@@ -64,13 +74,22 @@ class ControllerNode(Node):
                                             'samples between diagnostics messages')))
         self.retry_max = float(param(self, 'retry_max', 5.0,
                                      'longest wait between design-service retries [s]'))
+        self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
+                          'stamps are expected (lock_step: exactly the next sample)',
+                          ('lock_step', 'real_time'))
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
+        self.y_abs_max = p['limits.y_abs_max']
+        self.gate = validation.SampleGate(1 if self.mode == 'lock_step'
+                                          else validation.REAL_TIME_WINDOW)
+        self.refusals = validation.Refusals()
+        self._resync_msg = None        # a well-formed measurement refused for its stamp
         self.scenario = scenario_from(p)
         self.limits = limits_from(p)
 
         self.specs = {}                # law → runtime spec (from the design service)
         self.version = 0
+        self.design_id = ''            # identity of the loaded design (survives restarts)
         self.rt = None                 # active RuntimeLaw
         self.pending = None            # measurement that arrived before a law was loaded
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
@@ -91,14 +110,20 @@ class ControllerNode(Node):
         self._retry = 0.1
         self._fetching = False
         self._next_fetch = 0.0
-        self._wanted_version = 1
+        self._wanted_id = None         # identity last announced on /rgpc/design
         self.create_timer(0.05, self._poll)
         self._cmd = JointState(name=[ACTUATOR])
 
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
         now = time.monotonic()
-        if self.version < self._wanted_version and not self._fetching and now >= self._next_fetch:
+        if self._resync_msg is not None and now - self._last_meas_wall > validation.RESYNC_AFTER:
+            msg, self._resync_msg = self._resync_msg, None
+            self.get_logger().warning(f'no measurement answered for {validation.RESYNC_AFTER}'
+                                      f' s: following the plant\'s stamps again')
+            self.gate.resync()
+            self._on_measurement(msg)
+        if self._wants_design() and not self._fetching and now >= self._next_fetch:
             if not self.cli.service_is_ready():
                 self.get_logger().info(f'waiting for the design service {GET_LAW} '
                                        f'(retry in {self._retry:.1f} s)',
@@ -116,8 +141,12 @@ class ControllerNode(Node):
                                           f' commanding safe output {self.safe_output}')
             self._publish_command(self._last_k + 1, self.safe_output, math.nan)
 
+    def _wants_design(self):
+        return not self.specs or (self._wanted_id is not None and
+                                  self._wanted_id != self.design_id)
+
     def _fetch(self):
-        names = ['version'] + [f'{law}.{k}' for law in LAW_NAMES for k in SPEC_KEYS]
+        names = ['version', 'design_id'] + [f'{law}.{k}' for law in LAW_NAMES for k in SPEC_KEYS]
         self._fetching = True
         fut = self.cli.call_async(GetParameters.Request(names=names))
         fut.add_done_callback(lambda f: self._on_laws(names, f))
@@ -143,8 +172,13 @@ class ControllerNode(Node):
             return
         old = self.specs.get(self.law_name)
         self.specs, self.version = specs, int(version)
-        self._retry = 0.1
-        self.get_logger().info(f'loaded design {self.version}: {", ".join(specs)}')
+        self.design_id = str(got.get('design_id') or '')
+        if self._wants_design():       # re-designed meanwhile: fetch again, after a pause
+            self._next_fetch = time.monotonic() + self._retry
+        else:
+            self._retry = 0.1
+        self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
+                               f'{", ".join(specs)}')
         if self.law_name in specs and (self.rt is None or specs[self.law_name] != old):
             if self.rt is not None:
                 self.counts['reloads'] += 1
@@ -155,11 +189,11 @@ class ControllerNode(Node):
 
     def _on_design(self, msg):
         try:
-            v = int(json.loads(msg.data)['version'])
+            wanted = str(json.loads(msg.data)['design_id'])
         except (ValueError, KeyError, TypeError):
             return
-        self._wanted_version = max(self._wanted_version, v)
-        if v > self.version:
+        self._wanted_id = wanted
+        if wanted != self.design_id:
             self._next_fetch = 0.0
 
     # -- laws at run time ----------------------------------------------------------------------
@@ -206,20 +240,37 @@ class ControllerNode(Node):
                 self.get_logger().info(f'switched to {prm.value}')
 
     # -- one sample -------------------------------------------------------------------------------
+    def _measured(self, msg):
+        y, u_prev = validation.measurement(msg.name, msg.position, msg.effort)
+        validation.measurement_values(y, u_prev, self.y_abs_max)
+        return y
+
+    def _measurement_sample(self, msg):
+        k = validation.sample_index(msg.header.stamp.sec, msg.header.stamp.nanosec, self.te)
+        self.gate.check(k)
+        return k
+
     def _on_measurement(self, msg):
+        y, k, refusal, expected = validation.verdict(lambda: self._measured(msg),
+                                                     lambda: self._measurement_sample(msg))
+        if refusal is not None:
+            line = self.refusals.refuse('measurement', refusal)
+            if line:
+                self.get_logger().warning(line)
+            if not expected:
+                if y is not None and refusal.reason in ('stale', 'not_expected'):
+                    self._resync_msg = msg
+                return
+            y = math.nan               # answered at its sample: hold the last command
         self._last_meas_wall = time.monotonic()
+        self._resync_msg = None
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
-        k = interface.sample_of(msg.header.stamp, self.te)
         if self.rt is None:
             self.pending = msg
             return
-        try:
-            i = msg.name.index(Y_MEASURED)
-        except ValueError:
-            i = 0
-        y = float(msg.position[i]) if len(msg.position) > i else math.nan
+        self.gate.answered(k)
         if not self.history and k > 0:
             # (re)started mid-run: assume the operating point is steady
             u_prev = float(msg.effort[0]) if len(msg.effort) else 0.0
@@ -258,10 +309,11 @@ class ControllerNode(Node):
                               name='rgpc/controller', hardware_id='actuator',
                               message=f'running {self.law_name}' if self.rt else 'no law')
         vals = {'law': self.law_name, 'design_version': self.version,
+                'design_id': self.design_id,
                 'compute_us_last': f'{c[-1]:.2f}', 'compute_us_median': f'{np.median(c):.2f}',
                 'compute_us_p99': f'{np.percentile(c, 99):.2f}',
                 'saturated': bool(self.rt.saturated) if self.rt else False,
-                **self.counts}
+                **self.counts, **self.refusals.as_dict()}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = interface.stamp_of(max(self._last_k, 0), self.te)

@@ -1,20 +1,35 @@
 """design_server: computes every law from its parameters and serves them.
 
-* Designs at start and again whenever its parameters are changed through the standard
-  parameter services (``ros2 param set /design_server gpc.n2 8``).  A change whose design
-  fails is refused through SetParametersResult with the reason; the laws already served stay.
+* Designs at start and again whenever a design field is changed through the standard
+  parameter services (``ros2 param set /design_server gpc.n2 8``); a write that changes no
+  design field (``use_sim_time``, a value equal to the current one) designs nothing.  The
+  on-set callback validates the values and starts the design on a worker thread, so the
+  executor goes on serving the current laws (a design may take seconds: N2 = 1000 takes
+  ≈ 30 s).  It waits up to ANSWER_WAIT s for it: a design that fails by then is refused through
+  SetParametersResult with the reason.  A design that finishes later is committed and
+  announced then; if it fails, the reason is logged and announced (``error``) and the design
+  fields go back to the served design's values.  The laws already served stay either way.
+* Each served design has an identity, ``design_id`` = ``<content hash>@<server start, ns>``:
+  a restarted server (its version counter starts again at 1) announces a new identity, and
+  the controller loads whatever design has an identity other than its own.
 * ``/rgpc/get_law`` (rcl_interfaces/srv/GetParameters) serves the laws as typed values:
-  names ``version``, ``laws`` and ``<law>.<key>`` with keys from
+  names ``version``, ``design_id``, ``laws`` and ``<law>.<key>`` with keys from
   :meth:`rgpc_ros.core.laws.Law.runtime_spec` (``kind``, ``lead``, ``te``, ``S``, ``R``,
   ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
   ``<law>.gamma``.  Unknown names come back as PARAMETER_NOT_SET.
-* ``/rgpc/redesign`` (std_srvs/Trigger) re-runs the design: success and message.
+* ``/rgpc/redesign`` (std_srvs/Trigger) re-runs the design (on the worker, answered as a
+  parameter write is): success and message.
 * ``/rgpc/design`` (std_msgs/String, latched) announces each design: JSON with version,
-  laws, γ and the design time.
+  design_id, laws, γ and the design time (and ``error`` when a later design failed).
+* An unexpected exception in a design is a refused request with its reason, never a dead
+  node.
 """
 
+import hashlib
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
@@ -32,6 +47,11 @@ from .qos import LATCHED_QOS
 __all__ = ['DesignServer', 'to_parameter_value', 'main']
 
 DESIGN_FIELDS = parameters.fields_with_prefix('plant.', 'model.', 'gpc.', 'hinf.', 'youla.')
+#: wall seconds a parameter write (or /rgpc/redesign) waits for its design before answering:
+#: the longest the executor is held; a design that fails sooner is refused with its reason
+ANSWER_WAIT = 0.3
+#: wall seconds between looks at a design still running on the worker
+POLL_PERIOD = 0.05
 
 
 def to_parameter_value(v):
@@ -58,30 +78,41 @@ class DesignServer(Node):
 
     def __init__(self, name='design_server', **kwargs):
         super().__init__(name, **kwargs)
-        self._ready = False
-        self.add_on_set_parameters_callback(self._on_set)
         parameters.declare_fields(self, DESIGN_FIELDS)
+        self.start_ns = time.time_ns()
         self.version = 0
         self.values = {}               # name → python value served
+        self.design_id = ''
         self.last_error = ''
         self.design = None
+        self.designs_run = 0           #: designs computed (a write that changes nothing: none)
+        self._served_flat = None       # design fields of the served design
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
+        self._job = None               # (flat, future) of the design running on the worker
         self.pub = self.create_publisher(String, DESIGN, LATCHED_QOS)
         self.create_service(GetParameters, GET_LAW, self._on_get)
         self.create_service(Trigger, REDESIGN, self._on_redesign)
-        self._ready = True
+        flat = parameters.flat_params(self, DESIGN_FIELDS)
         try:
-            self._commit(self._design(parameters.flat_params(self, DESIGN_FIELDS)))
-        except RgpcError as exc:
-            self.last_error = str(exc)
-            self.get_logger().error(f'initial design failed, nothing served: {exc}')
+            self._commit(flat, self._design(flat))
+        except Exception as exc:  # noqa: BLE001 - reported, the node stays up
+            self.last_error = _reason(exc)
+            self.get_logger().error(f'initial design failed, nothing served: '
+                                    f'{self.last_error}')
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+        self.create_timer(POLL_PERIOD, self._poll)
 
     def _design(self, flat):
         t0 = time.perf_counter()
+        self.designs_run += 1
         d = design_all(validate(flat, strict=False))
         d.seconds['wall'] = time.perf_counter() - t0
         return d
 
-    def _commit(self, d):
+    def _commit(self, flat, d):
+        """Serve ``d`` (designed from ``flat``); a design equal to the served one changes
+        nothing (same identity, no announcement)."""
         values = {}
         for name, law in d.laws.items():
             spec = law.runtime_spec()
@@ -93,23 +124,75 @@ class DesignServer(Node):
             g = law.info.get('gamma')
             if g is not None:
                 values[f'{name}.gamma'] = float(g)
+        values['laws'] = list(d.laws)
+        self._served_flat = dict(flat)
+        self.last_error = ''
+        design_id = f'{content_hash(values)}@{self.start_ns}'
+        if design_id == self.design_id:
+            return False
         self.version += 1
         values['version'] = self.version
-        values['laws'] = list(d.laws)
+        values['design_id'] = self.design_id = design_id
         self.values = values
         self.design = d
-        self.last_error = ''
-        summary = {'version': self.version, 'laws': list(d.laws), 'failures': d.failures,
-                   'gamma': {n: law.info.get('gamma') for n, law in d.laws.items()},
-                   'seconds': round(d.seconds.get('wall', 0.0), 4)}
-        self.pub.publish(String(data=json.dumps(summary)))
-        self.get_logger().info(f'design {self.version} served in {summary["seconds"]} s')
+        self.pub.publish(String(data=json.dumps(self._summary())))
+        self.get_logger().info(f'design {self.version} ({design_id}) served in '
+                               f'{round(d.seconds.get("wall", 0.0), 4)} s')
         for name, why in d.failures.items():
             self.get_logger().warning(f'{name} not served: {why}')
+        return True
 
-    def _on_set(self, params):
-        if not self._ready:
-            return SetParametersResult(successful=True)
+    def _summary(self, error=None):
+        d = self.design
+        out = {'version': self.version, 'design_id': self.design_id, 'laws': list(d.laws),
+               'failures': d.failures,
+               'gamma': {n: law.info.get('gamma') for n, law in d.laws.items()},
+               'seconds': round(d.seconds.get('wall', 0.0), 4)}
+        if error:
+            out['error'] = error
+        return out
+
+    # -- designs on the worker -----------------------------------------------------------------
+    def _start(self, flat):
+        """Design ``flat`` on the worker and wait up to ANSWER_WAIT s: None while it runs (or
+        done and committed), else the reason it failed."""
+        fut = self._worker.submit(self._design, dict(flat))
+        self._job = (dict(flat), fut)
+        try:
+            fut.result(timeout=ANSWER_WAIT)
+        except FutureTimeout:
+            self.get_logger().info(f'design running on the worker (> {ANSWER_WAIT} s); the '
+                                   f'current laws are served meanwhile')
+            return None
+        except Exception as exc:  # noqa: BLE001 - any failure is a refusal with its reason
+            self._job = None
+            self.last_error = _reason(exc)
+            return self.last_error
+        return None
+
+    def _poll(self):
+        """Commit a design that finished on the worker; on failure, say so and put the design
+        fields back to the served design's values."""
+        if self._job is None or not self._job[1].done():
+            return
+        flat, fut = self._job
+        self._job = None
+        try:
+            self._commit(flat, fut.result())
+        except Exception as exc:  # noqa: BLE001 - reported, the served laws stay
+            self.last_error = _reason(exc)
+            self.get_logger().error(f'design failed, still serving design {self.version}: '
+                                    f'{self.last_error}')
+            if self.design is not None:
+                self.pub.publish(String(data=json.dumps(self._summary(self.last_error))))
+            if self._served_flat is not None:
+                self.set_parameters(parameters.overrides_from_flat(
+                    {k: v for k, v in self._served_flat.items()
+                     if v != parameters.flat_params(self, [k])[k]}))
+
+    def _requested(self, params):
+        """The design fields after ``params`` are applied, and whether any of them differs
+        from what is served or being designed."""
         flat = parameters.flat_params(self, DESIGN_FIELDS)
         for prm in params:
             if prm.name not in DESIGN_FIELDS:
@@ -117,14 +200,29 @@ class DesignServer(Node):
             v = prm.value
             flat[prm.name] = [float(x) for x in v] if hasattr(v, '__len__') and \
                 not isinstance(v, str) else v
+        target = self._job[0] if self._job is not None else self._served_flat
+        return flat, flat != target
+
+    def _on_set(self, params):
+        """Validate; start the design of a changed design field (see module docstring)."""
+        flat, changed = self._requested(params)
+        if not changed:
+            return SetParametersResult(successful=True)
         try:
-            d = self._design(flat)
+            validate(flat, strict=False)
         except RgpcError as exc:
-            self.last_error = str(exc)
-            self.get_logger().warning(f'parameter change refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
-        self._commit(d)
+        why = self._start(flat)
+        if why is not None:
+            self.get_logger().warning(f'parameter change refused: {why}')
+            return SetParametersResult(successful=False, reason=why)
         return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        """Commit and announce the design of this write if it is ready (else :meth:`_poll`
+        does when it is)."""
+        if any(p.name in DESIGN_FIELDS for p in params):
+            self._poll()
 
     def _on_get(self, request, response):
         response.values = [to_parameter_value(self.values[n]) if n in self.values
@@ -132,13 +230,39 @@ class DesignServer(Node):
         return response
 
     def _on_redesign(self, request, response):
-        try:
-            self._commit(self._design(parameters.flat_params(self, DESIGN_FIELDS)))
+        flat = parameters.flat_params(self, DESIGN_FIELDS)
+        if self._job is not None:
+            response.success, response.message = False, 'a design is running; try again'
+            return response
+        why = self._start(flat)
+        self._poll()
+        if why is not None:
+            response.success, response.message = False, why
+        elif self._job is not None:
+            response.success, response.message = True, 'design running; announced on ' \
+                f'{DESIGN} when done'
+        else:
             response.success, response.message = True, f'design {self.version}'
-        except RgpcError as exc:
-            self.last_error = str(exc)
-            response.success, response.message = False, str(exc)
         return response
+
+    def destroy_node(self):
+        self._worker.shutdown(wait=False, cancel_futures=True)
+        return super().destroy_node()
+
+
+def content_hash(values):
+    """Hash of the served laws' values (canonical JSON), the content part of a design_id."""
+    text = json.dumps(values, sort_keys=True, default=float)
+    return hashlib.sha256(text.encode('utf-8')).hexdigest()[:16]
+
+
+def _reason(exc):
+    """One line for any design failure: an RgpcError's message, else the exception type and
+    message (an unexpected error, refused rather than fatal)."""
+    if isinstance(exc, RgpcError):
+        return str(exc)
+    first = (str(exc).strip().splitlines() or [''])[0]
+    return f'unexpected {type(exc).__name__} in the design: {first}'
 
 
 def main(args=None):

@@ -4,7 +4,9 @@ d has a shape (step — the paper's —, none, ramp, sine) with amplitude and st
 Gaussian with the given variance from ``scenario.noise.start`` on, drawn from
 ``numpy.random.default_rng(seed)`` exactly as ``rgpc simulate`` draws it.  The node runs in
 step with the plant's sample clock (/rgpc/tick): on tick k it publishes every sample up to
-k + window that it has not published yet, so the plant seldom waits for it.
+k + window that it has not published yet, so the plant seldom waits for it.  A tick whose
+stamp is not a sample index, or lies more than ``DISTURBANCE_AHEAD_MAX`` samples beyond what
+was published, is refused and counted (it would make the node publish without end).
 """
 
 import math
@@ -16,7 +18,7 @@ from std_msgs.msg import Header
 from ..core.config import validate
 from ..core.design import scenario_from
 from ..core.simulate import NoiseStream
-from .. import interface
+from .. import interface, validation
 from ..interface import DISTURBANCE, TICK, D_NAME, ETA_NAME
 from . import parameters, runtime
 from .qos import LOOP_QOS, WINDOW_QOS
@@ -50,9 +52,10 @@ class DisturbanceNode(Node):
         self.freq = param(self, 'frequency', 1.0, 'sine frequency in Hz')
         self.window = max(1, int(param(self, 'window', 200,
                                        'samples published ahead of the plant')))
-        self.nan_samples = {int(k) for k in param(
-            self, 'nan_samples', [-1], 'fault injection: samples whose measurement noise is '
-            'NaN') if k >= 0}
+        if self.window >= validation.DISTURBANCE_AHEAD_MAX:
+            raise ValueError(f'window = {self.window}: the plant takes samples at most '
+                             f'{validation.DISTURBANCE_AHEAD_MAX} ahead; choose less')
+        self.refusals = validation.Refusals()
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
@@ -68,11 +71,24 @@ class DisturbanceNode(Node):
                               self.scenario.disturbance_time, t, self.freq)
         msg = self._msg
         msg.header.stamp = interface.stamp_of(k, self.te)
-        msg.position = [d, math.nan if k in self.nan_samples else float(eta)]
+        msg.position = [d, float(eta)]
         return msg
 
+    def _tick_sample(self, msg):
+        k = validation.sample_index(msg.stamp.sec, msg.stamp.nanosec, self.te)
+        if k + self.window - self.next_k >= validation.DISTURBANCE_AHEAD_MAX:
+            raise validation.Refused('too_far_ahead', f'tick for sample {k}, '
+                                     f'{self.next_k} published so far')
+        return k
+
     def _on_tick(self, msg):
-        k = interface.sample_of(msg.stamp, self.te)
+        try:
+            k = self._tick_sample(msg)
+        except validation.Refused as exc:
+            line = self.refusals.refuse('tick', exc)
+            if line:
+                self.get_logger().warning(line)
+            return
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return

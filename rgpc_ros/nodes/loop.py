@@ -52,13 +52,13 @@ def build_loop(context=None, overrides=None, recorder=None):
 
 def loop_overrides(flat, law=None, mode=None, **per_node):
     """Overrides of every loop node from one flat parameter dict (as ``load_yaml`` gives it):
-    ``law`` goes to the controller, ``mode`` to the plant, ``per_node`` maps a node name to a
-    dict of further values for that node alone."""
+    ``law`` goes to the controller, ``mode`` to the plant and the controller, ``per_node``
+    maps a node name to a dict of further values for that node alone."""
     extra = {name: {} for name in NODE_NAMES + ('recorder',)}
     if law is not None:
         extra['controller']['law'] = law
     if mode is not None:
-        extra['plant']['mode'] = mode
+        extra['plant']['mode'] = extra['controller']['mode'] = mode
     for name, values in per_node.items():
         extra[name].update(values)
     return {name: overrides_from_flat(dict(flat, **values)) for name, values in extra.items()}

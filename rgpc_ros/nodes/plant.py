@@ -5,29 +5,37 @@ applied, and the loop's time goes out on /clock; the run is deterministic and eq
 ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
 a command that has not arrived by the next sample instant is counted late and the last one
 is held.
+
+Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
+names, lengths, finite and bounded values, the expected sample, once); a refused one is
+counted by reason, logged (throttled) and the loop goes on with the last good value.  The
+counts go out on /rgpc/diagnostics every ``diagnostics_period`` samples, in both modes.
 """
 
 import math
 import time
 from collections import deque
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from .. import interface
+from .. import interface, validation
 from ..core.config import validate
 from ..core.plant import ContinuousPlant, ZOHSimulator
-from ..interface import (CLOCK, COMMAND, DISTURBANCE, MEASUREMENT, TICK, D_NAME, ETA_NAME,
-                         Y_MEASURED, Y_TRUE)
+from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK, \
+    Y_MEASURED, Y_TRUE
+from ..validation import Refusals, Refused
 from . import parameters, runtime
 from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['PlantNode', 'main']
 
-_SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration']
+_SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
+           'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
 
 
 class PlantNode(Node):
@@ -49,8 +57,15 @@ class PlantNode(Node):
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
+        self.diag_period = max(1, int(param(self, 'diagnostics_period', 100,
+                                            'samples between diagnostics messages')))
+        self.nan_samples = {int(k) for k in param(
+            self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
+            '(a sensor dropout)') if k >= 0}
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
+        self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
+        self.y_abs_max = p['limits.y_abs_max']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.tick_every = tick if tick > 0 else (50 if self.mode == 'lock_step' else 1)
         self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
@@ -61,12 +76,16 @@ class PlantNode(Node):
         self._meas_msg.header.frame_id = 'actuator'
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
         self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
 
         self.k = 0
         self.u = 0.0                 # command held by the actuator
-        self.dist = {}               # sample → (d, η)
+        self.dist = {}               # sample → (d, η), at most DISTURBANCE_AHEAD_MAX ahead
+        self._last_dist = (0.0, 0.0)  # last good (d, η): used when a sample is missing
+        self.refusals = Refusals()
+        self._diag_sent = {}
         self.state = 'starting'      # starting | await_disturbance | await_command | done
         self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
         self.stats = {'late_commands': 0, 'missed_commands': 0, 'bad_commands': 0,
@@ -120,12 +139,13 @@ class PlantNode(Node):
             return
         d, eta = self.dist.pop(self.k, (0.0, 0.0))
         self._publish_measurement(d, eta)
+        self._sample_done()
         self.state = 'await_command'
         self._last_cmd_wall = time.monotonic()
 
     def _publish_measurement(self, d, eta):
         y = self.sim.output() + d
-        ym = y + eta
+        ym = math.nan if self.k in self.nan_samples else y + eta
         self._pending_y = (ym, y)
         msg = self._meas_msg
         msg.header.stamp = interface.stamp_of(self.k, self.te)
@@ -133,31 +153,75 @@ class PlantNode(Node):
         msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
         self.pub_meas.publish(msg)
 
+    # -- what comes in -------------------------------------------------------------------------
+    def _stamp(self, msg):
+        return validation.sample_index(msg.header.stamp.sec, msg.header.stamp.nanosec,
+                                       self.te)
+
+    def _refuse(self, what, exc):
+        line = self.refusals.refuse(what, exc)
+        if line:
+            self.get_logger().warning(line)
+
+    def _disturbance_sample(self, msg):
+        """Sample index of a disturbance message if the plant still needs it: not past (late
+        samples are dropped), not stored already, at most DISTURBANCE_AHEAD_MAX ahead."""
+        k = self._stamp(msg)
+        if k < self.k:
+            raise Refused('late', f'disturbance sample {k} arrived after the plant passed it '
+                          f'(sample {self.k})')
+        if k in self.dist:
+            raise Refused('duplicate', f'disturbance sample {k} is held already')
+        if k > self.k + validation.DISTURBANCE_AHEAD_MAX:
+            raise Refused('too_far_ahead', f'disturbance sample {k} is more than '
+                          f'{validation.DISTURBANCE_AHEAD_MAX} samples ahead of {self.k}')
+        return k
+
     def _on_disturbance(self, msg):
-        try:
-            k = interface.sample_of(msg.header.stamp, self.te)
-            vals = dict(zip(msg.name, msg.position))
-            self.dist[k] = (float(vals.get(D_NAME, 0.0)), float(vals.get(ETA_NAME, 0.0)))
-        except (TypeError, ValueError):
+        values, k, refusal, _ = validation.verdict(
+            lambda: validation.disturbance(msg.name, msg.position, self.y_abs_max),
+            lambda: self._disturbance_sample(msg))
+        if refusal is not None:
+            self._refuse('disturbance', refusal)
             return
+        self.dist[k] = values
         if self.mode == 'lock_step':
             self._maybe_measure()
 
-    def _command_value(self, msg):
-        u = float(msg.effort[0]) if len(msg.effort) else math.nan
-        if not math.isfinite(u):
-            self.stats['bad_commands'] += 1
-            return self.u
-        return u
+    def _command_sample(self, msg):
+        """Sample index of a command if it answers the last measurement, once."""
+        k = self._stamp(msg)
+        if self.mode == 'real_time':
+            want = self.k - 1            # the measurement published last
+            if self._latest_cmd is not None and self._latest_cmd[0] == k:
+                raise Refused('duplicate', f'command for sample {k} was taken already')
+            if k < want:
+                raise Refused('stale', f'command for sample {k} after the plant passed it '
+                              f'(sample {want})')
+        else:
+            want = self.k if self.state == 'await_command' else None
+            if k < self.k:
+                raise Refused('duplicate' if k == self.k - 1 else 'stale',
+                              f'command for sample {k}, applied already (plant at {self.k})')
+        if k != want:
+            raise Refused('not_expected', f'command for sample {k}, no measurement {k} '
+                          f'is waiting for one (plant at {self.k})')
+        return k
 
     def _on_command(self, msg):
-        k = interface.sample_of(msg.header.stamp, self.te)
+        u, k, refusal, expected = validation.verdict(
+            lambda: validation.command(msg.name, msg.position, msg.effort, *self._u_bounds),
+            lambda: self._command_sample(msg))
+        if refusal is not None:
+            self._refuse('command', refusal)
+            if not expected:
+                return
+            self.stats['bad_commands'] += 1
+            u = self.u                   # answered: hold the last good command
         if self.mode == 'real_time':
-            self._latest_cmd = (k, self._command_value(msg))
+            self._latest_cmd = (k, u)
             return
-        if self.state != 'await_command' or k != self.k:
-            return                        # stale or duplicate
-        self._apply_and_advance(self._command_value(msg))
+        self._apply_and_advance(u)
 
     def _apply_and_advance(self, u):
         self.u = u
@@ -202,11 +266,38 @@ class PlantNode(Node):
         d, eta = (0.0, 0.0)
         if self.use_dist:
             if self.k in self.dist:
-                d, eta = self.dist.pop(self.k)
+                d, eta = self._last_dist = self.dist.pop(self.k)
             else:
                 self.stats['missing_disturbance'] += 1
+                d, eta = self._last_dist[0], 0.0       # last good load, no noise
         self._publish_measurement(d, eta)
+        self._sample_done()
         self.k += 1
+
+    # -- what goes out -------------------------------------------------------------------------
+    def _sample_done(self):
+        if self.k % self.diag_period == 0 and self.k > 0:
+            self.publish_diagnostics()
+
+    def counts(self):
+        """Counters: misses, bad commands, refusals by ``refused.<what>.<reason>``."""
+        return {'samples': self.k, **{k: v for k, v in self.stats.items() if k != 'periods'},
+                **self.refusals.as_dict()}
+
+    def publish_diagnostics(self):
+        counts = self.counts()
+        changed = any(v != self._diag_sent.get(k, 0) for k, v in counts.items()
+                      if k != 'samples')
+        self._diag_sent = counts
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if changed else DiagnosticStatus.OK,
+                              name='rgpc/plant', hardware_id='actuator',
+                              message=f'{self.mode}, sample {self.k}' +
+                              (': misses or refusals since the last report' if changed else ''))
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in
+                     {'mode': self.mode, **counts}.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = interface.stamp_of(self.k, self.te)
+        self.pub_diag.publish(arr)
 
     def _finish(self):
         if self.state != 'done':

@@ -1,0 +1,217 @@
+"""What a node accepts from the wire, in one place and without rclpy.
+
+Every message the loop acts on (a measurement at the controller, a command and a disturbance
+sample at the plant) goes through one check here before anything is computed from it:
+
+1. **layout** — the joint names and array lengths of :mod:`rgpc_ros.interface`'s table;
+2. **values** — finite and within the physical bounds (``limits.y_abs_max`` for outputs,
+   disturbances and noise; ``limits.u_min``/``u_max`` and ``limits.u_abs_max`` for commands);
+3. **stamp** — a sample index in ``[0, k_max(Te)]`` (the stamp's seconds fit builtin_interfaces'
+   int32) that is the one expected: the node's rule (:class:`SampleGate`, or the plant's own
+   window for disturbance samples) — lock-step: exactly the next sample; real time: after the
+   last one answered and at most :data:`REAL_TIME_WINDOW` samples ahead; never a sample
+   answered before (duplicates are not answered).
+
+A check returns the decoded values or raises :class:`Refused` with a short ``reason`` (the
+key it is counted under) and a ``detail`` saying what was wrong.  :class:`Refusals` counts
+them by reason and tells the node when to log (throttled per reason).  The node goes on with
+its last good value.
+"""
+
+import math
+import time
+from collections import Counter
+
+from .interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
+
+__all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
+           'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
+           'LAYOUT_REASONS', 'sample_index', 'measurement', 'measurement_values', 'command',
+           'disturbance', 'verdict']
+
+#: largest sample index whose stamp k·Te still fits builtin_interfaces/Time (int32 seconds)
+_INT32_MAX = 2 ** 31 - 1
+#: real time: how many samples past the last answered one a measurement may be (a gap of
+#: lost samples); further is not this loop's sample
+REAL_TIME_WINDOW = 50
+#: how many samples ahead of the plant a disturbance sample may be (the disturbance node's
+#: ``window`` must stay below it): the plant's store of samples never holds more
+DISTURBANCE_AHEAD_MAX = 10_000
+#: wall seconds without an accepted measurement after which the controller follows the
+#: stamps of a well-formed measurement again (the plant was restarted, or samples were lost)
+RESYNC_AFTER = 1.0
+#: wall seconds between two log lines of refusals with the same reason
+LOG_THROTTLE = 2.0
+
+#: reasons a message is refused, each counted under its own key
+REASONS = ('names', 'lengths', 'non_finite', 'out_of_bounds', 'stamp_range', 'not_expected',
+           'duplicate', 'stale', 'late', 'too_far_ahead')
+
+#: refusals that say the message is not one of this loop's (not answered even at its sample)
+LAYOUT_REASONS = ('names', 'lengths')
+
+
+class Refused(ValueError):
+    """A message that is not acted on: ``reason`` (one of :data:`REASONS`) and ``detail``."""
+
+    def __init__(self, reason, detail):
+        super().__init__(f'{reason}: {detail}')
+        self.reason, self.detail = reason, detail
+
+
+def k_max(te):
+    """Largest sample index whose stamp k·Te [s] has int32 seconds (stamps beyond wrap)."""
+    return int(_INT32_MAX / te) - 1
+
+
+def sample_index(sec, nanosec, te):
+    """Sample index of a stamp, refused when it is negative or beyond :func:`k_max`."""
+    ns = int(sec) * 1_000_000_000 + int(nanosec)
+    k = int(round(ns / (te * 1e9)))
+    if k < 0 or k > k_max(te):
+        raise Refused('stamp_range', f'stamp {sec}.{int(nanosec):09d} s is sample {k}, '
+                      f'outside 0 … {k_max(te)}')
+    return k
+
+
+def _layout(what, names, arrays, expected_names, lengths):
+    if list(names) != list(expected_names):
+        raise Refused('names', f'{what} names {list(names)!r}, expected {list(expected_names)!r}')
+    for field, n in lengths.items():
+        if len(arrays[field]) != n:
+            raise Refused('lengths', f'{what} {field} has {len(arrays[field])} entries, '
+                          f'expected {n}')
+
+
+def _bounded(what, values, bound):
+    for name, v in values.items():
+        v = float(v)
+        if not math.isfinite(v):
+            raise Refused('non_finite', f'{what} {name} = {v}')
+        if abs(v) > bound:
+            raise Refused('out_of_bounds', f'{what} {name} = {v:.6g}, |{name}| > {bound:g}')
+
+
+def measurement(names, position, effort):
+    """Layout of a /rgpc/measurement (names [Y_MEASURED, Y_TRUE], position [y_m, y],
+    effort [u(k−1), u(k−1)]) → ``(y_measured, u_prev)``; raises :class:`Refused` for a wrong
+    layout.  The values are checked apart (:func:`measurement_values`): at the expected
+    sample a bad value is a sensor fault the controller answers by holding its command."""
+    _layout('measurement', names, {'position': position, 'effort': effort},
+            (Y_MEASURED, Y_TRUE), {'position': 2, 'effort': 2})
+    return float(position[0]), float(effort[0])
+
+
+def measurement_values(y_measured, u_prev, y_abs_max):
+    """Raise :class:`Refused` when the measured y or the held u is not finite and bounded."""
+    _bounded('measurement', {'y': y_measured}, y_abs_max)
+    if not math.isfinite(u_prev):
+        raise Refused('non_finite', f'measurement u(k−1) = {u_prev}')
+
+
+def command(names, position, effort, u_min, u_max, u_abs_max):
+    """Layout of a /rgpc/command (names [ACTUATOR], position [w], effort [u]) → ``u``;
+    raises :class:`Refused` for a wrong layout, a non-finite u or one beyond the actuator's
+    limits (``u_min`` ≤ u ≤ ``u_max``, |u| ≤ ``u_abs_max``)."""
+    _layout('command', names, {'position': position, 'effort': effort}, (ACTUATOR,),
+            {'position': 1, 'effort': 1})
+    u = float(effort[0])
+    _bounded('command', {'u': u}, u_abs_max)
+    if not u_min <= u <= u_max:
+        raise Refused('out_of_bounds', f'command u = {u:.6g} outside the actuator limits '
+                      f'[{u_min:g}, {u_max:g}]')
+    return u
+
+
+def disturbance(names, position, y_abs_max):
+    """Layout of a /rgpc/disturbance (names [D_NAME, ETA_NAME], position [d, η]) →
+    ``(d, η)``, each finite and within ``y_abs_max``."""
+    _layout('disturbance', names, {'position': position}, (D_NAME, ETA_NAME), {'position': 2})
+    d, eta = float(position[0]), float(position[1])
+    _bounded('disturbance', {'d': d, 'η': eta}, y_abs_max)
+    return d, eta
+
+
+def verdict(decode, sample):
+    """Judge one message: ``decode()`` checks layout and values and returns the values,
+    ``sample()`` checks the stamp and returns the sample index.  Returns ``(values, k,
+    refusal, expected)``: ``refusal`` is the first :class:`Refused` (layout, then values,
+    then stamp) or None; ``expected`` says whether the stamp is the sample to answer now
+    with the layout right (a bad value there is answered with the last good one)."""
+    values = refusal = k = None
+    try:
+        values = decode()
+    except Refused as exc:
+        if exc.reason in LAYOUT_REASONS:
+            return None, None, exc, False
+        refusal = exc
+    try:
+        k = sample()
+        expected = True
+    except Refused as exc:
+        refusal, expected = refusal or exc, False
+    return values, k, refusal, expected
+
+
+class SampleGate:
+    """Which sample index a node answers next: each once, in order.
+
+    ``window`` = 1: exactly the next sample (lock-step); > 1: any sample after the last one
+    answered and at most ``window`` ahead (real time, where samples may be lost).  The first
+    sample (and, after :meth:`resync`, the next one) is taken whatever its index.
+    """
+
+    def __init__(self, window=1):
+        self.window = int(window)
+        self.last = None          #: last sample index answered
+
+    def check(self, k):
+        """Raise :class:`Refused` unless ``k`` is the sample to answer now."""
+        last = self.last
+        if last is None:
+            return
+        if k == last:
+            raise Refused('duplicate', f'sample {k} was answered already')
+        if k < last:
+            raise Refused('stale', f'sample {k} is before the last answered, {last}')
+        if k > last + self.window:
+            want = f'{last + 1}' if self.window == 1 else f'{last + 1} … {last + self.window}'
+            raise Refused('not_expected', f'sample {k}, expected {want}')
+
+    def answered(self, k):
+        self.last = k
+
+    def resync(self):
+        self.last = None
+
+
+class Refusals:
+    """Counts refused messages by reason and throttles their log lines per reason."""
+
+    def __init__(self, period=LOG_THROTTLE, clock=time.monotonic):
+        self.counts = Counter()
+        self._period, self._clock = period, clock
+        self._logged = {}           # reason → wall time of its last log line
+        self._unlogged = Counter()  # refusals since that line
+
+    def refuse(self, what, exc):
+        """Count ``exc`` (a :class:`Refused`) for ``what`` (e.g. 'measurement'); return the
+        line to log now, or None while the reason's log is throttled."""
+        key = f'{what}.{exc.reason}'
+        self.counts[key] += 1
+        now = self._clock()
+        if now - self._logged.get(key, -math.inf) < self._period:
+            self._unlogged[key] += 1
+            return None
+        more = self._unlogged.pop(key, 0)
+        self._logged[key] = now
+        tail = f' (and {more} more since the last report)' if more else ''
+        return f'refused {what}: {exc.detail}{tail}; total {self.counts[key]}'
+
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+    def as_dict(self):
+        """Counts as diagnostics key → value: ``refused.<what>.<reason>``."""
+        return {f'refused.{k}': v for k, v in sorted(self.counts.items())}
