@@ -113,6 +113,9 @@ def stamp_ns_of_cdr(data):
     return sec * 1_000_000_000 + nsec
 
 
+_UINT64 = 2 ** 64
+
+
 @dataclass
 class _Topic:
     channel_id: int
@@ -142,6 +145,7 @@ class McapRecorder:
         self.last_ns = None
         self.closed = False
         self.error = None
+        self.publish_time_replaced = 0
         if metadata:
             self._writer.add_metadata('rgpc', {k: str(v) for k, v in metadata.items()})
 
@@ -157,8 +161,15 @@ class McapRecorder:
         self.topics[topic] = _Topic(cid, type_name, qos)
 
     def write(self, topic, data, log_ns, publish_ns=None):
-        """One serialized (CDR) message; raises RecordingError when the disk refuses it."""
+        """One serialized (CDR) message; raises RecordingError when the disk refuses it.
+
+        ``publish_ns`` outside MCAP's uint64 (a stamp before 1970) is replaced by the
+        receive time ``log_ns``: the message is kept as it came, its own stamp intact in
+        the CDR, and the count of replacements goes into the ``rgpc_publish_time`` record."""
         t = self.topics[topic]
+        if publish_ns is not None and not 0 <= publish_ns < _UINT64:
+            publish_ns = None
+            self.publish_time_replaced += 1
         try:
             self._writer.add_message(channel_id=t.channel_id, log_time=log_ns, data=data,
                                      publish_time=publish_ns if publish_ns is not None
@@ -185,6 +196,10 @@ class McapRecorder:
             return
         self.closed = True
         try:
+            self._writer.add_metadata('rgpc_publish_time', {
+                'rule': 'publish time = the message stamp; a stamp MCAP cannot hold (before '
+                        '1970) is replaced by the receive time',
+                'replaced': str(self.publish_time_replaced)})
             self._writer.add_metadata('rosbag2', {
                 'serialized_metadata': yaml.safe_dump(self.bag_metadata(), sort_keys=False),
                 'ROS_DISTRO': 'jazzy'})

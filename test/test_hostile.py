@@ -1,0 +1,353 @@
+"""Hostile peers: a foreign rclpy publisher on the loop's own topics, against the five nodes
+running as separate processes in real time (config/paper.yaml, primary law, no measurement
+noise so that 1 % of the reference is a crisp bound).
+
+Each burst of one kind of hostile message must be refused and counted (the nodes'
+/rgpc/diagnostics say by reason), the true output must stay finite and be back within 1 % of
+the reference afterwards, no sample may be answered twice, and the recorder must keep every
+message whatever its stamp (the file read by the mcap reader and by rosbags).
+"""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from rgpc_ros.core.recording import read_messages
+from rgpc_ros.interface import (ACTUATOR, COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME,
+                                MEASUREMENT, TICK, Y_MEASURED, Y_TRUE, stamp_of)
+from rgpc_ros.nodes.qos import WINDOW_QOS
+from rgpc_ros.nodes.runtime import make_executor
+
+from ros_helpers import process_env
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CFG = os.path.join(ROOT, 'config', 'paper.yaml')
+TE = 0.01
+REFERENCE = 1.0
+TOLERANCE = 0.01 * REFERENCE            # "back within 1 % of the reference"
+BURST = 40                              # hostile messages per burst
+INT32_MAX = 2 ** 31 - 1
+FIGURES = {}                            # case → max |y − w| after its burst (printed at the end)
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def _start(env, logdir, module, *params):
+    args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args', '--params-file',
+            CFG, '-p', 'scenario.noise.variance:=0.0']
+    for p in params:
+        args += ['-p', p]
+    log = open(logdir / f'{module}.log', 'w')     # a pipe nobody reads would block the node
+    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+class Observer:
+    """The foreign peer: watches the loop (true y, commands per sample, diagnostics) and
+    publishes hostile messages on its topics.  Spun on a thread of its own."""
+
+    def __init__(self, domain):
+        self.ctx = rclpy.Context()
+        self.ctx.init(domain_id=domain)
+        self.node = Node('hostile', context=self.ctx)
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.y = {}                     # k → true y (the plant's measurements only)
+        self.last_meas = None
+        self.commands = Counter()       # k → commands the controller sent for it
+        self.last_cmd = None
+        self.diag = {}                  # status name → {key: value}
+        n = self.node
+        n.create_subscription(JointState, MEASUREMENT, self._on_meas, deep)
+        n.create_subscription(JointState, COMMAND, self._on_cmd, deep)
+        n.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, deep)
+        self.pub = {MEASUREMENT: n.create_publisher(JointState, MEASUREMENT, 10),
+                    COMMAND: n.create_publisher(JointState, COMMAND, 10),
+                    DISTURBANCE: n.create_publisher(JointState, DISTURBANCE, WINDOW_QOS),
+                    TICK: n.create_publisher(Header, TICK, 10)}
+        self.ex = make_executor('single_threaded', self.ctx)
+        self.ex.add_node(n)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop and self.ctx.ok():
+            try:
+                self.ex.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                if self._stop:
+                    return
+                raise
+
+    def _on_meas(self, m):
+        if m.header.frame_id != 'actuator':
+            return                      # ours
+        k = round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / TE)
+        self.y[k] = m.position[1]
+        self.last_meas = m
+
+    def _on_cmd(self, m):
+        if m.header.frame_id == 'hostile':
+            return
+        k = round((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) / TE)
+        self.commands[k] += 1
+        self.last_cmd = m
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    @property
+    def k(self):
+        return max(self.y) if self.y else -1
+
+    def count(self, node, key):
+        return int(self.diag.get(f'rgpc/{node}', {}).get(key, 0))
+
+    def wait(self, cond, timeout):
+        t0 = time.monotonic()
+        while not cond():
+            if time.monotonic() - t0 > timeout:
+                return False
+            time.sleep(0.02)
+        return True
+
+    def max_error(self, k0, k1):
+        ys = [self.y[k] for k in range(k0, k1) if k in self.y]
+        assert ys, (k0, k1)
+        return max(abs(v - REFERENCE) if math.isfinite(v) else math.inf for v in ys)
+
+    def close(self):
+        self._stop = True
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self.ex.shutdown()
+        self.ctx.try_shutdown()
+
+
+@pytest.fixture(scope='module')
+def hostile(tmp_path_factory):
+    env = process_env()
+    logdir = tmp_path_factory.mktemp('hostile')
+    path = logdir / 'rec' / 'run.mcap'
+    procs = {
+        'design_server': _start(env, logdir, 'design_server'),
+        'disturbance': _start(env, logdir, 'disturbance'),
+        'controller': _start(env, logdir, 'controller', 'law:=primary', 'mode:=real_time',
+                             'diagnostics_period:=20'),
+        'recorder': _start(env, logdir, 'recorder', f'path:={path}', 'flush_period:=0.2'),
+        'plant': _start(env, logdir, 'plant', 'mode:=real_time', 'steps:=-1',
+                        'diagnostics_period:=20'),
+    }
+    obs = Observer(int(env['ROS_DOMAIN_ID']))
+    try:
+        ok = obs.wait(lambda: obs.k > 300 and obs.max_error(obs.k - 50, obs.k) < TOLERANCE, 90)
+        dead = {n: p.poll() for n, p in procs.items() if p.poll() is not None}
+        assert ok and not dead, (obs.k, dead)
+        yield obs, procs, path, logdir
+    finally:
+        obs.close()
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        print('\nmax |y − w| in the second after each burst:',
+              json.dumps({k: float(f'{v:.3g}') for k, v in FIGURES.items()}, indent=1))
+
+
+def _joint(names, position, effort=(), k=None, stamp=None):
+    m = JointState(name=list(names), position=[float(x) for x in position],
+                   effort=[float(x) for x in effort])
+    m.header.stamp = stamp if stamp is not None else stamp_of(k, TE)
+    m.header.frame_id = 'hostile'
+    return m
+
+
+def _burst(obs, topic, make):
+    """Publish BURST hostile messages, each made from the loop's current sample."""
+    for _ in range(BURST):
+        obs.pub[topic].publish(make(obs.k))
+        time.sleep(0.002)
+
+
+def _recovered(obs, case, k_burst):
+    """Wait a second; the true y since the burst is finite, and within 1 % at the end."""
+    k_end = obs.k + 100
+    assert obs.wait(lambda: obs.k >= k_end, 10), 'the loop stopped'
+    err_all = obs.max_error(k_burst, k_end)
+    err_end = obs.max_error(k_end - 30, k_end)
+    FIGURES[case] = err_all
+    assert math.isfinite(err_all), case
+    assert err_end < TOLERANCE, (case, err_end)
+
+
+def _refused(obs, node, key, before, at_least=1):
+    assert obs.wait(lambda: obs.count(node, key) >= before + at_least, 5), \
+        (node, key, before, obs.diag.get(f'rgpc/{node}'))
+
+
+MEAS_CASES = {
+    'names': lambda k: _joint(['gripper', Y_TRUE], [3.0, 3.0], [0.0, 0.0], k + 1),
+    'lengths': lambda k: _joint([Y_MEASURED, Y_TRUE], [3.0], [0.0, 0.0], k + 1),
+    'out_of_bounds': lambda k: _joint([Y_MEASURED, Y_TRUE], [1e300, 1e300], [0.0, 0.0], k + 1),
+    'non_finite': lambda k: _joint([Y_MEASURED, Y_TRUE], [math.nan, math.inf], [0, 0], k + 1),
+    'not_expected': lambda k: _joint([Y_MEASURED, Y_TRUE], [3.0, 3.0], [0, 0], 200_000_000_000),
+    'stamp_range': lambda k: _joint([Y_MEASURED, Y_TRUE], [3.0, 3.0], [0, 0], -100_000_000),
+}
+
+
+@pytest.mark.parametrize('reason', list(MEAS_CASES))
+def test_hostile_measurements_refused(hostile, reason):
+    obs = hostile[0]
+    key = f'refused.measurement.{reason}'
+    before, k0 = obs.count('controller', key), obs.k
+    _burst(obs, MEASUREMENT, MEAS_CASES[reason])
+    _refused(obs, 'controller', key, before, BURST // 2)
+    _recovered(obs, f'measurement {reason}', k0)
+
+
+def test_measurement_at_the_int32_limit_refused(hostile):
+    obs = hostile[0]
+    key = 'refused.measurement.stamp_range'
+    before, k0 = obs.count('controller', key), obs.k
+    _burst(obs, MEASUREMENT, lambda k: _joint([Y_MEASURED, Y_TRUE], [1.0, 1.0], [0, 0],
+                                              stamp=Time(sec=INT32_MAX, nanosec=999_999_999)))
+    _refused(obs, 'controller', key, before, BURST // 2)
+    _recovered(obs, 'measurement int32 stamp', k0)
+
+
+def test_twenty_thousand_duplicates_not_answered(hostile):
+    obs = hostile[0]
+
+    def refused():    # a copy is a duplicate while it is the last sample answered, then stale
+        return sum(obs.count('controller', f'refused.measurement.{r}')
+                   for r in ('duplicate', 'stale'))
+    before, k0 = refused(), obs.k
+    copy = obs.last_meas            # a real measurement, answered by now
+    k_copy = round((copy.header.stamp.sec + copy.header.stamp.nanosec * 1e-9) / TE)
+    assert obs.wait(lambda: obs.commands[k_copy] >= 1, 2)
+    pub = obs.pub[MEASUREMENT]
+    for _ in range(20_000):
+        pub.publish(copy)
+    assert obs.wait(lambda: refused() >= before + 1000, 5), refused() - before
+    _recovered(obs, 'measurement 20000 duplicates', k0)
+    FIGURES['duplicates refused'] = refused() - before
+    assert obs.commands[k_copy] == 1
+    answered_twice = [k for k, n in obs.commands.items() if n > 1]
+    assert not answered_twice, answered_twice[:10]
+
+
+CMD_CASES = {
+    'names': lambda k: _joint(['gripper'], [1.0], [1.75], k),
+    'lengths': lambda k: _joint([ACTUATOR], [1.0], [1.75, 2.0], k),
+    'out_of_bounds': lambda k: _joint([ACTUATOR], [1.0], [1e300], k),
+    'non_finite': lambda k: _joint([ACTUATOR], [1.0], [math.nan], k),
+    'not_expected': lambda k: _joint([ACTUATOR], [1.0], [1.75], 200_000_000_000),
+    'stamp_range': lambda k: _joint([ACTUATOR], [1.0], [1.75], -100_000_000),
+}
+
+
+@pytest.mark.parametrize('reason', list(CMD_CASES))
+def test_hostile_commands_refused(hostile, reason):
+    obs = hostile[0]
+    key = f'refused.command.{reason}'
+    before, k0 = obs.count('plant', key), obs.k
+    _burst(obs, COMMAND, CMD_CASES[reason])
+    _refused(obs, 'plant', key, before, BURST // 2)
+    _recovered(obs, f'command {reason}', k0)
+
+
+def test_duplicate_commands_refused(hostile):
+    obs = hostile[0]
+    def refused():
+        return sum(obs.count('plant', f'refused.command.{r}') for r in ('duplicate', 'stale'))
+    before, k0 = refused(), obs.k
+    copy = obs.last_cmd             # the controller's, applied by now
+    for _ in range(2000):
+        obs.pub[COMMAND].publish(copy)
+    # copies that reach the plant while it still holds that sample are duplicates, later
+    # ones stale; either way not applied
+    assert obs.wait(lambda: refused() >= before + 100, 5), refused() - before
+    _recovered(obs, 'command 2000 duplicates', k0)
+
+
+DIST_CASES = {
+    'names': lambda k: _joint(['gripper', ETA_NAME], [0.35, 0.0], k=k + 3),
+    'lengths': lambda k: _joint([D_NAME, ETA_NAME], [], k=k + 3),
+    'out_of_bounds': lambda k: _joint([D_NAME, ETA_NAME], [1e300, 0.0], k=k + 3),
+    'non_finite': lambda k: _joint([D_NAME, ETA_NAME], [math.nan, math.inf], k=k + 3),
+    'late': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=k - 100),
+    'too_far_ahead': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=200_000_000_000),
+    'stamp_range': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=-100_000_000),
+}
+
+
+@pytest.mark.parametrize('reason', list(DIST_CASES))
+def test_hostile_disturbance_samples_refused(hostile, reason):
+    obs = hostile[0]
+    key = f'refused.disturbance.{reason}'
+    before, k0 = obs.count('plant', key), obs.k
+    _burst(obs, DISTURBANCE, DIST_CASES[reason])
+    _refused(obs, 'plant', key, before, BURST // 2)
+    _recovered(obs, f'disturbance {reason}', k0)
+
+
+def test_hostile_ticks_do_not_flood(hostile):
+    obs = hostile[0]
+    k0 = obs.k
+    for sec in (2_000_000_000, -1_000_000, INT32_MAX):
+        obs.pub[TICK].publish(Header(stamp=Time(sec=sec, nanosec=0), frame_id='hostile'))
+    _recovered(obs, 'tick absurd stamps', k0)
+
+
+def test_recorder_keeps_every_stamp(hostile):
+    """Runs last in this module: stops the recorder and reads its file with two readers."""
+    obs, procs, path, logdir = hostile
+    k0 = obs.k
+    for stamp in (Time(sec=-1_000_000, nanosec=0), Time(sec=-1, nanosec=5),
+                  Time(sec=INT32_MAX, nanosec=999_999_999)):
+        obs.pub[MEASUREMENT].publish(_joint([Y_MEASURED, Y_TRUE], [1.0, 1.0], [0, 0],
+                                            stamp=stamp))
+    _recovered(obs, 'recorder stamps', k0)
+    rec = procs['recorder']
+    log = (logdir / 'recorder.log')
+    assert rec.poll() is None, log.read_text()[-2000:]
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=20) == 0, log.read_text()[-2000:]
+    res = read_messages(str(path))
+    assert res.complete, res.note
+    assert int(res.metadata['rgpc_publish_time']['replaced']) >= 2
+    from mcap.reader import make_reader
+    with open(path, 'rb') as fh:
+        n_mcap = sum(1 for _ in make_reader(fh).iter_messages())
+    assert n_mcap == len(res.messages)
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    secs, n = set(), 0
+    with Reader(path.parent) as reader:
+        for conn, _t, raw in reader.messages():
+            n += 1
+            if conn.topic == MEASUREMENT:
+                secs.add(ts.deserialize_cdr(raw, conn.msgtype).header.stamp.sec)
+    assert n == n_mcap
+    assert {-1_000_000, -1, INT32_MAX} <= secs
+    FIGURES['recorded messages'] = n
