@@ -31,6 +31,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import GetParameters
@@ -101,7 +102,8 @@ class DesignServer(Node):
                                     f'{self.last_error}')
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
-        self.create_timer(POLL_PERIOD, self._poll)
+        # on the steady clock: the server must commit a design with use_sim_time and no /clock
+        self.create_timer(POLL_PERIOD, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _design(self, flat):
         t0 = time.perf_counter()
