@@ -3,12 +3,14 @@
 Every subcommand takes ``--params FILE`` (default: the shipped ``config/paper.yaml``) and
 ``--set name=value`` overrides (YAML values, e.g. ``--set gpc.n2=8``), and prints text or,
 with ``--json``, one JSON object (schema in the README).  A user's mistake exits with code 2
-and one line on stderr; no traceback.
+and one line on stderr; no traceback.  Anything unexpected (a bug) exits with code
+:data:`EXIT_INTERNAL` and one line naming the exception.
 """
 
 import argparse
 import json
 import os
+import re
 import sys
 import warnings
 
@@ -22,7 +24,23 @@ from .core.laws import LAW_NAMES
 from .core.simulate import simulate, table1_metrics
 from .paths import config_path
 
-__all__ = ['main']
+__all__ = ['main', 'EXIT_USER', 'EXIT_INTERNAL']
+
+#: exit code of a user's mistake (bad value, unreadable file, a design that cannot be made)
+EXIT_USER = 2
+#: exit code of an unexpected error inside rgpc (please report it)
+EXIT_INTERNAL = 3
+#: a number as the user writes it; YAML 1.1 reads 1e-12 (no dot) as a string
+_NUMBER = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
+
+
+def _numbers(v):
+    """Strings in a --set value that are numbers in exponent form without a dot → float."""
+    if isinstance(v, str) and _NUMBER.fullmatch(v.strip()):
+        return float(v)
+    if isinstance(v, list):
+        return [_numbers(x) for x in v]
+    return v
 
 
 class UsageError(RgpcError):
@@ -37,7 +55,7 @@ def _params(args):
             raise UsageError(f'--set {item!r}: expected name=value')
         name, value = item.split('=', 1)
         try:
-            flat[name.strip()] = yaml.safe_load(value)
+            flat[name.strip()] = _numbers(yaml.safe_load(value))
         except yaml.YAMLError as exc:
             raise UsageError(f'--set {item!r}: value is not valid YAML') from exc
     return validate(flat), path
@@ -238,12 +256,22 @@ def main(argv=None, out=None):
             fn = replay_cli.cmd_replay
         doc = fn(args, out)
     except RgpcError as exc:
-        print(f'rgpc {args.cmd}: error: {exc}', file=sys.stderr)
-        return 2
+        print(f'rgpc {args.cmd}: error: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_USER
+    except Exception as exc:  # noqa: BLE001 - one line and a distinct code, not a traceback
+        print(f'rgpc {args.cmd}: internal error: {type(exc).__name__}: {_one_line(exc)}',
+              file=sys.stderr)
+        return EXIT_INTERNAL
     if doc is not None:
         json.dump(doc, out, indent=1, default=_json_default)
         out.write('\n')
     return 0
+
+
+def _one_line(exc):
+    """The first non-empty line of an exception's message (solver messages run to many)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
 
 
 def _json_default(o):

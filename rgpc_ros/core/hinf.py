@@ -40,6 +40,9 @@ FAST_MODE_FACTOR = 1e3
 
 #: An invariant zero with |Re s| ≤ this × max(1, |s|) counts as lying on the imaginary axis.
 AXIS_ZERO_RTOL = 1e-7
+#: The same for a zero shared by every row (column) of a non-square P12 (P21): looser, since
+#: each row's zero carries the error of the w-plane mapping (1.6e-6 seen for a zero at s = 0).
+AXIS_ZERO_COMMON_RTOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -171,13 +174,40 @@ def check_assumptions(a, b, c, d, nmeas=1, ncon=1, context='continuous'):
             f'{context} H∞ problem is singular: D21 has not full row rank (assumption A2) — '
             'the measurement carries no direct part of the exogenous input')
     for name, sub, label in (('P12', (a, b2, c1, d12), 'A3'), ('P21', (a, b1, c2, d21), 'A4')):
-        for zero in _invariant_zeros(*sub):
-            if abs(zero.real) <= AXIS_ZERO_RTOL * max(1.0, abs(zero)):
+        common = _common_axis_zeros(*sub)
+        for zero in np.concatenate([_invariant_zeros(*sub), common]):
+            if abs(zero.real) <= AXIS_ZERO_RTOL * max(1.0, abs(zero)) or zero in common:
                 raise SingularProblemError(
                     f'{context} H∞ problem: {name} has a zero on the imaginary axis at '
                     f's = {zero.real:.3g}{zero.imag:+.4g}j (assumption {label}); no '
                     'controller can shape the loop there. Move the plant or weight zero off '
                     'the axis')
+
+
+def _common_axis_zeros(a, b, c, d):
+    """Imaginary-axis points where a non-square (A, B, C, D) loses rank because every row
+    (tall) or every column (wide) has a zero there: the SISO zeros of each row/column on the
+    axis that all of them share.  The non-square invariant-zero computation can miss such a
+    zero (seen: a plant zero at s = 0 in the 2×1 P12)."""
+    rows, cols = c.shape[0], b.shape[1]
+    if rows == cols or a.shape[0] == 0:
+        return np.array([], dtype=complex)
+    parts = [(b, c[i:i + 1], d[i:i + 1]) for i in range(rows)] if rows > cols else \
+        [(b[:, j:j + 1], c, d[:, j:j + 1]) for j in range(cols)]
+    common = None
+    for bb, cc, dd in parts:
+        z = _invariant_zeros(a, bb, cc, dd)
+        z = z[np.abs(z.real) <= AXIS_ZERO_COMMON_RTOL * np.maximum(1.0, np.abs(z))]
+        if common is None:
+            common = z
+        else:
+            common = np.array([x for x in common
+                               if z.size and np.min(np.abs(z - x))
+                               <= AXIS_ZERO_COMMON_RTOL * max(1.0, abs(x))],
+                              dtype=complex)
+        if not common.size:
+            break
+    return common
 
 
 def _invariant_zeros(a, b, c, d):

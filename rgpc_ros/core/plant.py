@@ -41,7 +41,9 @@ class ContinuousPlant:
         if den.size == 0:
             raise ConfigError(f'{name}.den: the denominator is zero')
         if num.size == 0:
-            raise ConfigError(f'{name}.num: the numerator is zero (the plant has no gain)')
+            what = 'the plant has no gain' if name in ('plant', 'model') else \
+                'a zero weight: give a non-zero numerator, or leave an optional weight empty'
+            raise ConfigError(f'{name}.num: the numerator is zero ({what})')
         if num.size > den.size:
             raise ConfigError(f'{name}: improper transfer function (numerator degree '
                               f'{num.size - 1} > denominator degree {den.size - 1})')

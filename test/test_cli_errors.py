@@ -1,0 +1,61 @@
+"""The rgpc command's errors (issue 9): numbers YAML reads as strings, a plant zero at s = 0
+caught by the A3 pre-check, a zero W1 numerator named as such, and an unexpected exception
+as one line with its own exit code."""
+
+import io
+import math
+
+import pytest
+
+from rgpc_ros import cli
+from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.paths import config_path
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv), out=io.StringIO())
+    return code, capsys.readouterr().err
+
+
+def test_exponent_without_a_dot_is_a_number(monkeypatch):
+    seen = {}
+    monkeypatch.setattr(cli, 'validate', lambda flat: seen.update(flat) or validate(flat))
+    args = cli.build_parser().parse_args(['design', '--set', 'plant.num=[1e-12]',
+                                          '--set', 'gpc.lambda=4e-2', '--set', 'hinf.domain=1e3x'])
+    with pytest.raises(Exception, match='hinf.domain'):
+        cli._params(args)
+    assert seen['plant.num'] == [1e-12] and seen['gpc.lambda'] == 0.04
+    assert seen['hinf.domain'] == '1e3x'            # not a number: left a string
+
+
+def test_plant_zero_at_s0_is_one_line_from_the_A3_check(capsys):
+    code, err = run(capsys, 'design', '--set', 'plant.num=[1.0, 0.0]')
+    assert code == cli.EXIT_USER
+    assert len(err.strip().splitlines()) == 1, err
+    assert 'P12 has a zero on the imaginary axis' in err and 'assumption A3' in err
+
+
+def test_zero_w1_numerator_is_called_a_zero_weight(capsys):
+    code, err = run(capsys, 'design', '--set', 'hinf.w1.num=[0.0]')
+    assert code == cli.EXIT_USER
+    assert 'hinf.w1.num: the numerator is zero (a zero weight' in err
+    assert 'plant has no gain' not in err
+
+
+def test_unexpected_exception_is_one_line_and_its_own_exit_code(capsys, monkeypatch):
+    def broken(p):
+        raise ZeroDivisionError('float division by zero\nsecond line')
+    monkeypatch.setattr(cli, 'design_all', broken)
+    code, err = run(capsys, 'design')
+    assert code == cli.EXIT_INTERNAL != cli.EXIT_USER
+    assert err.strip() == 'rgpc design: internal error: ZeroDivisionError: float division by zero'
+
+
+def test_y_abs_max_is_a_configurable_field():
+    p = validate(dict(load_yaml(config_path('paper.yaml')), **{'limits.y_abs_max': 50.0}))
+    assert p['limits.y_abs_max'] == 50.0 and p['limits.u_abs_max'] == 1e6
+    with pytest.raises(ValueError, match='limits.y_abs_max'):
+        validate({'limits.y_abs_max': -1.0})
+    assert math.isinf(validate({})['limits.u_max'])
