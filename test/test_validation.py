@@ -1,0 +1,98 @@
+"""rgpc_ros.validation without rclpy: layout, values, stamps and the sample gate, each
+refusal with its reason; refusals counted and their log lines throttled per reason."""
+
+import math
+
+import pytest
+
+from rgpc_ros import validation as v
+from rgpc_ros.interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
+
+NAMES = [Y_MEASURED, Y_TRUE]
+
+
+def reason(fn, *args):
+    with pytest.raises(v.Refused) as exc:
+        fn(*args)
+    return exc.value.reason
+
+
+def test_measurement_layout_and_values():
+    assert v.measurement(NAMES, [0.5, 0.4], [0.1, 0.1]) == (0.5, 0.1)
+    assert reason(v.measurement, ['gripper', Y_TRUE], [0.5, 0.4], [0.1, 0.1]) == 'names'
+    assert reason(v.measurement, NAMES, [0.5], [0.1, 0.1]) == 'lengths'
+    assert reason(v.measurement, NAMES, [0.5, 0.4], []) == 'lengths'
+    assert reason(v.measurement_values, math.nan, 0.0, 1e6) == 'non_finite'
+    assert reason(v.measurement_values, 1e300, 0.0, 1e6) == 'out_of_bounds'
+    assert reason(v.measurement_values, 0.0, math.inf, 1e6) == 'non_finite'
+
+
+def test_command_limits():
+    assert v.command([ACTUATOR], [1.0], [0.5], -1.0, 1.0, 1e6) == 0.5
+    assert reason(v.command, [ACTUATOR], [1.0], [1.5], -1.0, 1.0, 1e6) == 'out_of_bounds'
+    assert reason(v.command, [ACTUATOR], [1.0], [1e300], -math.inf, math.inf, 1e6) == \
+        'out_of_bounds'
+    assert reason(v.command, [ACTUATOR, 'x'], [1.0], [0.5], -1, 1, 1e6) == 'names'
+    assert reason(v.command, [ACTUATOR], [1.0], [0.5, 0.5], -1, 1, 1e6) == 'lengths'
+
+
+def test_disturbance_layout():
+    assert v.disturbance([D_NAME, ETA_NAME], [0.35, 0.01], 1e6) == (0.35, 0.01)
+    assert reason(v.disturbance, [ETA_NAME, D_NAME], [0.35, 0.01], 1e6) == 'names'
+    assert reason(v.disturbance, [D_NAME, ETA_NAME], [], 1e6) == 'lengths'
+    assert reason(v.disturbance, [D_NAME, ETA_NAME], [0.0, math.nan], 1e6) == 'non_finite'
+
+
+def test_stamps():
+    te = 0.01
+    assert v.sample_index(5, 10_000_000, te) == 501
+    assert reason(v.sample_index, -1_000_000, 0, te) == 'stamp_range'
+    assert reason(v.sample_index, 2 ** 31 - 1, 999_999_999, te) == 'stamp_range'
+    assert v.sample_index(2_000_000_000, 0, te) == 200_000_000_000   # in range: the gate says
+
+
+def test_gate_lock_step_and_real_time():
+    g = v.SampleGate(1)
+    g.check(500)                       # first sample: whatever its index
+    g.answered(500)
+    assert reason(g.check, 500) == 'duplicate'
+    assert reason(g.check, 499) == 'stale'
+    assert reason(g.check, 502) == 'not_expected'
+    g.check(501)
+    rt = v.SampleGate(v.REAL_TIME_WINDOW)
+    rt.answered(10)
+    rt.check(10 + v.REAL_TIME_WINDOW)
+    assert reason(rt.check, 11 + v.REAL_TIME_WINDOW) == 'not_expected'
+    assert reason(rt.check, 200_000_000_000) == 'not_expected'
+    rt.resync()
+    rt.check(0)
+
+
+def test_verdict_order_layout_values_stamp():
+    bad_stamp = v.Refused('duplicate', 'again')
+
+    def stamp():
+        raise bad_stamp
+    _, _, r, expected = v.verdict(lambda: v.measurement(['x', Y_TRUE], [0, 0], [0, 0]),
+                                  lambda: 7)
+    assert r.reason == 'names' and not expected
+    _, k, r, expected = v.verdict(lambda: v.measurement_values(math.nan, 0.0, 1.0), lambda: 7)
+    assert r.reason == 'non_finite' and expected and k == 7       # answered by holding
+    _, _, r, expected = v.verdict(lambda: v.measurement_values(math.nan, 0.0, 1.0), stamp)
+    assert r.reason == 'non_finite' and not expected
+    vals, k, r, expected = v.verdict(lambda: 1.0, lambda: 7)
+    assert (vals, k, r, expected) == (1.0, 7, None, True)
+
+
+def test_refusals_counted_and_throttled_per_reason():
+    now = [0.0]
+    log = v.Refusals(period=2.0, clock=lambda: now[0])
+    lines = [log.refuse('measurement', v.Refused('duplicate', 'sample 5')) for _ in range(100)]
+    assert lines[0] and not any(lines[1:])
+    assert log.refuse('measurement', v.Refused('names', 'x'))     # another reason: its own line
+    now[0] = 2.5
+    line = log.refuse('measurement', v.Refused('duplicate', 'sample 6'))
+    assert '99 more' in line and 'total 101' in line
+    assert log.as_dict() == {'refused.measurement.duplicate': 101,
+                             'refused.measurement.names': 1}
+    assert log.total == 102
