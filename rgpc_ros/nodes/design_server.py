@@ -138,8 +138,8 @@ class DesignServer(Node):
         self.values = values
         self.design = d
         self.pub.publish(String(data=json.dumps(self._summary())))
-        self.get_logger().info(f'design {self.version} ({design_id}) served in '
-                               f'{round(d.seconds.get("wall", 0.0), 4)} s')
+        self.get_logger().info(f'design {self.version} served in '
+                               f'{round(d.seconds.get("wall", 0.0), 4)} s (id {design_id})')
         for name, why in d.failures.items():
             self.get_logger().warning(f'{name} not served: {why}')
         return True
