@@ -17,14 +17,17 @@ import warnings
 import numpy as np
 import yaml
 
-from .core.config import load_yaml, validate
+from .core.config import FIELDS, load_yaml, validate
 from .core.design import design_all, limits_from, scenario_from
 from .core.errors import RgpcError
 from .core.laws import LAW_NAMES
 from .core.simulate import simulate, table1_metrics
 from .paths import config_path
 
-__all__ = ['main', 'EXIT_USER', 'EXIT_INTERNAL']
+__all__ = ['main', 'config_arguments', 'DEFAULT_PARAMS', 'EXIT_USER', 'EXIT_INTERNAL']
+
+#: the configuration every command reads unless --params says otherwise (the paper's)
+DEFAULT_PARAMS = 'paper.yaml'
 
 #: exit code of a user's mistake (bad value, unreadable file, a design that cannot be made)
 EXIT_USER = 2
@@ -48,7 +51,8 @@ class UsageError(RgpcError):
 
 
 def _params(args):
-    path = args.params or config_path('paper.yaml')
+    """The validated parameters of ``--params`` with every ``--set`` applied, and the path."""
+    path = args.params
     flat = load_yaml(path)
     for item in args.set or []:
         if '=' not in item:
@@ -58,15 +62,27 @@ def _params(args):
             flat[name.strip()] = _numbers(yaml.safe_load(value))
         except yaml.YAMLError as exc:
             raise UsageError(f'--set {item!r}: value is not valid YAML') from exc
-    return validate(flat), path
+    p = validate(flat)
+    _horizon_note(validate(load_yaml(path)), p)
+    return p, path
+
+
+def _horizon_note(before, after):
+    """A note on stderr when ``--set`` changed Te but not the horizons counted in samples."""
+    te0, te1 = before['plant.te'], after['plant.te']
+    if te0 == te1 or after['gpc.n2'] != before['gpc.n2']:
+        return
+    n2 = round(before['gpc.n2'] * te0 / te1)
+    print(f'rgpc: note: plant.te {te0:g} → {te1:g} s with gpc.n2 = {after["gpc.n2"]} changes '
+          f'the prediction horizon N2·Te from {before["gpc.n2"] * te0 * 1e3:g} ms to '
+          f'{after["gpc.n2"] * te1 * 1e3:g} ms; --set gpc.n2={max(n2, 1)} keeps it '
+          '(scale gpc.n1 and gpc.nu alike)', file=sys.stderr)
 
 
 def _laws(args, design=None):
+    """The laws ``--law`` names (argparse checked them), else every served one."""
     if not getattr(args, 'law', None):
         return [n for n in LAW_NAMES if design is None or n in design.laws]
-    for name in args.law:
-        if name not in LAW_NAMES:
-            raise UsageError(f'--law {name!r}: allowed values are {", ".join(LAW_NAMES)}')
     return list(args.law)
 
 
@@ -287,61 +303,104 @@ def cmd_report(args, out):
     return None
 
 
-def build_parser():
-    ap = argparse.ArgumentParser(prog='rgpc', description=__doc__.split('\n')[0])
-    sub = ap.add_subparsers(dest='cmd', required=True)
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad command line reported like every other mistake: one line, exit 2."""
 
-    def common(sp):
-        sp.add_argument('--params', help='ROS 2 parameter YAML (default: config/paper.yaml)')
-        sp.add_argument('--set', action='append', metavar='NAME=VALUE',
-                        help='override one parameter (repeatable)')
+    def error(self, message):
+        raise UsageError(f'{message} (see {self.prog} --help)')
+
+
+def config_arguments():
+    """The parent parser every command that reads a configuration shares (the demo too):
+    ``--params FILE`` and repeatable ``--set NAME=VALUE``."""
+    p = _Parser(add_help=False)
+    p.add_argument('--params', default=config_path(DEFAULT_PARAMS), metavar='FILE',
+                   help='ROS 2 parameter YAML')
+    p.add_argument('--set', action='append', metavar='NAME=VALUE', default=[],
+                   help='override one parameter, value in YAML (repeatable)')
+    return p
+
+
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version('rgpc_ros')
+    except PackageNotFoundError:       # running from a source tree that is not installed
+        return 'unknown (not installed)'
+
+
+def build_parser():
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    ap = _Parser(prog='rgpc', description=__doc__.split('\n')[0],
+                                 formatter_class=fmt)
+    ap.add_argument('--version', action='version', version=f'%(prog)s {_version()}')
+    sub = ap.add_subparsers(dest='cmd', required=True)
+    cfg = config_arguments()
+
+    def command(name, func, help, laws=False):
+        sp = sub.add_parser(name, help=help, parents=[cfg], formatter_class=fmt)
         sp.add_argument('--json', action='store_true', help='machine-readable output')
+        if laws:
+            sp.add_argument('--law', action='append', choices=LAW_NAMES,
+                            help='only these laws (repeatable; default: every served law)')
+        sp.set_defaults(func=func)
         return sp
 
-    g = common(sub.add_parser('design', help="every law's R, S, T, γ, Q and exact state space"))
+    g = command('design', cmd_design, "every law's R, S, T, γ, Q and exact state space")
     g.add_argument('--export', choices=('json', 'yaml'),
                    help='write every law as state space (A, B, C, D) and SOS to --out')
     g.add_argument('--out', help='file for --export')
-    a = common(sub.add_parser('analyze', help='peaks, margins, poles, tracking invariance'))
-    a.add_argument('--law', action='append', help='only these laws (repeatable)')
-    s = common(sub.add_parser('simulate', help="the paper's scenario and Table 1 metrics"))
-    s.add_argument('--law', action='append', help='only these laws (repeatable)')
+    command('analyze', cmd_analyze, 'peaks, margins, poles, tracking invariance', laws=True)
+    s = command('simulate', cmd_simulate, "the paper's scenario and Table 1 metrics", laws=True)
     s.add_argument('--csv', help='write the time series to this CSV file')
-    r = common(sub.add_parser('report', help='figures like Figs 3–6 and a markdown table'))
+    r = command('report', cmd_report, 'figures like Figs 3–7 and a markdown report')
     r.add_argument('--out', required=True, help='output directory')
-    from . import replay_cli
-    replay_cli.add_parser(sub)
-    from . import identify_cli
-    identify_cli.add_parser(sub)
+    pa = sub.add_parser('params', help='every parameter: type, default, range, meaning',
+                        formatter_class=fmt)
+    pa.add_argument('--json', action='store_true', help='machine-readable output')
+    pa.set_defaults(func=cmd_params)
+    from . import identify_cli, replay_cli
+    replay_cli.add_parser(sub).set_defaults(func=replay_cli.cmd_replay)
+    identify_cli.add_parser(sub).set_defaults(func=identify_cli.cmd_identify)
     return ap
 
 
-COMMANDS = {'design': cmd_design, 'analyze': cmd_analyze, 'simulate': cmd_simulate,
-            'report': cmd_report}
-
-
-def _cmd_identify(args, out):
-    from .identify_cli import cmd_identify
-    return cmd_identify(args, out)
-
-
-COMMANDS['identify'] = _cmd_identify
+def cmd_params(args, out):
+    """``rgpc params``: the one table of parameters (core/config.py), as text or JSON."""
+    rows = []
+    for f in FIELDS:
+        rng = None
+        if f.choices:
+            rng = list(f.choices)
+        elif f.lo is not None:
+            rng = [f.lo, f.hi]
+        rows.append({'name': f.name, 'type': f.kind, 'default': f.default, 'range': rng,
+                     'meaning': f.description})
+    if args.json:
+        return {'parameters': rows}
+    for r in rows:
+        rng = ('' if r['range'] is None else ' one of ' + ', '.join(r['range'])
+               if isinstance(r['range'][0], str) else f' in [{r["range"][0]}, {r["range"][1]}]')
+        print(f'{r["name"]:32s} {r["type"]:12s} default {r["default"]!r}{rng}\n'
+              f'{"":32s} {r["meaning"]}', file=out)
+    return None
 
 
 def main(argv=None, out=None):
     out = out or sys.stdout
-    ap = build_parser()
-    args = ap.parse_args(argv)
     warnings.filterwarnings('ignore', module='scipy.signal')
     try:
-        fn = COMMANDS.get(args.cmd)
-        if fn is None:
-            from . import replay_cli
-            fn = replay_cli.cmd_replay
-        doc = fn(args, out)
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f'rgpc: error: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_USER
+    try:
+        doc = args.func(args, out)
     except RgpcError as exc:
         print(f'rgpc {args.cmd}: error: {_one_line(exc)}', file=sys.stderr)
         return EXIT_USER
+    except BrokenPipeError:
+        raise                          # the reader went away (`rgpc params | head`)
     except Exception as exc:  # noqa: BLE001 - one line and a distinct code, not a traceback
         print(f'rgpc {args.cmd}: internal error: {type(exc).__name__}: {_one_line(exc)}',
               file=sys.stderr)

@@ -61,7 +61,8 @@ def test_simulate_csv(tmp_path):
     (['design', '--set', 'hinf.domain=continuous'], 'singular'),
     (['design', '--set', 'hinf.w1.den=[1.0, 0.0]', '--set', 'hinf.w1.num=[100.0]'],
      'hinf.w1: pole at s = 0'),
-    (['simulate', '--law', 'pid'], "--law 'pid'"),
+    (['simulate', '--law', 'pid'], "--law: invalid choice: 'pid'"),
+    (['simulate', '--bogus'], 'unrecognized arguments: --bogus'),
 ])
 def test_user_errors_exit_2_with_one_line(argv, fragment, capsys):
     code = main(argv, out=io.StringIO())

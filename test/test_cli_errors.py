@@ -30,11 +30,31 @@ def test_exponent_without_a_dot_is_a_number(monkeypatch):
     assert seen['hinf.domain'] == '1e3x'            # not a number: left a string
 
 
-def test_plant_zero_at_s0_is_one_line_from_the_A3_check(capsys):
+def test_plant_zero_at_s0_is_one_line(capsys):
+    # the primary GPC is checked first: its loop around a plant with no DC gain is
+    # near-marginal (issue 16), refused in one line before any H∞ problem is set up
     code, err = run(capsys, 'design', '--set', 'plant.num=[1.0, 0.0]')
     assert code == cli.EXIT_USER
     assert len(err.strip().splitlines()) == 1, err
-    assert 'P12 has a zero on the imaginary axis' in err and 'assumption A3' in err
+    assert 'near-marginal' in err
+
+
+def test_plant_zero_at_s0_is_caught_by_the_A3_check():
+    # the H∞ problem's own pre-check on the same plant (2×1 P12: the zero every row shares)
+    import numpy as np
+    from rgpc_ros.core.errors import SingularProblemError
+    from rgpc_ros.core.hinf import Weights, design_hinf
+    from rgpc_ros.core.plant import ContinuousPlant, discretize
+    p = validate(load_yaml(config_path('paper.yaml')))
+    plant = ContinuousPlant.from_lists([1.0, 0.0], p['plant.den'])
+    model = discretize(plant, p['plant.te'])
+    w = Weights(w1=ContinuousPlant.from_lists(p['hinf.w1.num'], p['hinf.w1.den']),
+                w3=ContinuousPlant.from_lists(p['hinf.w3.num'], p['hinf.w3.den']))
+    with pytest.raises(SingularProblemError) as exc:
+        design_hinf(plant, model, w, domain='sampled', axis_shift=0.0)
+    msg = str(exc.value)
+    assert 'P12 has a zero on the imaginary axis' in msg and 'assumption A3' in msg
+    assert '\n' not in msg and np.isfinite(p['plant.te'])
 
 
 def test_zero_w1_numerator_is_called_a_zero_weight(capsys):
