@@ -16,6 +16,7 @@ import math
 import yaml
 
 from .errors import ConfigError
+from .plant import DISCRETIZATIONS
 
 __all__ = ['Field', 'FIELDS', 'load_yaml', 'flatten', 'validate', 'defaults', 'FIELD_BY_NAME',
            'youla_rho']
@@ -48,7 +49,7 @@ FIELDS = (
     Field('model.extra_delay', 'integer', 0,
           'extra whole-sample delays of the model the GPC is designed on', 0, 100),
     Field('model.discretization', 'string', 'zoh', 'sampling of the design model',
-          choices=('zoh', 'foh', 'tustin', 'bilinear', 'impulse', 'euler', 'backward_diff')),
+          choices=DISCRETIZATIONS),
     Field('gpc.n1', 'integer', 1, 'minimum prediction horizon N1', 1, 1000),
     Field('gpc.n2', 'integer', 6, 'maximum prediction horizon N2 (≥ N1)', 1, 1000),
     Field('gpc.nu', 'integer', 1, 'control horizon Nu (≤ N2)', 1, 1000),

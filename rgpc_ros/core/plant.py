@@ -21,9 +21,10 @@ from scipy import signal
 from .errors import ConfigError
 from .polynomials import as_poly, pshift, strip
 
-__all__ = ['ContinuousPlant', 'SampledModel', 'discretize', 'ZOHSimulator']
+__all__ = ['ContinuousPlant', 'SampledModel', 'discretize', 'ZOHSimulator', 'DISCRETIZATIONS']
 
-_METHODS = ('zoh', 'foh', 'tustin', 'bilinear', 'impulse', 'euler', 'backward_diff')
+#: the sampling methods of :func:`scipy.signal.cont2discrete` a design model may use
+DISCRETIZATIONS = ('zoh', 'foh', 'tustin', 'bilinear', 'impulse', 'euler', 'backward_diff')
 
 
 @dataclass(frozen=True)
@@ -104,9 +105,9 @@ def discretize(plant, te, method='zoh', extra_delay=0):
     """
     if not (np.isfinite(te) and te > 0):
         raise ConfigError(f'plant.te: sample time must be > 0 s, got {te!r}')
-    if method not in _METHODS:
+    if method not in DISCRETIZATIONS:
         raise ConfigError(f'model.discretization: unknown method {method!r}; '
-                          f'allowed: {", ".join(_METHODS)}')
+                          f'allowed: {", ".join(DISCRETIZATIONS)}')
     if int(extra_delay) != extra_delay or extra_delay < 0:
         raise ConfigError(f'model.extra_delay: expected an integer ≥ 0, got {extra_delay!r}')
     numd, dend, _ = signal.cont2discrete((plant.num, plant.den), te, method=method)
