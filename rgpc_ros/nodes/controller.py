@@ -56,6 +56,14 @@ __all__ = ['ControllerNode', 'main']
 _SHARED = ['plant.te'] + parameters.fields_with_prefix('scenario.', 'limits.')
 SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b', 'q_c', 'q_d',
              'q_drive')
+#: wall seconds between checks for a design to fetch and for a silent plant
+POLL_PERIOD = 0.05
+#: first wait [s] before retrying the design service (doubles up to ``retry_max``)
+RETRY_FIRST = 0.1
+#: samples of (k, u, y) history a restart seeds, and the least history ever kept
+RESTART_SEED_SAMPLES, HISTORY_MIN = 64, 16
+#: default ``history_samples``, and how many compute times the diagnostics summarize
+HISTORY_DEFAULT, COMPUTE_WINDOW = 1000, 1000
 
 
 class ControllerNode(Node):
@@ -67,8 +75,9 @@ class ControllerNode(Node):
         param = parameters.node_param
         self.law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
                               read_only=False)
-        self.history = deque(maxlen=max(16, int(param(
-            self, 'history_samples', 1000, 'samples of u, y kept to seed a law at a switch'))))
+        self.history = deque(maxlen=max(HISTORY_MIN, int(param(
+            self, 'history_samples', HISTORY_DEFAULT,
+            'samples of u, y kept to seed a law at a switch'))))
         self.timeout = float(param(self, 'measurement_timeout', 0.0, 'wall seconds without a '
                                    'measurement before going to safe_output (0 = off)'))
         self.safe_output = float(param(self, 'safe_output', 0.0,
@@ -98,7 +107,7 @@ class ControllerNode(Node):
         self.pending = None            # measurement that arrived before a law was loaded
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
-        self.compute = deque(maxlen=1000)     # compute times of the last samples [s]
+        self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
         self._last_k = -1
@@ -111,11 +120,11 @@ class ControllerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.create_subscription(JointState, MEASUREMENT, self._on_measurement, LOOP_QOS)
         self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
-        self._retry = 0.1
+        self._retry = RETRY_FIRST
         self._fetching = False
         self._next_fetch = 0.0
         self._wanted_id = None         # identity last announced on /rgpc/design
-        self.create_timer(0.05, self._poll)
+        self.create_timer(POLL_PERIOD, self._poll)
         self._cmd = JointState(name=[ACTUATOR])
 
     # -- laws from the design service ---------------------------------------------------------
@@ -184,7 +193,7 @@ class ControllerNode(Node):
         if self._wants_design():       # re-designed meanwhile: fetch again, after a pause
             self._next_fetch = time.monotonic() + self._retry
         else:
-            self._retry = 0.1
+            self._retry = RETRY_FIRST
         self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
                                f'{", ".join(specs)}')
         if self.law_name in specs and self.switcher is None:
@@ -314,7 +323,7 @@ class ControllerNode(Node):
             # u(k−1) is in the measurement) and the command blends from the held one
             u_prev = u_held if math.isfinite(u_held) else 0.0
             if math.isfinite(y):
-                n = min(64, self.history.maxlen)
+                n = min(RESTART_SEED_SAMPLES, self.history.maxlen)
                 for j in range(n):
                     self.history.append((k - n + j, u_prev, y))
                 self._activate(self.law_name, transfer_from=u_prev)
