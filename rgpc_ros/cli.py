@@ -240,7 +240,7 @@ def cmd_simulate(args, out):
     if args.json:
         return {'te': d.te, 'seed': sc.seed, 'laws': metrics}
     from .core.report import table1_markdown
-    print(table1_markdown(metrics), file=out)
+    print(table1_markdown(metrics, p), file=out)
     return None
 
 
@@ -262,7 +262,9 @@ def _write_csv(path, runs):
 
 
 def cmd_report(args, out):
-    from .core.report import frequency_figures, table1_markdown, time_figures
+    from .core.report import (frequency_figures, frequency_markdown, loop_figures,
+                              margins_markdown, parameters_markdown, table1_markdown,
+                              time_figures)
     p, path = _params(args)
     d = design_all(p)
     try:
@@ -272,18 +274,13 @@ def cmd_report(args, out):
     names = list(d.laws)
     runs, sc = _runs(d, names, p)
     metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
-    figs = frequency_figures(d, args.out) + time_figures(runs, args.out)
+    figs = (frequency_figures(d, args.out) + time_figures(runs, args.out)
+            + loop_figures(d, args.out))
     an = d.analysis()
     md = [f'# rgpc report — {os.path.basename(path)}', '',
-          f'Te = {d.te} s, seed {sc.seed}.', '', '## Table 1', '', table1_markdown(metrics),
-          '', '## Frequency domain', '',
-          '| law | ‖Sd‖∞ | ‖Sc‖∞ | max abs(W1·Sd) | max abs(W3·Sc) | pole radius |',
-          '|---|---|---|---|---|---|']
-    for n in names:
-        a = an[n]
-        md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
-                  f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
-                  f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+          f'Te = {d.te} s, seed {sc.seed}.', '', '## Table 1', '', table1_markdown(metrics, p),
+          '', '## Frequency domain', '', frequency_markdown({n: an[n] for n in names})]
+    md += ['', '## Margins (L = G·K on the analysis plant)', '', margins_markdown(an)]
     rows = None
     if 'robustified_integral' in d.laws:
         from .core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
@@ -293,6 +290,7 @@ def cmd_report(args, out):
                tradeoff_markdown(rows)]
     md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
                                     for f in figs]
+    md += ['', '## Effective parameters', '', parameters_markdown(p)]
     rpath = os.path.join(args.out, 'report.md')
     with open(rpath, 'w', encoding='utf-8') as fh:
         fh.write('\n'.join(md) + '\n')

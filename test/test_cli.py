@@ -87,7 +87,8 @@ def test_report_writes_figures_and_table(tmp_path):
     assert code == 0
     names = sorted(os.path.basename(f) for f in doc['figures'])
     assert names == ['fig3_stability_robustness.png', 'fig4_nominal_performance.png',
-                     'fig5_outputs.png', 'fig6_control.png', 'fig7_integral_time_tradeoff.png']
+                     'fig5_outputs.png', 'fig6_control.png', 'fig7_integral_time_tradeoff.png',
+                     'fig8_loop_bode.png', 'fig9_nyquist.png']
     for f in doc['figures']:
         with open(f, 'rb') as fh:
             assert fh.read(8) == b'\x89PNG\r\n\x1a\n'
@@ -95,6 +96,22 @@ def test_report_writes_figures_and_table(tmp_path):
     assert '## Table 1' in md and 'paper 6335' in md
     assert '## robustified_integral: integral time constant trade-off' in md
     assert '(default)**' in md and len(doc['integral_time_tradeoff']) >= 5
+    assert '## Margins' in md and '| primary | 5.81' not in md      # paper plant: its own GM
+    assert '## Effective parameters' in md and 'gpc.lambda: 0.04' in md
+
+
+def test_report_on_another_plant_autoscales_and_prints_no_paper_values(tmp_path):
+    # a plant 1000× the paper's gain: u is 1000× smaller; the paper's digits do not apply
+    code, text = run('report', '--out', str(tmp_path), '--json', '--params',
+                     config_path('default.yaml'), '--set',
+                     'plant.num=[9000000.0]', '--set', 'gpc.lambda=4e-8',
+                     '--set', 'scenario.duration=2.0')
+    assert code == 0, text
+    md = (tmp_path / 'report.md').read_text()
+    assert 'paper 6335' not in md and '(paper 1.04)' not in md
+    import matplotlib.image as mpimg
+    img = mpimg.imread(str(tmp_path / 'fig6_control.png'))
+    assert img.std() > 0.01                     # the control signals are drawn, not empty
 
 
 def test_shipped_configs_validate():

@@ -73,7 +73,7 @@ class Design:
                 'plant_model': {'A': self.model.A.tolist(), 'B': self.model.B.tolist()},
                 'design_model': {'A': self.design_model.A.tolist(),
                                  'B': self.design_model.B.tolist()},
-                'seconds': self.seconds}
+                'seconds': self.seconds, 'params': dict(self.params)}
 
 
 def _weight(p, key, shift):

@@ -1,6 +1,9 @@
-"""Figures and tables equivalent to the paper's Figs 3–6 and Table 1 (matplotlib, Agg).
+"""Figures and tables equivalent to the paper's Figs 3–6 and Table 1 (matplotlib, Agg), and
+the loop's Bode and Nyquist plots with its margins.
 
-Frequency axes are rad/s up to the Nyquist frequency π/Te; magnitudes in dB.
+Frequency axes are rad/s up to the Nyquist frequency π/Te; magnitudes in dB.  Axis limits come
+from the data shown (any plant, any scale); the paper's Table 1 values are printed beside ours
+only when the configuration is the paper's (:func:`is_paper_configuration`).
 """
 
 import os
@@ -9,8 +12,9 @@ import numpy as np
 
 from .analysis import frequency_grid, loop_responses
 
-__all__ = ['PAPER_TABLE1', 'frequency_figures', 'time_figures', 'table1_markdown',
-           'LAW_LABELS']
+__all__ = ['PAPER_TABLE1', 'frequency_figures', 'time_figures', 'loop_figures',
+           'table1_markdown', 'frequency_markdown', 'margins_markdown', 'parameters_markdown',
+           'is_paper_configuration', 'LAW_LABELS']
 
 #: Legible values of the paper's Table 1 (primary GPC, robustified GPC, H∞).
 PAPER_TABLE1 = {
@@ -37,6 +41,43 @@ def _db(x):
     return 20 * np.log10(np.maximum(np.abs(x), 1e-300))
 
 
+def _save(plt, fig, ax, out_dir, fname, title, xlabel, ylabel):
+    """Title, labels, grid and legend of one figure; write it as PNG, return the path."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8)
+    path = os.path.join(out_dir, fname)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _limits(values, pad=0.05):
+    """(lo, hi) around the finite values shown, padded by ``pad`` of their span."""
+    v = np.concatenate([np.ravel(x) for x in values])
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return -1.0, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    span = hi - lo or max(abs(hi), 1.0)
+    return lo - pad * span, hi + pad * span
+
+
+def is_paper_configuration(params):
+    """Whether ``params`` describe the paper's experiment (plant, design model, GPC tuning,
+    weights and scenario as config/paper.yaml has them): only then are the paper's printed
+    values comparable."""
+    from ..paths import config_path
+    from .config import load_yaml, validate
+    paper = validate(load_yaml(config_path('paper.yaml')))
+    keys = [k for k in paper if k.split('.')[0] in ('plant', 'model', 'gpc', 'hinf')
+            or k.startswith('scenario.') and k != 'scenario.duration']
+    return all(params.get(k) == paper[k] for k in keys)
+
+
 def frequency_figures(design, out_dir):
     """Write fig3_stability_robustness.png (Sc, 1/|W3|) and fig4_nominal_performance.png
     (Sd, 1/|W1|); return their paths."""
@@ -47,57 +88,119 @@ def frequency_figures(design, out_dir):
             ('Sc', 'W3', 'fig3_stability_robustness.png', 'Fig. 3 — complementary sensitivity Sc'),
             ('Sd', 'W1', 'fig4_nominal_performance.png', 'Fig. 4 — sensitivity Sd')):
         fig, ax = plt.subplots(figsize=(8, 5))
+        shown = []
         for name, law in design.laws.items():
             r = loop_responses(law, design.model, w, design.weights)
             color, ls = _STYLE.get(name, (None, '-'))
-            ax.semilogx(w, _db(r[key]), color=color, ls=ls, label=LAW_LABELS.get(name, name))
-        r = loop_responses(design.laws['primary'], design.model, w, design.weights)
-        ax.semilogx(w, -_db(r[wkey]), color='gray', lw=2, alpha=0.6, label=f'1/|{wkey}|')
-        ax.set_xlabel('ω [rad/s]  (Nyquist π/Te = %.0f rad/s)' % (np.pi / design.te))
-        ax.set_ylabel('magnitude [dB]')
-        ax.set_title(title)
-        ax.grid(True, which='both', alpha=0.3)
-        ax.legend(fontsize=8)
-        lo = min(-60, np.min(_db(r[key])) - 5)
-        ax.set_ylim(max(lo, -120), 30)
-        path = os.path.join(out_dir, fname)
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+            shown.append(_db(r[key]))
+            ax.semilogx(w, shown[-1], color=color, ls=ls, label=LAW_LABELS.get(name, name))
+        bound = -_db(r[wkey])
+        ax.semilogx(w, bound, color='gray', lw=2, alpha=0.6, label=f'1/|{wkey}|')
+        lo, hi = _limits(shown + [bound])
+        ax.set_ylim(max(lo, -120), hi + 5)          # below −120 dB nothing is legible
+        paths.append(_save(plt, fig, ax, out_dir, fname, title,
+                           'ω [rad/s]  (Nyquist π/Te = %.0f rad/s)' % (np.pi / design.te),
+                           'magnitude [dB]'))
     return paths
 
 
-def time_figures(runs, out_dir, prefix=''):
-    """Write fig5_outputs.png (y, w) and fig6_control.png (u) from {law: Signals}."""
+def time_figures(runs, out_dir):
+    """Write fig5_outputs.png (y, w) and fig6_control.png (u) from {law: Signals}; the axes
+    fit the signals shown."""
     plt = _plt()
     paths = []
     for attr, fname, title, ylabel in (
             ('y', 'fig5_outputs.png', 'Fig. 5 — process outputs', 'y (actuator position)'),
             ('u', 'fig6_control.png', 'Fig. 6 — control signals', 'u')):
         fig, ax = plt.subplots(figsize=(8, 5))
-        first = None
+        shown = []
         for name, sig in runs.items():
             color, ls = _STYLE.get(name, (None, '-'))
             ax.plot(sig.t, getattr(sig, attr), color=color, ls=ls, lw=1,
                     label=LAW_LABELS.get(name, name))
-            first = first or sig
+            shown.append(getattr(sig, attr))
+        first = next(iter(runs.values()), None)
         if attr == 'y' and first is not None:
             ax.plot(first.t, first.w, color='gray', lw=1.5, alpha=0.6, label='reference w')
-            ax.set_ylim(-0.1, 1.6)
-        if attr == 'u':
-            ax.set_ylim(-80, 80)
-        ax.set_xlabel('t [s]')
-        ax.set_ylabel(ylabel)
-        ax.set_title(title)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        path = os.path.join(out_dir, prefix + fname)
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+            shown.append(first.w)
+        if shown:
+            ax.set_ylim(*_limits(shown))
+        paths.append(_save(plt, fig, ax, out_dir, fname, title, 't [s]', ylabel))
     return paths
+
+
+def loop_figures(design, out_dir):
+    """Write fig8_loop_bode.png (|L|, ∠L and |K| of every law) and fig9_nyquist.png (L around
+    −1, with the unit circle); return their paths.  L = G·K on the analysis plant."""
+    plt = _plt()
+    w = frequency_grid(design.te, 1500)
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    fig_n, ax_n = plt.subplots(figsize=(6, 6))
+    for name, law in design.laws.items():
+        r = loop_responses(law, design.model, w)
+        color, ls = _STYLE.get(name, (None, '-'))
+        L = r['G'] * r['K']
+        label = LAW_LABELS.get(name, name)
+        ax_m.semilogx(w, _db(L), color=color, ls=ls, label=f'|L| {label}')
+        ax_m.semilogx(w, _db(r['K']), color=color, ls=ls, lw=0.8, alpha=0.5,
+                      label=f'|K| {label}')
+        ax_p.semilogx(w, np.degrees(np.unwrap(np.angle(L))), color=color, ls=ls, label=label)
+        ax_n.plot(L.real, L.imag, color=color, ls=ls, label=label)
+        ax_n.plot(L.real, -L.imag, color=color, ls=ls, lw=0.6, alpha=0.5)
+    ax_m.axhline(0, color='gray', lw=0.8)
+    ax_p.axhline(-180, color='gray', lw=0.8)
+    ax_m.set_ylabel('magnitude [dB]')
+    ax_m.grid(True, which='both', alpha=0.3)
+    ax_m.legend(fontsize=6, ncol=2)
+    ax_m.set_title('Loop L = G·K and controller K (Bode)')
+    paths = [_save(plt, fig, ax_p, out_dir, 'fig8_loop_bode.png', '',
+                   'ω [rad/s]  (Nyquist π/Te = %.0f rad/s)' % (np.pi / design.te),
+                   'phase of L [deg]')]
+    t = np.linspace(0, 2 * np.pi, 400)
+    ax_n.plot(np.cos(t) - 1, np.sin(t), color='gray', lw=0.8, ls=':', label='|1 + L| = 1')
+    ax_n.plot([-1], [0], 'k+', ms=12)
+    ax_n.set_xlim(-4, 2)
+    ax_n.set_ylim(-3, 3)
+    ax_n.set_aspect('equal')
+    paths.append(_save(plt, fig_n, ax_n, out_dir, 'fig9_nyquist.png',
+                       'Nyquist plot of L (around −1)', 'Re L', 'Im L'))
+    return paths
+
+
+def frequency_markdown(analysis):
+    """Markdown table of the peaks of every law (‖Sd‖∞, ‖Sc‖∞ with their frequencies, the
+    weighted peaks, the closed-loop pole radius)."""
+    lines = ['| law | ‖Sd‖∞ | ‖Sc‖∞ | max abs(W1·Sd) | max abs(W3·Sc) | closed-loop pole radius |',
+             '|---|---|---|---|---|---|']
+    for n, a in analysis.items():
+        lines.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
+                     f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
+                     f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+    return '\n'.join(lines)
+
+
+def parameters_markdown(params):
+    """The effective parameters of a run (defaults included) as a YAML block."""
+    import yaml
+    return '```yaml\n' + yaml.safe_dump(dict(sorted(params.items())), sort_keys=False,
+                                         width=100) + '```'
+
+
+def margins_markdown(analysis):
+    """Markdown table of the margins of every law (python-control's conventions)."""
+    def db(v):
+        return '∞' if v is None else f'{v:.2f}'
+    lines = ['| law | gain margin [dB] (at ω) | lower GM [dB] | upper GM [dB] | phase margin '
+             '[deg] (at ω) | modulus margin min abs(1 + L) |', '|---|---|---|---|---|---|']
+    for n, a in analysis.items():
+        gw, pw = a.get('gain_margin_w'), a.get('phase_margin_w')
+        pm = a.get('phase_margin_deg')
+        lines.append(
+            f'| {n} | {db(a.get("gain_margin_db"))}' + (f' ({gw:.4g} rad/s)' if gw else '')
+            + f' | {db(a.get("gain_margin_lower_db"))} | {db(a.get("gain_margin_upper_db"))} | '
+            + ('—' if pm is None else f'{pm:.1f}') + (f' ({pw:.4g} rad/s)' if pw else '')
+            + f' | {a.get("modulus_margin", float("nan")):.3f} |')
+    return '\n'.join(lines)
 
 
 _ROWS = (('max_u2', 'max u²(t)', '{:.4g}'), ('band_min', 'y min under noise', '{:.4f}'),
@@ -107,8 +210,10 @@ _ROWS = (('max_u2', 'max u²(t)', '{:.4g}'), ('band_min', 'y min under noise', '
          ('overshoot_pct', 'overshoot [%]', '{:.2f}'))
 
 
-def table1_markdown(metrics):
-    """Markdown table of Table 1 metrics per law, with the paper's legible values beside."""
+def table1_markdown(metrics, params=None):
+    """Markdown table of Table 1 metrics per law; the paper's legible values beside them when
+    ``params`` is the paper's configuration (:func:`is_paper_configuration`)."""
+    paper_values = params is not None and is_paper_configuration(params)
     names = list(metrics)
     head = '| metric | ' + ' | '.join(LAW_LABELS.get(n, n) for n in names) + ' |'
     lines = [head, '|' + '---|' * (len(names) + 1)]
@@ -117,7 +222,7 @@ def table1_markdown(metrics):
         for n in names:
             v = metrics[n].get(key)
             cell = fmt.format(v) if v is not None else '—'
-            paper = PAPER_TABLE1.get(key, {}).get(n)
+            paper = PAPER_TABLE1.get(key, {}).get(n) if paper_values else None
             if paper is not None:
                 cell += f' (paper {paper:g})'
             cells.append(cell)

@@ -56,6 +56,8 @@ __all__ = ['ControllerNode', 'main']
 _SHARED = ['plant.te'] + parameters.fields_with_prefix('scenario.', 'limits.')
 SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b', 'q_c', 'q_d',
              'q_drive')
+#: successive refused stamps, each one sample on, before the controller follows them
+RESYNC_RUN = 2
 #: wall seconds between checks for a design to fetch and for a silent plant
 POLL_PERIOD = 0.05
 #: first wait [s] before retrying the design service (doubles up to ``retry_max``)
@@ -96,6 +98,7 @@ class ControllerNode(Node):
                                           else validation.REAL_TIME_WINDOW)
         self.refusals = validation.Refusals()
         self._resync_msg = None        # a well-formed measurement refused for its stamp
+        self._resync_run = 0           # how many such stamps advanced by one sample in a row
         self.scenario = scenario_from(p)
         self.limits = limits_from(p)
 
@@ -105,7 +108,8 @@ class ControllerNode(Node):
         self.rt = None                 # active RuntimeLaw
         self.switcher = None           # every served law, one driving (LawSwitcher)
         self.pending = None            # measurement that arrived before a law was loaded
-        self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
+        self.counts = {'samples': 0, 'bad_measurements': 0, 'applied_corrections': 0,
+                       'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
@@ -130,7 +134,8 @@ class ControllerNode(Node):
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
         now = time.monotonic()
-        if self._resync_msg is not None and now - self._last_meas_wall > validation.RESYNC_AFTER:
+        if self._resync_msg is not None and self._resync_run >= RESYNC_RUN and \
+                now - self._last_meas_wall > validation.RESYNC_AFTER:
             msg, self._resync_msg = self._resync_msg, None
             self.get_logger().warning(f'no measurement answered for {validation.RESYNC_AFTER}'
                                       f' s: following the plant\'s stamps again')
@@ -294,6 +299,16 @@ class ControllerNode(Node):
         self.gate.check(k)
         return k
 
+    def _note_resync_candidate(self, msg):
+        """Keep a well-formed measurement refused for its stamp as the sample to follow after
+        RESYNC_AFTER s of silence — only while such stamps advance one sample at a time (a
+        restarted plant), never for copies of one sample (a flood of duplicates)."""
+        k = interface.sample_of(msg.header.stamp, self.te)
+        prev = self._resync_msg
+        advancing = prev is not None and k == interface.sample_of(prev.header.stamp, self.te) + 1
+        self._resync_run = self._resync_run + 1 if advancing else 0
+        self._resync_msg = msg
+
     def _on_measurement(self, msg):
         y, k, refusal, expected = validation.verdict(lambda: self._measured(msg),
                                                      lambda: self._measurement_sample(msg))
@@ -303,12 +318,12 @@ class ControllerNode(Node):
                 self.get_logger().warning(line)
             if not expected:
                 if y is not None and refusal.reason in ('stale', 'not_expected'):
-                    self._resync_msg = msg
+                    self._note_resync_candidate(msg)
                 return
             y = math.nan               # answered at its sample: hold the last command
         self._last_meas_wall = time.monotonic()
         resumed = self.plant_silent
-        self._resync_msg = None
+        self._resync_msg, self._resync_run = None, 0
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
@@ -332,6 +347,12 @@ class ControllerNode(Node):
             u_prev = u_held if math.isfinite(u_held) else self.safe_output
             self.switcher.applied(u_prev)
             self.switcher.transfer_from(u_prev)
+        elif math.isfinite(u_held) and u_held != self.rt.last_u:
+            # the actuator held another command than the last one sent (it came too late,
+            # real time): the laws learn what really drove it, or a steady lateness acts as
+            # an extra delay the laws were not designed for.  Never in lock-step.
+            self.switcher.applied(u_held)
+            self.counts['applied_corrections'] += 1
         sw = self.switcher
         t0 = time.perf_counter()
         if math.isfinite(y):
