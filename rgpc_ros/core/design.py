@@ -141,8 +141,7 @@ def design_all(p):
     h = None
 
     def hinf_law(kd):
-        num, den = ss_to_qpoly(*kd)
-        return Law('hinf', te, pmul(num, DELTA), den, pmul(num, DELTA), 0)
+        return _hinf_law(*ss_to_qpoly(*kd), te)
 
     accept = hinf_acceptor(model, weights, hinf_law)
     try:
@@ -160,8 +159,7 @@ def design_all(p):
                 'shift': h.axis_shift, 'poles': [[z.real, z.imag] for z in h.shifted_poles],
                 'note': f'plant poles on the imaginary axis moved to Re = −{h.axis_shift:g} '
                         'inside the H∞ problem only; the law is verified on the true plant'}
-        law = Law('hinf', te, pmul(h.num, DELTA), h.den, pmul(h.num, DELTA), 0,
-                  info=hinf_info)
+        law = _hinf_law(h.num, h.den, te, info=hinf_info)
         _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
                  refuse_label='H∞')
         laws['hinf'] = law
@@ -286,6 +284,20 @@ def _require_not_marginal(law, model, dmodel, p):
     refuse, msg = slow_loop_check(rad, model.te, p['gpc.n2'], p['gpc.lambda'], gsq)
     if refuse:
         raise DesignError(msg)
+
+
+def _hinf_law(num, den, te, info=None):
+    """The H∞ law K = num/den as an RST law (R = T = num·Δ, S = den, so S·Δ = den·Δ).
+
+    Its minimal form is K itself, given here rather than found by root matching: when K has a
+    zero within ~1e-5 of z = 1 (an integrating plant at Te = 1 ms), num·Δ has a near-double
+    root that float rounding splits, the factor Δ is not recognised as common and the law
+    would run a hidden near-marginal mode.
+    """
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    implemented = (den / den[0], num / den[0], num / den[0])
+    return Law('hinf', te, pmul(num, DELTA), den, pmul(num, DELTA), 0, info=info or {},
+               implemented=implemented, cancelled=np.array([1.0 + 0j]))
 
 
 def _youla_law(name, te, base, lead, model, q, info):

@@ -28,7 +28,7 @@ from .errors import (ConfigError, DesignError, InfeasibleProblemError, SingularP
                      SolverTimeoutError)
 from .plant import ContinuousPlant
 from .polynomials import strip
-from .statespace import from_wplane, residualize_fast, to_wplane
+from .statespace import balanced_realization, from_wplane, residualize_fast, to_wplane
 
 __all__ = ['Weights', 'HinfResult', 'HinfDesign', 'generalized_plant', 'check_assumptions',
            'hinfsyn_bounded', 'design_hinf', 'check_weight', 'sampled_mixsyn',
@@ -265,7 +265,12 @@ def _with_w2(weights, eps):
 
 
 def ss_to_qpoly(a, b, c, d):
-    """Discrete SISO (a, b, c, d) → (num, den) ascending in q⁻¹ with den[0] = 1."""
+    """Discrete SISO (a, b, c, d) → (num, den) ascending in q⁻¹ with den[0] = 1.
+
+    The realization is balanced first: ``ss2tf`` of an H∞ controller as the solver returns it
+    (entries up to 1e8 at Te = 1 ms) gives coefficients whose response is off by O(1).
+    """
+    a, b, c, d = balanced_realization(a, b, c, d, dico='D')
     num, den = signal.ss2tf(a, b, c, d)
     num = np.atleast_2d(num)[0]
     k = len(den) - len(num)
@@ -356,6 +361,8 @@ def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-pla
     num = np.trim_zeros(np.pad(qB, (0, n - len(qB))), 'f')   # leading zeros: same polynomial
     a, b, c, d = signal.tf2ss(num, np.pad(A, (0, n - len(A))))
     gw, shifted = shift_axis_poles(to_wplane(a, b, c, d, te), axis_shift)
+    # the companion form of tf2ss is ill-conditioned in the w-plane at short Te: balance it
+    gw = balanced_realization(*gw, dico='C')
     pw = generalized_plant(gw, weights)
     check_assumptions(*pw, context=context)
     res = hinfsyn_bounded(*pw, time_budget=time_budget, context=context, margin=margin)

@@ -10,7 +10,8 @@ from scipy import linalg, signal
 
 from .errors import DesignError
 
-__all__ = ['to_wplane', 'from_wplane', 'warp', 'residualize_fast', 'ss_freqresp']
+__all__ = ['to_wplane', 'from_wplane', 'warp', 'residualize_fast', 'ss_freqresp',
+           'balanced_realization']
 
 
 def warp(w, te):
@@ -36,6 +37,39 @@ def to_wplane(a, b, c, d, te):
     cw = 2.0 * c @ inv
     dw = d - c @ inv @ b
     return aw, bw, cw, dw
+
+
+def balanced_realization(a, b, c, d, dico='C'):
+    """The same transfer function in balanced coordinates (no truncation): the realization an
+    H∞ solver should be given.
+
+    A companion form (``tf2ss`` of a polynomial ratio) mapped to the w-plane at short sample
+    times spans many decades in its entries — at Te = 1 ms the Riccati equations of the
+    mixed-sensitivity problem then have reciprocal condition numbers of 1e-17 and slycot
+    sb10ad reports no stabilizing controller at any γ, or a wrong γ_opt.  Square-root
+    balancing (slycot ab09md, scaling first) of the stable part, with any unstable part kept
+    in Schur coordinates, makes it solvable again (see README, "Short sample times").
+    ``dico`` is 'C' (stable = Re λ < 0) or 'D' (|λ| < 1).  States that are numerically
+    uncontrollable or unobservable (Hankel singular value below n·eps·‖G‖_H) are dropped;
+    the transfer function is kept.  On a slycot failure the realization is returned as given.
+    """
+    import warnings
+    import slycot
+    a, b, c, d = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (a, b, c, d))
+    n = a.shape[0]
+    if n == 0:
+        return a, b, c, d
+    alpha = 0.0 if dico == 'C' else 1.0
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')     # "order lowered to the minimal one": expected
+            nr, ar, br, cr, _, _ = slycot.ab09md(dico, 'B', 'S', n, b.shape[1], c.shape[0],
+                                                 a.copy(), b.copy(), c.copy(), alpha=alpha,
+                                                 nr=n, tol=0.0)
+    except Exception:                           # slycot refuses (e.g. pole on the boundary)
+        return a, b, c, d
+    return (np.array(ar[:nr, :nr], float), np.array(br[:nr, :], float),
+            np.array(cr[:, :nr], float), d.copy())
 
 
 def from_wplane(a, b, c, d, te):

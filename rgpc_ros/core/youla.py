@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import DesignError
 from .polynomials import DELTA, pmul, pshift, psub, padd
-from .statespace import ss_freqresp
+from .statespace import balanced_realization, ss_freqresp
 
 __all__ = ['QParameter', 'q_from_controller', 'q_mixed_sensitivity', 'youla_polynomials']
 
@@ -187,7 +187,7 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_bud
                                       time_budget,
                                       context='robustified_integral (Eq. 22, w-plane)',
                                       margin=margin, axis_shift=axis_shift)
-    ss = _q_from_fictitious(kd, R0, S0, A, B, Pc, dl, te)
+    ss = _q_from_fictitious(balanced_realization(*kd, dico='D'), R0, S0, A, B, Pc, dl, te)
     full = ss[0].shape[0]
     report = {'gamma': float(res.gamma), 'order_full': int(full), 'rho': rho,
               'w2_ignored': weights.w2 is not None,
