@@ -234,7 +234,9 @@ def test_rate_limit_respected():
     assert abs(sig.u[0]) <= 0.05 + 1e-12
 
 
-FAST = dict(FLAT, **{'plant.te': 0.001, 'gpc.n2': 60})
+# a design that serves three laws: with τ = 0.2 s the stable-Q law misses |W3·Sc| < 1
+# (README, the integral-time table; Te = 1 ms, used here before, now serves all four)
+FAST = dict(FLAT, **{'youla.integral_time': 0.2})
 
 
 def test_partial_design_serves_the_rest_and_refuses_the_missing_law(rig):

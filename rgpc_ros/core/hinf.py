@@ -271,6 +271,8 @@ def ss_to_qpoly(a, b, c, d):
     (entries up to 1e8 at Te = 1 ms) gives coefficients whose response is off by O(1).
     """
     a, b, c, d = balanced_realization(a, b, c, d, dico='D')
+    if a.shape[0] == 0:                       # a static gain (every state was non-minimal)
+        return strip(np.atleast_1d(np.asarray(d, float).ravel())), np.array([1.0])
     num, den = signal.ss2tf(a, b, c, d)
     num = np.atleast_2d(num)[0]
     k = len(den) - len(num)
