@@ -248,6 +248,15 @@ def test_twenty_thousand_duplicates_not_answered(hostile):
     for _ in range(20_000):
         pub.publish(copy)
     assert obs.wait(lambda: refused() >= before + 1000, 5), refused() - before
+    # the burst is over when the controller has refused its last copy (on 2 loaded cores the
+    # 20 000 copies take it seconds, with real measurements lost meanwhile): then 1 s to settle
+    seen = [refused(), time.monotonic()]
+
+    def drained():
+        if refused() != seen[0]:
+            seen[:] = [refused(), time.monotonic()]
+        return time.monotonic() - seen[1] > 0.5
+    assert obs.wait(drained, 30), 'the controller still refuses copies after 30 s'
     _recovered(obs, 'measurement 20000 duplicates', k0)
     FIGURES['duplicates refused'] = refused() - before
     assert obs.commands[k_copy] == 1

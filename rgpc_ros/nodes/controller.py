@@ -108,7 +108,8 @@ class ControllerNode(Node):
         self.rt = None                 # active RuntimeLaw
         self.switcher = None           # every served law, one driving (LawSwitcher)
         self.pending = None            # measurement that arrived before a law was loaded
-        self.counts = {'samples': 0, 'bad_measurements': 0, 'applied_corrections': 0,
+        self.counts = {'samples': 0, 'bad_measurements': 0, 'missed_measurements': 0,
+                       'applied_corrections': 0,
                        'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
@@ -347,12 +348,22 @@ class ControllerNode(Node):
             u_prev = u_held if math.isfinite(u_held) else self.safe_output
             self.switcher.applied(u_prev)
             self.switcher.transfer_from(u_prev)
-        elif math.isfinite(u_held) and u_held != self.rt.last_u:
-            # the actuator held another command than the last one sent (it came too late,
-            # real time): the laws learn what really drove it, or a steady lateness acts as
-            # an extra delay the laws were not designed for.  Never in lock-step.
-            self.switcher.applied(u_held)
-            self.counts['applied_corrections'] += 1
+        elif self._last_k >= 0:
+            # real time: what the actuator really held, and the samples whose measurement was
+            # lost on the way.  The laws learn the command the plant reports it held (a late
+            # command is not applied) and advance through the missing samples with it, so
+            # their memory and time base stay the plant's; a steady lateness would otherwise
+            # act as a delay, lost samples as a faster clock, neither designed for.  In
+            # lock-step neither happens (the command is exact, no sample is skipped).
+            held = u_held if math.isfinite(u_held) else self.rt.last_u
+            if held != self.rt.last_u:
+                self.switcher.applied(held)
+                self.counts['applied_corrections'] += 1
+            gap = k - 1 - self._last_k
+            if 0 < gap <= validation.REAL_TIME_WINDOW:
+                for _ in range(gap):
+                    self.switcher.hold(held)
+                self.counts['missed_measurements'] += gap
         sw = self.switcher
         t0 = time.perf_counter()
         if math.isfinite(y):
