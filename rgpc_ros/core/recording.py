@@ -1,8 +1,10 @@
 """MCAP recordings in the ROS 2 conventions rosbag2 and Foxglove read — no rclpy needed.
 
 Files are written with the ``mcap`` package: profile ``ros2``, schemas ``ros2msg`` carrying the
-complete message definition (nested types after 80-'=' delimiters and ``MSG: pkg/msg/Type``
-lines, as rosbag2 writes them), messages ``cdr``, zstd-compressed chunks with message indexes,
+complete message definition byte for byte as rosbag2 writes it (:func:`message_definition`:
+nested types after 80-'=' delimiters and ``MSG: pkg/Type`` lines named as in the field),
+each channel's ``topic_type_hash`` (RIHS01, from the installed type description), messages
+``cdr``, zstd-compressed chunks with message indexes,
 each channel's ``offered_qos_profiles`` in rosbag2's YAML with integer enums, a ``rosbag2``
 metadata record (``serialized_metadata``, version 8, and ``ROS_DISTRO``) and an ``rgpc``
 metadata record with the run's parameters.  :func:`write_bag_metadata` writes the same
@@ -15,6 +17,7 @@ complete chunk is recovered and the reader says how much.  Times are in nanoseco
 
 import json
 import os
+import re
 import struct
 import sys
 from dataclasses import dataclass, field
@@ -23,12 +26,21 @@ import yaml
 
 from .errors import RgpcError
 
-__all__ = ['RecordingError', 'message_definition', 'qos_yaml', 'McapRecorder',
-           'read_messages', 'ReadResult', 'write_bag_metadata', 'stamp_ns_of_cdr']
+__all__ = ['RecordingError', 'message_definition', 'msg_dependencies', 'type_hash', 'qos_yaml',
+           'McapRecorder', 'read_messages', 'ReadResult', 'write_bag_metadata',
+           'stamp_ns_of_cdr']
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
+#: rosbag2_cpp's PRIMITIVE_TYPES (LocalMessageDefinitionSource): every other field type is a
+#: dependency (note: it has no ``wstring``, so rosbag2 cannot resolve a .msg using one either)
 _PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
-               'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+               'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string'}
+#: rosbag2_cpp's MSG_FIELD_TYPE_REGEX: the first word of a line (comment lines start with '#'
+#: and never match; bounded strings ``string<=N`` do not either)
+_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_ROS_NAME = r'[a-zA-Z][a-zA-Z0-9_]*'
+_TYPE_NAME = re.compile(rf'^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$')
+DELIMITER = '=' * 80 + '\n'
 
 
 class RecordingError(RgpcError, OSError):
@@ -41,56 +53,80 @@ def _share_dirs():
     return [os.path.join(d, 'share') for d in dirs]
 
 
-def _msg_text(pkg, name):
+def _split_type(type_name):
+    """'pkg/Type' or 'pkg/msg/Type' → (pkg, 'msg', 'Type'); RecordingError otherwise."""
+    m = _TYPE_NAME.match(type_name)
+    if m is None:
+        raise RecordingError(f'message type {type_name!r} is not pkg/Type or pkg/msg/Type')
+    return m.group(1), m.group(2) or 'msg', m.group(3)
+
+
+def _interface_file(type_name, ext):
+    pkg, ns, name = _split_type(type_name)
     for share in _share_dirs():
-        path = os.path.join(share, pkg, 'msg', name + '.msg')
+        path = os.path.join(share, pkg, ns, name + ext)
         if os.path.isfile(path):
-            with open(path, encoding='utf-8') as fh:
-                return fh.read()
-    raise RecordingError(f'message definition {pkg}/msg/{name} not found in '
+            return path
+    raise RecordingError(f'message definition {pkg}/{ns}/{name}{ext} not found in '
                          f'{", ".join(_share_dirs())}')
 
 
-def _deps(pkg, text):
-    out = []
-    for line in text.splitlines():
-        line = line.split('#', 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) < 2 or '=' in parts[1] or (len(parts) > 2 and parts[2].startswith('=')):
-            continue                                 # constant
-        typ = parts[0].split('[', 1)[0].split('<=', 1)[0]
+def _msg_text(type_name):
+    with open(_interface_file(type_name, '.msg'), encoding='utf-8', newline='') as fh:
+        return fh.read()
+
+
+def msg_dependencies(text, package):
+    """Field types of a .msg text that are messages, as rosbag2 collects them: a sorted set of
+    names as written in the field (``std_msgs/Header``), a bare ``Type`` prefixed with the
+    package of the file (``diagnostic_msgs/KeyValue``)."""
+    deps = set()
+    for m in _FIELD_TYPE.finditer(text):
+        typ = m.group(1)
         if typ in _PRIMITIVES:
             continue
-        if '/' in typ:
-            bits = typ.split('/')
-            out.append((bits[0], bits[-1]))
-        elif typ == 'Header':
-            out.append(('std_msgs', 'Header'))
-        else:
-            out.append((pkg, typ))
-    return out
+        deps.add(typ if '/' in typ else f'{package}/{typ}')
+    return sorted(deps)
 
 
 def message_definition(type_name):
-    """Complete ros2msg definition of ``pkg/msg/Type`` (rosbag2's concatenation)."""
-    pkg, _, name = type_name.split('/')
-    top = _msg_text(pkg, name)
-    seen, order = {(pkg, name)}, []
-    stack = list(reversed(_deps(pkg, top)))
-    while stack:
-        dep = stack.pop()
-        if dep in seen:
-            continue
-        seen.add(dep)
-        text = _msg_text(*dep)
-        order.append((dep, text))
-        stack.extend(reversed(_deps(dep[0], text)))
-    parts = [top]
-    for (p, n), text in order:
-        parts.append('\n' + '=' * 80 + '\n' + f'MSG: {p}/msg/{n}\n' + text)
-    return ''.join(parts)
+    """Complete ``ros2msg`` definition of ``pkg/msg/Type``, byte for byte as rosbag2 writes it
+    (rosbag2_cpp ``LocalMessageDefinitionSource::get_full_text``): the type's .msg file as
+    installed (comments kept), then depth first, each dependency once in sorted order of its
+    name, ``'\n' + 80 '=' + '\n' + 'MSG: ' + name + '\n' + its .msg file``, where ``name`` is
+    the type as written in the field (``std_msgs/Header``, ``builtin_interfaces/Time``) — the
+    name Foxglove's parser looks the field's type up by."""
+    seen = set()
+
+    def full(name, depth):
+        if depth <= 0:
+            raise RecordingError(f'{type_name}: message definitions nest too deep')
+        text = _msg_text(name)
+        out = [text]
+        for dep in msg_dependencies(text, _split_type(name)[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out.append('\n' + DELIMITER + f'MSG: {dep}\n' + full(dep, depth - 1))
+        return ''.join(out)
+
+    return full(type_name, 50)
+
+
+def type_hash(type_name):
+    """The type's RIHS01 hash (``RIHS01_<64 hex>``) from the type description the installed
+    type support ships (``share/<pkg>/msg/<Type>.json``, generated by rosidl on Jazzy), or ''
+    when there is none (then rosbag2 writes '' too)."""
+    try:
+        path = _interface_file(type_name, '.json')
+        with open(path, encoding='utf-8') as fh:
+            doc = json.load(fh)
+    except (RecordingError, OSError, ValueError):
+        return ''
+    want = '/'.join(_split_type(type_name))
+    for entry in doc.get('type_hashes', []):
+        if entry.get('type_name') == want:
+            return str(entry.get('hash_string', ''))
+    return ''
 
 
 def qos_yaml(reliable=True, transient_local=False, depth=10):
@@ -119,6 +155,7 @@ class _Topic:
     type_name: str
     qos: str = ''
     count: int = 0
+    type_hash: str = ''
 
 
 class McapRecorder:
@@ -151,10 +188,11 @@ class McapRecorder:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name, encoding='ros2msg',
                 data=message_definition(type_name).encode('utf-8'))
+        thash = type_hash(type_name)
         cid = self._writer.register_channel(
             topic=topic, message_encoding='cdr', schema_id=self._schemas[type_name],
-            metadata={'offered_qos_profiles': qos, 'topic_type_hash': ''})
-        self.topics[topic] = _Topic(cid, type_name, qos)
+            metadata={'offered_qos_profiles': qos, 'topic_type_hash': thash})
+        self.topics[topic] = _Topic(cid, type_name, qos, type_hash=thash)
 
     def write(self, topic, data, log_ns, publish_ns=None):
         """One serialized (CDR) message; raises RecordingError when the disk refuses it."""
@@ -202,7 +240,8 @@ class McapRecorder:
         for name, t in self.topics.items():
             topics.append({'topic_metadata': {
                 'name': name, 'type': t.type_name, 'serialization_format': 'cdr',
-                'offered_qos_profiles': t.qos, 'type_description_hash': ''},
+                'offered_qos_profiles': t.qos,
+                'type_description_hash': t.type_hash},
                 'message_count': t.count})
         total = sum(t.count for t in self.topics.values())
         return {'rosbag2_bagfile_information': {
