@@ -23,7 +23,7 @@ from ..core.config import FIELD_BY_NAME  # noqa: E402
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata  # noqa: E402
 from ..core.recording import stamp_ns_of_cdr  # noqa: E402
 
-__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class']
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
 #: topic → message type of what the loop publishes
 DEFAULT_TOPICS = {
@@ -45,6 +45,16 @@ def msg_class(type_name):
     """'pkg/msg/Type' → the generated Python class."""
     pkg, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def closing_logger(node):
+    """The node's logger while its context is up; after Ctrl-C/SIGTERM has shut the context
+    down, a child logger that rcl does not forward to /rosout (the node's own one would print
+    "Failed to publish log message to rosout: publisher's context is invalid")."""
+    if node.context.ok():
+        return node.get_logger()
+    import rclpy.logging
+    return rclpy.logging.get_logger(f'{node.get_name()}.shutdown')
 
 
 class RecorderNode(Node):
@@ -115,7 +125,7 @@ class RecorderNode(Node):
 
     def _fail(self, exc):
         self.failed = str(exc)
-        self.get_logger().error(f'{exc} — recording stopped, the loop goes on')
+        closing_logger(self).error(f'{exc} — recording stopped, the loop goes on')
 
     @property
     def counts(self):
@@ -125,7 +135,7 @@ class RecorderNode(Node):
         """Finish the file (idempotent)."""
         try:
             self.rec.close()
-            self.get_logger().info(f'closed {self.path}')
+            closing_logger(self).info(f'closed {self.path}')
         except RecordingError as exc:
             self._fail(exc)
 
