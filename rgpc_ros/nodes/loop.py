@@ -23,7 +23,14 @@ def build_loop(context=None, overrides=None, recorder=None):
     from .disturbance import DisturbanceNode
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
-    ov = overrides or {}
+    ov = dict(overrides or {})
+    if recorder is not None:
+        # the plant starts only when the recorder subscribes (and is matched): k = 0 is in the file
+        from rclpy.parameter import Parameter
+        plant_ov = list(ov.get('plant', []))
+        if not any(p.name == 'wait_for_nodes' for p in plant_ov):
+            plant_ov.append(Parameter('wait_for_nodes', value=[recorder.get('name', 'recorder')]))
+        ov['plant'] = plant_ov
     nodes = {'design_server': DesignServer(parameter_overrides=ov.get('design_server', []), **kw),
              'disturbance': DisturbanceNode(parameter_overrides=ov.get('disturbance', []), **kw),
              'controller': ControllerNode(parameter_overrides=ov.get('controller', []), **kw),

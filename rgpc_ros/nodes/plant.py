@@ -5,6 +5,12 @@ applied, and the loop's time goes out on /clock; the run is deterministic and eq
 ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
 a command that has not arrived by the next sample instant is counted late and the last one
 is held.
+
+Start: sample 0 goes out only when the controller (and the disturbance node) are there and
+every node named in ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of
+``wait_for_topics`` — matched by the plant's own publishers where the plant publishes the
+topic — for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing;
+after ``start_timeout`` s (0 = wait for ever) the plant gives up without running.
 """
 
 import math
@@ -16,6 +22,8 @@ from .common import (COMMAND, DISTURBANCE, LOOP_QOS, MEASUREMENT, TICK, WINDOW_Q
                      ETA_NAME, Y_MEASURED, Y_TRUE)
 
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
@@ -26,6 +34,12 @@ from ..core.plant import ContinuousPlant, ZOHSimulator  # noqa: E402
 __all__ = ['PlantNode', 'main']
 
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration']
+
+
+def _is_node(info, name):
+    """Whether a graph endpoint belongs to node ``name`` ('recorder' or '/ns/recorder')."""
+    full = info.node_namespace.rstrip('/') + '/' + info.node_name
+    return name in (info.node_name, full)
 
 
 class PlantNode(Node):
@@ -47,6 +61,16 @@ class PlantNode(Node):
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
+        self.wait_nodes = self._string_array(
+            'wait_for_nodes', 'nodes that must subscribe to every wait_for_topics topic before '
+            'sample 0 (e.g. [recorder]: the record is complete from k = 0)')
+        self.wait_topics = self._string_array(
+            'wait_for_topics', 'topics each wait_for_nodes node must subscribe to (empty = '
+            f'{MEASUREMENT}, {COMMAND}, /clock)') or [MEASUREMENT, COMMAND, '/clock']
+        self.start_timeout = float(param(self, 'start_timeout', 0.0, 'wall seconds to wait '
+                                         'for the peers before giving up (0 = wait for ever)'))
+        self.start_settle = float(param(self, 'start_settle', 0.1, 'wall seconds the peers '
+                                        'must be there on end before sample 0'))
         p = validate(common.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
@@ -77,28 +101,72 @@ class PlantNode(Node):
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
+        self._wait_t0 = time.monotonic()
+        self._ready_since = None
+        self.start_error = None       #: why the plant gave up waiting for its peers
         from rclpy.task import Future
         self.finished = Future()       #: done when the run is complete (spin on it)
 
-    # -- lock-step -----------------------------------------------------------------------------
+    def _string_array(self, name, description):
+        value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY,
+                                       ParameterDescriptor(description=description,
+                                                           read_only=True)).value
+        return [v for v in (value or []) if v]
+
+    # -- start ---------------------------------------------------------------------------------
+    def missing_peers(self):
+        """What the start still waits for, in words (empty: ready)."""
+        missing = []
+        if self.pub_meas.get_subscription_count() == 0:
+            missing.append(f'a subscriber of {MEASUREMENT} (controller)')
+        if self.count_publishers(COMMAND) == 0:
+            missing.append(f'a publisher of {COMMAND} (controller)')
+        if self.use_dist and (self.count_publishers(DISTURBANCE) == 0
+                              or self.pub_tick.get_subscription_count() == 0):
+            missing.append(f'disturbance node ({DISTURBANCE}, {TICK})')
+        own = {MEASUREMENT: self.pub_meas, '/clock': self.pub_clock, TICK: self.pub_tick}
+        for node in self.wait_nodes:
+            lacking = []
+            for topic in self.wait_topics:
+                subs = self.get_subscriptions_info_by_topic(topic)
+                if not any(_is_node(i, node) for i in subs):
+                    lacking.append(topic)
+                elif topic in own and own[topic].get_subscription_count() < sum(
+                        1 for i in subs if any(_is_node(i, n) for n in self.wait_nodes)):
+                    lacking.append(topic + ' (not matched yet)')
+            if lacking:
+                missing.append(f'{node} (subscription on {", ".join(lacking)})')
+        return missing
+
     def peers_ready(self):
-        ok = (self.pub_meas.get_subscription_count() > 0
-              and self.count_publishers(COMMAND) > 0)
-        if self.use_dist:
-            ok = ok and self.count_publishers(DISTURBANCE) > 0 \
-                and self.pub_tick.get_subscription_count() > 0
-        return ok
+        return not self.missing_peers()
 
     def _try_start(self):
         if self.state != 'starting':
             return
-        if not self.peers_ready():
-            if time.monotonic() - self._last_wait_log > 2.0:
-                self._last_wait_log = time.monotonic()
-                self.get_logger().info('waiting for controller' +
-                                       (' and disturbance node' if self.use_dist else ''))
+        now = time.monotonic()
+        missing = self.missing_peers()
+        if missing:
+            self._ready_since = None
+            if self.start_timeout > 0 and now - self._wait_t0 > self.start_timeout:
+                self.start_error = (f'gave up after {self.start_timeout:g} s waiting for '
+                                    + '; '.join(missing))
+                self.get_logger().error(self.start_error)
+                self._start_timer.cancel()
+                self.state = 'failed'
+                self.finished.set_result(None)
+            elif now - self._last_wait_log > 2.0:
+                self._last_wait_log = now
+                self.get_logger().info('waiting for ' + '; '.join(missing))
+            return
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self.start_settle:
             return
         self._start_timer.cancel()
+        if self.wait_nodes:
+            self.get_logger().info(f'starting: {", ".join(self.wait_nodes)} subscribed to '
+                                   f'{", ".join(self.wait_topics)}')
         if self.mode == 'lock_step':
             self._begin_sample()
         else:
