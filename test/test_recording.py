@@ -58,7 +58,7 @@ def test_round_trip_every_sample_in_order(recorded):
     stamps = [m[3] for m in meas]
     assert stamps == sorted(stamps) and stamps[1] - stamps[0] == 10_000_000
     assert {m[1] for m in meas} == {'sensor_msgs/msg/JointState'}
-    assert res.channels['/rgpc/measurement'][1]['offered_qos_profiles'].startswith('- history: 1')
+    assert res.channels['/rgpc/measurement'][1]['offered_qos_profiles'].startswith('- history: 2')
     assert 'MSG: std_msgs/Header\n' in res.schemas['sensor_msgs/msg/JointState']
     assert 'rosbag2' in res.metadata and 'serialized_metadata' in res.metadata['rosbag2']
     assert counts['/clock'] == len(log)

@@ -129,9 +129,9 @@ def type_hash(type_name):
     return ''
 
 
-def qos_yaml(reliable=True, transient_local=False, depth=10):
+def qos_yaml(reliable=True, transient_local=False, depth=10, keep_all=False):
     """One offered QoS profile in rosbag2's YAML (metadata version 8: integer enums)."""
-    prof = [{'history': 1, 'depth': depth, 'reliability': 1 if reliable else 2,
+    prof = [{'history': 2 if keep_all else 1, 'depth': depth, 'reliability': 1 if reliable else 2,
              'durability': 1 if transient_local else 2, 'deadline': dict(INFINITE),
              'lifespan': dict(INFINITE), 'liveliness': 1,
              'liveliness_lease_duration': dict(INFINITE),
@@ -179,6 +179,7 @@ class McapRecorder:
         self.last_ns = None
         self.closed = False
         self.error = None
+        self.lost = {}           #: topic → messages the middleware reported lost (metadata)
         if metadata:
             self._writer.add_metadata('rgpc', {k: str(v) for k, v in metadata.items()})
 
@@ -254,7 +255,9 @@ class McapRecorder:
             'files': [{'path': os.path.basename(self.path),
                        'starting_time': {'nanoseconds_since_epoch': first},
                        'duration': {'nanoseconds': last - first}, 'message_count': total}],
-            'custom_data': {}, 'ros_distro': 'jazzy'}}
+            'custom_data': {'messages_lost': str(sum(self.lost.values())),
+                            'messages_lost_by_topic': json.dumps(self.lost, sort_keys=True)},
+            'ros_distro': 'jazzy'}}
 
 
 def write_bag_metadata(path, meta):

@@ -46,12 +46,16 @@ Y_MEASURED, Y_TRUE, ACTUATOR = 'actuator_measured', 'actuator_true', 'actuator'
 D_NAME, ETA_NAME = 'load_disturbance', 'measurement_noise'
 
 # -- QoS, defined once by name ---------------------------------------------------------------
-#: Samples of a lock-step loop: nothing may be dropped, a little slack for bursts.
+#: Samples of the loop: nothing may be dropped or overwritten unread.  Reliable + keep-all: a
+#: sample stays in the writer until every matched reader has acknowledged it, so a lagging
+#: subscriber (the recorder under load) slows the publisher instead of losing samples; Fast
+#: DDS bounds the queue by its resource limits (5000 samples by default), beyond which a
+#: publish blocks (README: "Recording and replay").  ``depth`` is unused under keep-all.
 LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-#: Disturbance samples are published ahead of the loop in windows: deep reliable queue.
+                      history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
+#: Disturbance samples, published ahead of the loop in windows: the same guarantee.
 WINDOW_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+                        history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
 #: The current design: late joiners must get the last one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,

@@ -6,6 +6,13 @@ every rgpc topic, /clock, the controller diagnostics and /parameter_events (so a
 is visible in the log).  The file is closed cleanly on shutdown, Ctrl-C and SIGTERM; the
 Python buffer is pushed to the OS every ``flush_period`` so that after a SIGKILL everything
 up to the last complete chunk can be read back.
+
+Nothing is overwritten unread: the subscriptions keep all samples (reliable, keep-all, like
+the loop's publishers: a lagging recorder slows a lock-step loop instead of losing samples).
+Every ``message_lost`` event the middleware reports is counted per topic, logged at once and
+written into the rosbag2 metadata (``custom_data: messages_lost…``) and the closing log line.
+As its own process (``recorder_node``) the first Ctrl-C/SIGTERM stops recording only after
+what has already arrived is written (at most ``drain_timeout`` s); a second one stops at once.
 """
 
 import time
@@ -15,6 +22,7 @@ from .common import COMMAND, DESIGN, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 
 import importlib  # noqa: E402
 
+from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
@@ -69,6 +77,9 @@ class RecorderNode(Node):
         topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
         flush_period = float(param(self, 'flush_period', 0.5,
                                    'seconds between pushes of buffered data to the OS'))
+        self.drain_timeout = float(param(self, 'drain_timeout', 3.0, 'on Ctrl-C/SIGTERM: wall '
+                                         'seconds at most to write what has already arrived'))
+        self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         common.declare_fields(self, shared, read_only=True)
         meta = run_metadata(common.flat_params(self, shared), law='', mode='',
@@ -89,15 +100,27 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic, type_name):
         latched = topic in _LATCHED
-        qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
+        qos = QoSProfile(depth=1 if latched else 1000,
+                         history=HistoryPolicy.KEEP_LAST if latched else HistoryPolicy.KEEP_ALL,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                          else DurabilityPolicy.VOLATILE)
-        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth))
+        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth,
+                                                      keep_all=not latched))
         stamped = type_name in _STAMPED
+        self.lost.setdefault(topic, 0)
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, t=topic: self._on_lost(t, info))
         self.create_subscription(msg_class(type_name), topic,
                                  lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
-                                 qos, raw=True)
+                                 qos, raw=True, event_callbacks=events)
+
+    def _on_lost(self, topic, info):
+        n = int(info.total_count_change)
+        self.lost[topic] = self.lost.get(topic, 0) + n
+        self.rec.lost[topic] = self.lost[topic]
+        self.get_logger().error(f'{topic}: the middleware lost {n} message(s) before the '
+                                f'recorder took them ({self.lost[topic]} on this topic so far)')
 
     def _discover(self):
         known = dict(self.get_topic_names_and_types())
@@ -131,17 +154,65 @@ class RecorderNode(Node):
     def counts(self):
         return {t: v.count for t, v in self.rec.topics.items()}
 
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+    def drain(self, executor):
+        """Spin until nothing new has arrived for 0.3 s (at most ``drain_timeout`` s)."""
+        t_end = time.monotonic() + self.drain_timeout
+        last, quiet_since = self.total, time.monotonic()
+        while time.monotonic() < t_end and time.monotonic() - quiet_since < 0.3:
+            executor.spin_once(timeout_sec=0.05)
+            if self.total != last:
+                last, quiet_since = self.total, time.monotonic()
+
     def close(self):
-        """Finish the file (idempotent)."""
+        """Finish the file (idempotent) and say what is in it."""
+        if self.rec.closed:
+            return
         try:
             self.rec.close()
-            closing_logger(self).info(f'closed {self.path}')
+            lost = sum(self.lost.values())
+            counts = ', '.join(f'{t} {n}' for t, n in self.counts.items() if n)
+            log = closing_logger(self)
+            (log.error if lost else log.info)(
+                f'closed {self.path}: {self.total} messages ({counts}); messages lost: {lost}'
+                + (' (' + ', '.join(f'{t} {n}' for t, n in self.lost.items() if n) + ')'
+                   if lost else ''))
         except RecordingError as exc:
             self._fail(exc)
 
 
 def main(args=None):
-    common.run([RecorderNode], args)
+    """recorder_node: the first Ctrl-C/SIGTERM drains what has arrived, then closes."""
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+
+    def on_signal(signum, _frame):
+        if stop:
+            raise KeyboardInterrupt          # the second signal: stop at once
+        stop.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    node, ex = None, None
+    try:
+        node = RecorderNode()
+        ex = common.make_executor()
+        ex.add_node(node)
+        common.spin_while_ok(ex, until=lambda: bool(stop))
+        node.drain(ex)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        common.shutdown([node] if node is not None else [], ex)
+        rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
