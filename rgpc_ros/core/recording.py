@@ -194,6 +194,7 @@ class McapRecorder:
             topic=topic, message_encoding='cdr', schema_id=self._schemas[type_name],
             metadata={'offered_qos_profiles': qos, 'topic_type_hash': thash})
         self.topics[topic] = _Topic(cid, type_name, qos, type_hash=thash)
+        self.lost.setdefault(topic, 0)
 
     def write(self, topic, data, log_ns, publish_ns=None):
         """One serialized (CDR) message; raises RecordingError when the disk refuses it."""

@@ -1,0 +1,112 @@
+"""Nothing lost: the five nodes as separate processes, 6000 samples in lock-step, ten runs in a
+row and one with a design running in parallel on the machine — every sample k = 0 … 5999
+exactly once on measurement, command and /clock in every recording, and the recorder reports
+no lost message.  The recorder stops cleanly on Ctrl-C (no rosout error)."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from rgpc_ros.core.recording import read_messages
+
+from process_helpers import ROOT, NodeProcess, node_env
+
+STEPS = 6000
+TE_NS = 10_000_000
+TOPICS = ('/rgpc/measurement', '/rgpc/command', '/clock')
+RUNS = int(os.environ.get('RGPC_COMPLETE_RUNS', '10'))
+
+
+def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
+    """Start recorder, design server (unless one is given: it is a long-lived service),
+    controller, disturbance and plant as processes; wait for the plant's run; Ctrl-C the
+    recorder, then the others.  Returns (path, logs, seconds)."""
+    path = d / 'run.mcap'
+    t0 = time.monotonic()
+    procs = {'recorder': NodeProcess('recorder', d / 'recorder.log',
+                                     [f'path:={path}'])}
+    if design_server is None:
+        procs['design_server'] = NodeProcess('design_server', d / 'design_server.log')
+    procs['controller'] = NodeProcess('controller', d / 'controller.log', [f'law:={law}'])
+    procs['disturbance'] = NodeProcess('disturbance', d / 'disturbance.log')
+    procs['plant'] = NodeProcess('plant', d / 'plant.log', [
+        f'steps:={steps}', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0'])
+    try:
+        done = procs['plant'].wait_log(f'run complete: {steps} samples', timeout=150)
+        wall = time.monotonic() - t0
+        assert done, '\n'.join(f'--- {n}\n{p.log[-1500:]}' for n, p in procs.items())
+        codes = {'recorder': procs['recorder'].stop()}
+    finally:
+        for name, p in procs.items():
+            codes_ = p.stop()
+            if name != 'recorder':
+                codes.setdefault(name, codes_)
+    logs = {n: p.log for n, p in procs.items()}
+    assert codes['recorder'] == 0, logs['recorder'][-2000:]
+    return path, logs, wall
+
+
+def samples_by_topic(path):
+    res = read_messages(str(path))
+    assert res.complete, res.note
+    out = {t: [] for t in TOPICS}
+    for topic, _schema, _log, pub_ns, _data in res.messages:
+        if topic in out:
+            out[topic].append(pub_ns)
+    return res, out
+
+
+def check_complete(path, logs, steps=STEPS):
+    res, stamps = samples_by_topic(path)
+    for topic in TOPICS:
+        ks = [round(ns / TE_NS) for ns in stamps[topic]]
+        assert ks == list(range(steps)), (
+            f'{topic}: {len(ks)} samples, missing {sorted(set(range(steps)) - set(ks))[:20]}, '
+            f'duplicated {len(ks) - len(set(ks))}')
+    bag = yaml.safe_load(res.metadata['rosbag2']['serialized_metadata'])
+    custom = bag['rosbag2_bagfile_information']['custom_data']
+    assert custom['messages_lost'] == '0', custom
+    assert json.loads(custom['messages_lost_by_topic'])['/rgpc/measurement'] == 0
+    rec = logs['recorder']
+    assert 'messages lost: 0' in rec, rec[-2000:]
+    assert 'Failed to publish log message to rosout' not in rec, rec[-2000:]
+    assert 'starting: recorder subscribed to' in logs['plant'], logs['plant'][-2000:]
+
+
+@pytest.fixture(scope='module')
+def design_server(tmp_path_factory):
+    """One design server for the ten runs, as a user keeps it running."""
+    p = NodeProcess('design_server', tmp_path_factory.mktemp('ds') / 'design_server.log')
+    yield p
+    assert p.stop() == 0, p.log[-2000:]
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('run', range(RUNS))
+def test_lockstep_six_thousand_samples_complete(tmp_path, run, design_server, record_property):
+    path, logs, wall = run_five_nodes(tmp_path, design_server=design_server)
+    record_property('seconds', wall)
+    print(f'run {run}: {STEPS} samples in {wall:.1f} s (process start included)')
+    check_complete(path, logs)
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_complete_with_a_design_in_parallel(tmp_path):
+    # a design pipeline running over and over on the same machine while the loop runs
+    burner = subprocess.Popen(
+        [sys.executable, '-c', 'from rgpc_ros.cli import main\nwhile True: '
+         'main(["design", "--json"], out=open("/dev/null", "w"))'],
+        env=node_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        path, logs, wall = run_five_nodes(tmp_path)
+        assert burner.poll() is None, 'the parallel design stopped'
+    finally:
+        burner.kill()
+        burner.wait(timeout=10)
+    print(f'loaded run: {STEPS} samples in {wall:.1f} s')
+    check_complete(path, logs)
