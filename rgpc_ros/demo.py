@@ -64,16 +64,24 @@ def claims(design, analysis, runs):
     out = []
     a = analysis
     m = {n: r.metrics() for n, r in runs.items()}
-    pre = {n: r.signals.t < r.scenario.disturbance_time for n, r in runs.items()}
     if 'primary' in runs:
-        y0 = runs['primary'].signals.y
+        p0 = runs['primary']
         for n in ('robustified', 'robustified_integral'):
             if n in runs:
-                dy = float(np.max(np.abs(runs[n].signals.y[pre[n]] - y0[pre[n]])))
-                ok = dy < 1e-6 and a[n]['max_tracking_difference'] < 1e-9
+                # compare sample by sample on the samples both runs have (by sample time)
+                r = runs[n]
+                _, i, j = np.intersect1d(np.round(r.signals.t / design.te).astype(int),
+                                         np.round(p0.signals.t / design.te).astype(int),
+                                         return_indices=True)
+                pre = r.signals.t[i] < r.scenario.disturbance_time
+                used = int(np.count_nonzero(pre))
+                dy = float(np.max(np.abs(r.signals.y[i][pre] - p0.signals.y[j][pre]))) \
+                    if used else float('nan')
+                ok = used > 0 and dy < 1e-6 and a[n]['max_tracking_difference'] < 1e-9
                 out.append((f'{n}: tracking identical to the primary GPC', ok,
-                            f'max |y − y_primary| before the load step {dy:.2e}; '
-                            f'max |Gc1 − Gc0| = {a[n]["max_tracking_difference"]:.1e}'))
+                            f'max |y − y_primary| before the load step {dy:.2e} over {used} '
+                            f'common samples; max |Gc1 − Gc0| = '
+                            f'{a[n]["max_tracking_difference"]:.1e}'))
     out.append(('primary GPC violates the robust-stability bound |W3·Sc| < 1',
                 not a['primary']['w3sc_below_1_everywhere'],
                 f'max |W3·Sc0| = {a["primary"]["w3sc_peak"]:.3g}; ‖Sc0‖∞ = '
@@ -90,22 +98,31 @@ def claims(design, analysis, runs):
                     abs(a['robustified']['sd_peak'] - a['hinf']['sd_peak']) < 1e-6 and
                     abs(a['robustified']['sc_peak'] - a['hinf']['sc_peak']) < 1e-6,
                     f'‖Sd‖∞ {a["robustified"]["sd_peak"]:.4f} vs {a["hinf"]["sd_peak"]:.4f}'))
+    def used(n, mask=None):
+        r = runs[n]
+        k = len(r.signals.t) if mask is None else int(np.count_nonzero(mask(r)))
+        return f'{k} of {r.expected} samples'
+
+    noisy_mask = (lambda r: r.signals.t >= r.scenario.noise_start - 1e-12)
     if 'primary' in m:
         noisy = m['primary']['band_max'] is not None      # the run reaches the noise
         bp = m['primary']['band_max'] - m['primary']['band_min'] if noisy else None
         for n in ('robustified', 'robustified_integral'):
-            if n in m and noisy:
+            if n in m and noisy and m[n]['band_max'] is not None:
                 b = m[n]['band_max'] - m[n]['band_min']
                 out.append((f'{n}: narrower output band under noise than the primary GPC',
-                            b < bp, f'{b:.4f} vs {bp:.4f}'))
+                            b < bp, f'{b:.4f} vs {bp:.4f} (under noise: '
+                            f'{used(n, noisy_mask)} vs {used("primary", noisy_mask)})'))
             if n in m:
                 out.append((f'{n}: lower control energy than the primary GPC',
                             m[n]['max_u2'] < m['primary']['max_u2'],
-                            f'max u² {m[n]["max_u2"]:.4g} vs {m["primary"]["max_u2"]:.4g}'))
+                            f'max u² {m[n]["max_u2"]:.4g} vs {m["primary"]["max_u2"]:.4g} '
+                            f'({used(n)} vs {used("primary")})'))
     if 'robustified' in m:
         out.append(('robustified (paper route): a steady error remains after the load step '
                     '(Q has a pole at z = 1)', m['robustified']['error_after_load_pct'] > 0.05,
-                    f'{m["robustified"]["error_after_load_pct"]:.3f} % (paper 1.04 %)'))
+                    f'{m["robustified"]["error_after_load_pct"]:.3f} % (paper 1.04 %; '
+                    f'{used("robustified")})'))
     if 'robustified_integral' in a:
         out.append(('robustified_integral keeps integral action (|Sd| → 0 at low frequency)',
                     a['robustified_integral']['sd_at_w_min'] < 1e-3,
@@ -124,10 +141,15 @@ def _report(out_dir, design, runs, walls, real_time):
           f'Mode: {"real time" if real_time else "lock-step"}; Te = {design.te} s; '
           f'seed {next(iter(runs.values())).scenario.seed}. Every time-domain number below '
           'is rebuilt from the MCAP recordings alone.', '', '## Runs', '',
-          '| law | recording | samples | wall time [s] |', '|---|---|---|---|']
+          '| law | recording | samples used (of the run\'s) | gaps | wall time [s] |',
+          '|---|---|---|---|---|']
     for n, r in runs.items():
-        md.append(f'| {n} | `{os.path.basename(r.path)}` | {len(r.signals.t)} | '
-                  f'{walls[n]:.3f} |')
+        md.append(f'| {n} | `{os.path.basename(r.path)}` | {r.samples} of {r.expected} | '
+                  f'{r.gap_text()} | {walls[n]:.3f} |')
+    if any(not r.complete for r in runs.values()):
+        md += ['', 'Some runs have gaps (in real time a late or missing sample is normal): '
+               'Table 1, Figs 5–6 and the claims use the samples that have both a measurement '
+               'and a command, by sample time; each claim says how many.']
     md += ['', '## Table 1 (paper values in brackets where legible)', '',
            table1_markdown(metrics), '',
            'The paper\'s noise realization is unknown: compare bands and ratios, not digits. '
@@ -192,6 +214,9 @@ def main(argv=None):
             print(f'      {n} samples in {wall:.2f} s ({n / wall:.0f} steps/s){extra} → {path}',
                   flush=True)
             runs[law] = load_run(path)
+            if not runs[law].complete:
+                print(f'      recording: {runs[law].samples} of {runs[law].expected} samples; '
+                      f'gaps: {runs[law].gap_text()}', flush=True)
         print('writing the report …', flush=True)
         report, metrics, cl = _report(out_dir, design, runs, walls, args.real_time)
     except RgpcError as exc:

@@ -25,8 +25,11 @@ def cmd_replay(args, out):
         b = load_run(args.against)
         runs[_label(b, 'B') if _label(b, 'B') not in runs else _label(b, 'B') + ' (B)'] = b
     metrics = {name: r.metrics() for name, r in runs.items()}
-    doc = {'runs': {name: {'path': r.path, 'law': r.law, 'samples': int(len(r.signals.t)),
-                           'complete': not r.note, 'note': r.note, 'switches': r.switches,
+    doc = {'runs': {name: {'path': r.path, 'law': r.law, 'samples': r.samples,
+                           'expected_samples': r.expected, 'complete': r.complete,
+                           'missing': {t: len(ks) for t, ks in r.missing.items()},
+                           'gaps': r.gap_text(), 'messages_lost': r.lost,
+                           'note': r.note, 'switches': r.switches,
                            'metrics': metrics[name]} for name, r in runs.items()}}
     if args.against:
         ra, rb = list(runs.values())
@@ -38,7 +41,8 @@ def cmd_replay(args, out):
         except OSError as exc:
             raise RgpcError(f'--report {args.report}: cannot create ({exc.strerror})') from exc
         figs = time_figures({n: r.signals for n, r in runs.items()}, args.report)
-        md = ['# rgpc replay', ''] + [f'- {n}: `{r.path}` ({len(r.signals.t)} samples)'
+        md = ['# rgpc replay', ''] + [f'- {n}: `{r.path}` ({r.samples} of {r.expected} '
+                                      f'samples used; gaps: {r.gap_text()})'
                                       + (f' — {r.note}' if r.note else '')
                                       for n, r in runs.items()]
         md += ['', table1_markdown(metrics), ''] + [f'![{os.path.basename(f)}]'
@@ -51,6 +55,9 @@ def cmd_replay(args, out):
     for name, r in runs.items():
         if r.note:
             print(f'{name}: {r.note}', file=out)
+        if r.samples != r.expected or r.lost:
+            print(f'{name}: {r.samples} of {r.expected} samples used; gaps: {r.gap_text()}',
+                  file=out)
     print(table1_markdown(metrics), file=out)
     return None
 

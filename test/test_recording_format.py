@@ -130,12 +130,10 @@ def recording(tmp_path_factory):
     try:
         assert spin_until_done(ex, nodes, timeout=60)
         drain_recorder(ex, nodes)
-        from rgpc_ros.core.recording import type_hash
         endpoint_hashes = {}
         for topic, typ in DEFAULT_TOPICS.items():
             for info in nodes['recorder'].get_subscriptions_info_by_topic(topic):
                 endpoint_hashes[typ] = str(info.topic_type_hash)
-        del type_hash
     finally:
         shutdown(nodes.values(), ex)
         ctx.try_shutdown()

@@ -194,11 +194,12 @@ def table1_metrics(sig, scenario):
     * ``overshoot_pct``: peak of y above w before the load step, in %.
     """
     t, y, u, w = sig.t, sig.y, sig.u, sig.w
-    te = t[1] - t[0]
+    te = float(np.min(np.diff(t))) if len(t) > 1 else 1.0
 
     def at(time):
-        k = int(np.clip(round(time / te) - 1, 0, len(t) - 1))
-        return k
+        # the last sample before ``time`` (by sample time: a run read back may have gaps)
+        return int(np.clip(np.searchsorted(t, time - te + 1e-9 * te, side='right') - 1,
+                           0, len(t) - 1))
 
     amp = scenario.reference_amplitude or 1.0
     kb = at(scenario.disturbance_time)

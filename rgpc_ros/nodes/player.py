@@ -4,8 +4,18 @@
 ``start_offset`` s into the file, optionally looping); ``mode: lock_step`` replays sample by
 sample in stamp order as fast as the middleware takes it, with the recorded /clock.  Messages
 go out exactly as recorded (serialized CDR).  /parameter_events is never replayed.
+
+Start: by default (``wait_for_subscribers: -1``) the player publishes nothing before every
+subscriber it sees in the graph for the recorded topics has matched its publishers, and the
+graph has been stable for ``start_settle`` s; a log line says whom it waits for, and after
+``wait_timeout`` s it plays anyway and says who is missing.  ``wait_for_subscribers: N`` waits
+for N matched subscribers of the measurement topic instead, 0 for nothing.  Publishers are
+reliable and keep all samples.  When the file has been played (unless ``loop``) the player
+waits until its subscribers have acknowledged every message (at most ``ack_timeout`` s), logs
+how many messages it played and the process exits with code 0.
 """
 
+import sys
 import time
 
 from . import common
@@ -34,8 +44,15 @@ class PlayerNode(Node):
         start_offset = float(param(self, 'start_offset', 0.0,
                                    'seconds into the recording to start from'))
         self.loop = bool(param(self, 'loop', False, 'start again at the end (timed mode)'))
-        self.wait_subs = int(param(self, 'wait_for_subscribers', 0, 'publish only once this '
-                                   'many subscribers see the measurement topic'))
+        self.wait_subs = int(param(self, 'wait_for_subscribers', -1, 'before publishing: -1 = '
+                                   'every subscriber of the recorded topics seen in the graph has '
+                                   'matched, N = N subscribers of the measurement topic, 0 = none'))
+        self.wait_timeout = float(param(self, 'wait_timeout', 10.0, 'seconds to wait for the '
+                                        'subscribers before playing anyway'))
+        self.start_settle = float(param(self, 'start_settle', 0.5, 'seconds the subscribers '
+                                        'must be matched on end before the first message'))
+        self.ack_timeout = float(param(self, 'ack_timeout', 5.0, 'at the end: seconds to wait '
+                                       'for the subscribers to acknowledge every message'))
         res = read_messages(path)
         if res.note:
             self.get_logger().warning(res.note)
@@ -51,22 +68,62 @@ class PlayerNode(Node):
             if topic == '/parameter_events':
                 continue
             latched = 'durability: 1' in meta.get('offered_qos_profiles', '')
-            qos = QoSProfile(depth=1 if latched else 2000, history=HistoryPolicy.KEEP_LAST,
+            qos = QoSProfile(depth=1 if latched else 1000,
+                             history=HistoryPolicy.KEEP_LAST if latched
+                             else HistoryPolicy.KEEP_ALL,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
             self.pubs[topic] = self.create_publisher(msg_class(type_name), topic, qos)
         self.i = 0
         self.published = 0
+        self.by_topic = {}
         self.done = not self.messages
         self._start = None
+        self._t_created = self._last_wait_log = time.monotonic()
+        self._ready_since = None
         self.create_timer(0.001, self._tick)
 
+    def missing_subscribers(self):
+        """Recorded topics whose subscribers have not all matched yet, in words."""
+        if self.wait_subs == 0:
+            return []
+        if self.wait_subs > 0:
+            pub = self.pubs.get(common.MEASUREMENT)
+            n = pub.get_subscription_count() if pub is not None else 0
+            return [] if n >= self.wait_subs else [
+                f'{common.MEASUREMENT}: {n} of {self.wait_subs} subscribers matched']
+        out = []
+        for topic, pub in self.pubs.items():
+            seen = self.count_subscribers(topic)
+            matched = pub.get_subscription_count()
+            if matched < seen:
+                out.append(f'{topic}: {matched} of {seen} subscribers matched')
+        return out
+
     def _ready(self):
-        if self.wait_subs <= 0:
+        if self._start is not None:
             return True
-        pub = self.pubs.get(common.MEASUREMENT)
-        return pub is not None and pub.get_subscription_count() >= self.wait_subs
+        now = time.monotonic()
+        missing = self.missing_subscribers()
+        if missing:
+            self._ready_since = None
+            if now - self._t_created > self.wait_timeout:
+                self.get_logger().warning(f'playing after {self.wait_timeout:g} s without '
+                                          'every subscriber: ' + '; '.join(missing))
+                return True
+            if now - self._last_wait_log > 2.0:
+                self._last_wait_log = now
+                self.get_logger().info('waiting for ' + '; '.join(missing))
+            return False
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self.start_settle:
+            return False
+        subs = {t: p.get_subscription_count() for t, p in self.pubs.items()}
+        self.get_logger().info(f'playing {len(self.messages)} messages; matched subscribers: '
+                               + ', '.join(f'{t} {n}' for t, n in subs.items() if n))
+        return True
 
     def _tick(self):
         if self.done or not self._ready():
@@ -84,18 +141,55 @@ class PlayerNode(Node):
         for topic, _s, _log, _pub, data in self.messages[self.i:end]:
             self.pubs[topic].publish(data)
             self.published += 1
+            self.by_topic[topic] = self.by_topic.get(topic, 0) + 1
         self.i = end
         if self.i >= len(self.messages):
             if self.loop and self.mode == 'timed':
                 self.i, self._start = 0, time.monotonic()
             else:
                 self.done = True
-                self.get_logger().info(f'played {self.published} messages')
+
+    def wait_acked(self):
+        """Wait until every subscriber has acknowledged what was published (reliable)."""
+        from rclpy.duration import Duration
+        t_end = time.monotonic() + self.ack_timeout
+        for topic, pub in self.pubs.items():
+            left = max(0.0, t_end - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warning(f'{topic}: not every subscriber acknowledged the '
+                                          f'last messages within {self.ack_timeout:g} s')
+
+    def summary(self):
+        return (f'played {self.published} messages ('
+                + ', '.join(f'{t} {n}' for t, n in self.by_topic.items()) + ')')
 
 
 def main(args=None):
-    common.run([PlayerNode], args)
+    """player_node: plays the file and exits 0 when it has been played (unless ``loop``);
+    2 when the file cannot be read."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from ..core.errors import RgpcError
+    rclpy.init(args=args)
+    node, ex, code = None, None, 0
+    try:
+        node = PlayerNode()
+        ex = common.make_executor()
+        ex.add_node(node)
+        common.spin_while_ok(ex, until=lambda: node.done)
+        if node.done and rclpy.ok():
+            node.wait_acked()
+            node.get_logger().info(node.summary())
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RgpcError, ValueError) as exc:
+        print(f'player_node: error: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        common.shutdown([node] if node is not None else [], ex)
+        rclpy.try_shutdown()
+    return code
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

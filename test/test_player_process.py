@@ -1,0 +1,86 @@
+"""player_node as its own process, as a user runs it: it plays a recording into a subscriber
+that was started before it (it waits for that subscriber to match), every recorded
+measurement arrives exactly once, and the player exits by itself with code 0 saying how many
+messages it played."""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rgpc_ros.core.config import load_yaml
+from rgpc_ros.core.recording import read_messages
+from rgpc_ros.nodes.common import shutdown
+from rgpc_ros.nodes.loop import build_loop, drain_recorder, spin_until_done
+from rgpc_ros.paths import config_path
+
+from process_helpers import ROOT, NodeProcess, node_env
+from ros_helpers import executor_for, new_context, overrides
+
+pytestmark = pytest.mark.timeout(180)
+
+SUBSCRIBER = r'''
+import sys
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node('user_subscriber')
+def on_msg(msg):
+    print(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, flush=True)
+node.create_subscription(JointState, '/rgpc/measurement', on_msg, 10)
+print('ready', flush=True)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+'''
+
+
+@pytest.fixture(scope='module')
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp('play') / 'run.mcap'
+    ctx = new_context()
+    flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': 2.0})
+    ov = {k: overrides(flat) for k in ('design_server', 'disturbance', 'plant', 'recorder')}
+    ov['controller'] = overrides(flat, law='primary')
+    nodes = build_loop(context=ctx, overrides=ov, recorder={'path': str(path)})
+    ex = executor_for(ctx, nodes.values())
+    try:
+        assert spin_until_done(ex, nodes, timeout=60)
+        drain_recorder(ex, nodes)
+    finally:
+        shutdown(nodes.values(), ex)
+        ctx.try_shutdown()
+    return path
+
+
+@pytest.mark.parametrize('mode', ['timed', 'lock_step'])
+def test_player_process_plays_everything_once_and_exits(recording, tmp_path, mode):
+    res = read_messages(str(recording))
+    want = [m[3] for m in res.messages if m[0] == '/rgpc/measurement']
+    n_played = sum(1 for m in res.messages if m[0] != '/parameter_events')
+    assert len(want) == 201
+    sub = subprocess.Popen([sys.executable, '-c', SUBSCRIBER], env=node_env(), cwd=ROOT,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    player = None
+    try:
+        assert sub.stdout.readline().strip() == 'ready'
+        player = NodeProcess('player', tmp_path / 'player.log',
+                             [f'path:={recording}', f'mode:={mode}', 'rate:=4.0'], param_files=())
+        code = player.wait_exit(timeout=60)
+        assert code == 0, player.log[-3000:]
+        assert f'played {n_played} messages' in player.log, player.log[-2000:]
+        time.sleep(0.5)
+        sub.send_signal(2)
+        out, _ = sub.communicate(timeout=15)
+    finally:
+        if player is not None:
+            player.stop()
+        if sub.poll() is None:
+            sub.kill()
+            sub.wait()
+    got = [int(line) for line in out.split() if line.isdigit()]
+    assert got == want, (f'{len(got)} of {len(want)} received; '
+                         f'missing {sorted(set(want) - set(got))[:10]}')
