@@ -20,6 +20,7 @@ STEPS = 6000
 TE_NS = 10_000_000
 TOPICS = ('/rgpc/measurement', '/rgpc/command', '/clock')
 RUNS = int(os.environ.get('RGPC_COMPLETE_RUNS', '10'))
+PREFIX = f'complete{os.getpid()}'      # this test's loop names (process_helpers: remaps)
 
 
 def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
@@ -29,13 +30,15 @@ def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
     path = d / 'run.mcap'
     t0 = time.monotonic()
     procs = {'recorder': NodeProcess('recorder', d / 'recorder.log',
-                                     [f'path:={path}'])}
+                                     [f'path:={path}'], prefix=PREFIX)}
     if design_server is None:
-        procs['design_server'] = NodeProcess('design_server', d / 'design_server.log')
-    procs['controller'] = NodeProcess('controller', d / 'controller.log', [f'law:={law}'])
-    procs['disturbance'] = NodeProcess('disturbance', d / 'disturbance.log')
+        procs['design_server'] = NodeProcess('design_server', d / 'design_server.log',
+                                                prefix=PREFIX)
+    procs['controller'] = NodeProcess('controller', d / 'controller.log', [f'law:={law}'],
+                                     prefix=PREFIX)
+    procs['disturbance'] = NodeProcess('disturbance', d / 'disturbance.log', prefix=PREFIX)
     procs['plant'] = NodeProcess('plant', d / 'plant.log', [
-        f'steps:={steps}', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0'])
+        f'steps:={steps}', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0'], prefix=PREFIX)
     try:
         done = procs['plant'].wait_log(f'run complete: {steps} samples', timeout=150)
         wall = time.monotonic() - t0
@@ -81,7 +84,8 @@ def check_complete(path, logs, steps=STEPS):
 @pytest.fixture(scope='module')
 def design_server(tmp_path_factory):
     """One design server for the ten runs, as a user keeps it running."""
-    p = NodeProcess('design_server', tmp_path_factory.mktemp('ds') / 'design_server.log')
+    p = NodeProcess('design_server', tmp_path_factory.mktemp('ds') / 'design_server.log',
+                    prefix=PREFIX)
     yield p
     assert p.stop() == 0, p.log[-2000:]
 

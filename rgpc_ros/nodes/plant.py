@@ -119,9 +119,11 @@ class PlantNode(Node):
         missing = []
         if self.pub_meas.get_subscription_count() == 0:
             missing.append(f'a subscriber of {MEASUREMENT} (controller)')
-        if self.count_publishers(COMMAND) == 0:
+        # graph queries by endpoint info: they follow topic remapping (count_publishers does
+        # not in rclpy), so a loop remapped to other topic names still starts
+        if not self.get_publishers_info_by_topic(COMMAND):
             missing.append(f'a publisher of {COMMAND} (controller)')
-        if self.use_dist and (self.count_publishers(DISTURBANCE) == 0
+        if self.use_dist and (not self.get_publishers_info_by_topic(DISTURBANCE)
                               or self.pub_tick.get_subscription_count() == 0):
             missing.append(f'disturbance node ({DISTURBANCE}, {TICK})')
         own = {MEASUREMENT: self.pub_meas, '/clock': self.pub_clock, TICK: self.pub_tick}

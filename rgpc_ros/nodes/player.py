@@ -6,13 +6,14 @@ sample in stamp order as fast as the middleware takes it, with the recorded /clo
 go out exactly as recorded (serialized CDR).  /parameter_events is never replayed.
 
 Start: by default (``wait_for_subscribers: -1``) the player publishes nothing before every
-subscriber it sees in the graph for the recorded topics has matched its publishers, and the
-graph has been stable for ``start_settle`` s; a log line says whom it waits for, and after
-``wait_timeout`` s it plays anyway and says who is missing.  ``wait_for_subscribers: N`` waits
-for N matched subscribers of the measurement topic instead, 0 for nothing.  Publishers are
-reliable and keep all samples.  When the file has been played (unless ``loop``) the player
-waits until its subscribers have acknowledged every message (at most ``ack_timeout`` s), logs
-how many messages it played and the process exits with code 0.
+subscriber it sees in the graph for the recorded topics has matched its publishers, after
+``discovery_time`` s for discovery to find them (under load it takes seconds), stable for
+``start_settle`` s; a log line says whom it waits for, and after ``wait_timeout`` s it plays
+anyway and says who is missing.  ``wait_for_subscribers: N`` waits for N matched subscribers
+of the measurement topic instead, 0 for nothing.  Publishers are reliable and keep all
+samples.  When the file has been played (unless ``loop``) the player waits until its
+subscribers have acknowledged every message (at most ``ack_timeout`` s), logs how many
+messages it played and the process exits with code 0.
 """
 
 import sys
@@ -51,6 +52,10 @@ class PlayerNode(Node):
                                         'subscribers before playing anyway'))
         self.start_settle = float(param(self, 'start_settle', 0.5, 'seconds the subscribers '
                                         'must be matched on end before the first message'))
+        self.discovery_time = float(param(self, 'discovery_time', 3.5, 'wait_for_subscribers '
+                                          '-1: seconds to let discovery find the subscribers '
+                                          'that exist (one Fast DDS announcement period, 3 s, '
+                                          'and a margin)'))
         self.ack_timeout = float(param(self, 'ack_timeout', 5.0, 'at the end: seconds to wait '
                                        'for the subscribers to acknowledge every message'))
         res = read_messages(path)
@@ -59,7 +64,7 @@ class PlayerNode(Node):
         msgs = [m for m in res.messages if m[0] != '/parameter_events']
         if self.mode == 'lock_step':
             msgs.sort(key=lambda m: (m[3], m[2]))
-        t0 = msgs[0][2] if msgs else 0
+        t0 = min(m[2] for m in msgs) if msgs else 0     # lock-step order is by stamp
         off = int(start_offset * 1e9)
         self.messages = [m for m in msgs if m[2] - t0 >= off]
         self.t_first = self.messages[0][2] if self.messages else 0
@@ -95,7 +100,7 @@ class PlayerNode(Node):
                 f'{common.MEASUREMENT}: {n} of {self.wait_subs} subscribers matched']
         out = []
         for topic, pub in self.pubs.items():
-            seen = self.count_subscribers(topic)
+            seen = len(self.get_subscriptions_info_by_topic(topic))   # follows remapping
             matched = pub.get_subscription_count()
             if matched < seen:
                 out.append(f'{topic}: {matched} of {seen} subscribers matched')
@@ -105,6 +110,8 @@ class PlayerNode(Node):
         if self._start is not None:
             return True
         now = time.monotonic()
+        if self.wait_subs < 0 and now - self._t_created < self.discovery_time:
+            return False
         missing = self.missing_subscribers()
         if missing:
             self._ready_since = None
