@@ -14,7 +14,7 @@ import yaml
 
 from rgpc_ros.core.recording import read_messages
 
-from process_helpers import ROOT, NodeProcess, node_env
+from process_helpers import ROOT, NodeProcess, node_env, remaps
 
 STEPS = 6000
 TE_NS = 10_000_000
@@ -39,6 +39,7 @@ def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
     procs['disturbance'] = NodeProcess('disturbance', d / 'disturbance.log', prefix=PREFIX)
     procs['plant'] = NodeProcess('plant', d / 'plant.log', [
         f'steps:={steps}', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0'], prefix=PREFIX)
+    codes = {}
     try:
         done = procs['plant'].wait_log(f'run complete: {steps} samples', timeout=150)
         wall = time.monotonic() - t0
@@ -100,17 +101,53 @@ def test_lockstep_six_thousand_samples_complete(tmp_path, run, design_server, re
 
 
 @pytest.mark.timeout(300)
-def test_lockstep_complete_with_a_design_in_parallel(tmp_path):
+def test_lockstep_complete_with_a_design_in_parallel(tmp_path, design_server):
     # a design pipeline running over and over on the same machine while the loop runs
     burner = subprocess.Popen(
         [sys.executable, '-c', 'from rgpc_ros.cli import main\nwhile True: '
          'main(["design", "--json"], out=open("/dev/null", "w"))'],
         env=node_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        path, logs, wall = run_five_nodes(tmp_path)
+        path, logs, wall = run_five_nodes(tmp_path, design_server=design_server)
         assert burner.poll() is None, 'the parallel design stopped'
     finally:
         burner.kill()
         burner.wait(timeout=10)
     print(f'loaded run: {STEPS} samples in {wall:.1f} s')
     check_complete(path, logs)
+
+
+@pytest.mark.timeout(120)
+def test_rgpc_loop_ctrl_c_closes_without_rosout_errors(tmp_path):
+    """rgpc_loop with its recorder, interrupted mid-run: exit 0, the file finished, no
+    "Failed to publish log message to rosout" (the close is logged after the context is
+    down)."""
+    import signal
+    path = tmp_path / 'run.mcap'
+    cfg = tmp_path / 'long.yaml'
+    cfg.write_text('/**:\n  ros__parameters:\n    scenario:\n      duration: 100000.0\n'
+                   f'recorder:\n  ros__parameters:\n    path: {path}\n')
+    log = tmp_path / 'loop.log'
+    with open(log, 'w') as fh:
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'rgpc_ros.nodes.loop', '--ros-args', '--params-file',
+             os.path.join(ROOT, 'config', 'paper.yaml'), '--params-file', str(cfg),
+             *remaps(PREFIX + 'loop')],
+            env=dict(node_env(), RGPC_LOOP_RECORD='1'), cwd=ROOT, stdout=fh,
+            stderr=subprocess.STDOUT)
+        try:
+            t_end = time.monotonic() + 60
+            while not (path.exists() and path.stat().st_size > 100_000):
+                assert proc.poll() is None and time.monotonic() < t_end, log.read_text()
+                time.sleep(0.1)
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    out = log.read_text()
+    assert code == 0, out[-2000:]
+    assert 'Failed to publish log message to rosout' not in out, out[-2000:]
+    assert 'closed' in out and 'messages lost: 0' in out, out[-2000:]
+    assert read_messages(str(path)).complete

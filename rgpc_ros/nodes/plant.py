@@ -6,10 +6,10 @@ applied, and the loop's time goes out on /clock; the run is deterministic and eq
 a command that has not arrived by the next sample instant is counted late and the last one
 is held.
 
-Start: sample 0 goes out only when the controller (and the disturbance node) are there and
-every node named in ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of
-``wait_for_topics`` — matched by the plant's own publishers where the plant publishes the
-topic — for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing;
+Start: sample 0 goes out only when the controller (and the disturbance node) are there,
+matched both ways, every subscriber seen on the plant's own topics is matched, and every node
+named in ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of
+``wait_for_topics`` — all of it for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing;
 after ``start_timeout`` s (0 = wait for ever) the plant gives up without running.
 """
 
@@ -36,10 +36,13 @@ __all__ = ['PlantNode', 'main']
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration']
 
 
+def _full_name(info):
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
+
+
 def _is_node(info, name):
     """Whether a graph endpoint belongs to node ``name`` ('recorder' or '/ns/recorder')."""
-    full = info.node_namespace.rstrip('/') + '/' + info.node_name
-    return name in (info.node_name, full)
+    return name in (info.node_name, _full_name(info))
 
 
 class PlantNode(Node):
@@ -69,7 +72,7 @@ class PlantNode(Node):
             f'{MEASUREMENT}, {COMMAND}, /clock)') or [MEASUREMENT, COMMAND, '/clock']
         self.start_timeout = float(param(self, 'start_timeout', 0.0, 'wall seconds to wait '
                                          'for the peers before giving up (0 = wait for ever)'))
-        self.start_settle = float(param(self, 'start_settle', 0.1, 'wall seconds the peers '
+        self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
                                         'must be there on end before sample 0'))
         p = validate(common.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
@@ -83,8 +86,9 @@ class PlantNode(Node):
         self._meas_msg.header.frame_id = 'actuator'
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', LOOP_QOS)
-        self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
-        self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
+        self.sub_cmd = self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
+        self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
+                                                 WINDOW_QOS)
 
         self.k = 0
         self.u = 0.0                 # command held by the actuator
@@ -115,27 +119,33 @@ class PlantNode(Node):
 
     # -- start ---------------------------------------------------------------------------------
     def missing_peers(self):
-        """What the start still waits for, in words (empty: ready)."""
+        """What the start still waits for, in words (empty: ready).
+
+        Graph queries go by endpoint info (they follow topic remapping; rclpy's
+        count_publishers does not).  Both directions must be matched: a sample sent on a
+        volatile topic before its writer matched a reader is lost to that reader, and in
+        lock-step a lost tick, disturbance or command would stall the loop."""
         missing = []
-        if self.pub_meas.get_subscription_count() == 0:
-            missing.append(f'a subscriber of {MEASUREMENT} (controller)')
-        # graph queries by endpoint info: they follow topic remapping (count_publishers does
-        # not in rclpy), so a loop remapped to other topic names still starts
-        if not self.get_publishers_info_by_topic(COMMAND):
+        if self.sub_cmd.get_publisher_count() == 0:
             missing.append(f'a publisher of {COMMAND} (controller)')
-        if self.use_dist and (not self.get_publishers_info_by_topic(DISTURBANCE)
-                              or self.pub_tick.get_subscription_count() == 0):
-            missing.append(f'disturbance node ({DISTURBANCE}, {TICK})')
+        if self.use_dist and self.sub_dist.get_publisher_count() == 0:
+            missing.append(f'a publisher of {DISTURBANCE} (disturbance node)')
+        # the nodes that answer the plant subscribe to what it sends them
+        peers = [(COMMAND, MEASUREMENT)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
+        for answer, ask in peers:
+            subs = self.get_subscriptions_info_by_topic(ask)
+            for pub in self.get_publishers_info_by_topic(answer):
+                if not any(_is_node(i, _full_name(pub)) for i in subs):
+                    missing.append(f'{_full_name(pub)} (subscription on {ask})')
         own = {MEASUREMENT: self.pub_meas, '/clock': self.pub_clock, TICK: self.pub_tick}
+        for topic, pub in own.items():
+            seen = len(self.get_subscriptions_info_by_topic(topic))
+            if pub.get_subscription_count() < seen:
+                missing.append(f'{topic}: {pub.get_subscription_count()} of {seen} '
+                               'subscribers matched')
         for node in self.wait_nodes:
-            lacking = []
-            for topic in self.wait_topics:
-                subs = self.get_subscriptions_info_by_topic(topic)
-                if not any(_is_node(i, node) for i in subs):
-                    lacking.append(topic)
-                elif topic in own and own[topic].get_subscription_count() < sum(
-                        1 for i in subs if any(_is_node(i, n) for n in self.wait_nodes)):
-                    lacking.append(topic + ' (not matched yet)')
+            lacking = [t for t in self.wait_topics if not any(
+                _is_node(i, node) for i in self.get_subscriptions_info_by_topic(t))]
             if lacking:
                 missing.append(f'{node} (subscription on {", ".join(lacking)})')
         return missing
