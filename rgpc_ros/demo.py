@@ -98,6 +98,7 @@ def claims(design, analysis, runs):
                     abs(a['robustified']['sd_peak'] - a['hinf']['sd_peak']) < 1e-6 and
                     abs(a['robustified']['sc_peak'] - a['hinf']['sc_peak']) < 1e-6,
                     f'‖Sd‖∞ {a["robustified"]["sd_peak"]:.4f} vs {a["hinf"]["sd_peak"]:.4f}'))
+
     def used(n, mask=None):
         r = runs[n]
         k = len(r.signals.t) if mask is None else int(np.count_nonzero(mask(r)))
@@ -169,8 +170,9 @@ def _report(out_dir, design, runs, walls, real_time):
     md += ['', '## Does the paper\'s claim hold?', '']
     for text, ok, ev in cl:
         md.append(f'- {"✅ reproduced" if ok else "❌ not reproduced"} — {text}: {ev}')
-    md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
-                                    for f in figs]
+    md += ['', '## Figures', '', 'Figs 5–6 plot the samples each run has: ' + ', '.join(
+        f'{n} {r.samples} of {r.expected}' for n, r in runs.items()) + '.', '']
+    md += [f'![{os.path.basename(f)}]({os.path.basename(f)})' for f in figs]
     path = os.path.join(out_dir, 'report.md')
     with open(path, 'w', encoding='utf-8') as fh:
         fh.write('\n'.join(md) + '\n')

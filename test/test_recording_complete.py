@@ -43,8 +43,9 @@ def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
     try:
         done = procs['plant'].wait_log(f'run complete: {steps} samples', timeout=150)
         wall = time.monotonic() - t0
-        assert done, '\n'.join(f'--- {n}\n{p.log[-1500:]}' for n, p in procs.items())
-        codes = {'recorder': procs['recorder'].stop()}
+        codes['recorder'] = procs['recorder'].stop()
+        assert done, '\n'.join(f'--- {n}\n{p.log[-1500:]}' for n, p in procs.items()) + \
+            '\n--- recorded: ' + _last_samples(path)
     finally:
         for name, p in procs.items():
             codes_ = p.stop()
@@ -53,6 +54,19 @@ def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
     logs = {n: p.log for n, p in procs.items()}
     assert codes['recorder'] == 0, logs['recorder'][-2000:]
     return path, logs, wall
+
+
+def _last_samples(path):
+    """What a stalled run recorded: count and last k per loop topic."""
+    try:
+        res = read_messages(str(path))
+    except Exception as exc:  # noqa: BLE001 - a diagnostic only
+        return repr(exc)
+    out = []
+    for topic in TOPICS + ('/rgpc/disturbance', '/rgpc/tick'):
+        ks = [round(m[3] / TE_NS) for m in res.messages if m[0] == topic]
+        out.append(f'{topic} {len(ks)} (last k {ks[-1] if ks else None})')
+    return ', '.join(out)
 
 
 def samples_by_topic(path):

@@ -147,6 +147,30 @@ def sample_of(stamp, te):
     return int(round((stamp.sec + stamp.nanosec * 1e-9) / te))
 
 
+def wait_matched(node, publisher, topic, peers_of=None, timeout=2.0):
+    """Before a node's first sample on a volatile topic: wait (at most ``timeout`` s) until
+    every node that publishes ``peers_of`` (the one that asked, e.g. the plant) shows a
+    subscription on ``topic`` in this node's graph, and every subscription the graph shows
+    there has matched ``publisher`` — a sample written before its writer matched a reader is
+    never delivered to that reader.  Matching runs in the middleware's threads, so a short
+    poll inside a callback is enough.  Returns whether that was reached."""
+    import time
+
+    def name(info):
+        return (info.node_namespace.rstrip('/') + '/' + info.node_name)
+
+    t_end = time.monotonic() + timeout
+    while True:
+        subs = node.get_subscriptions_info_by_topic(topic)
+        have = {name(i) for i in subs}
+        want = {name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
+            if peers_of else set()
+        if (want <= have and publisher.get_subscription_count() >= len(subs)) \
+                or time.monotonic() > t_end:
+            return want <= have and publisher.get_subscription_count() >= len(subs)
+        time.sleep(0.005)
+
+
 def make_executor(kind='events'):
     """The executor the loop runs on: rclpy's EventsExecutor (fastest here) or single-threaded."""
     if kind == 'events':

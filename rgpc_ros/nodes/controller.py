@@ -73,6 +73,7 @@ class ControllerNode(Node):
         self.version = 0
         self.rt = None                 # active RuntimeLaw
         self.pending = None            # measurement that arrived before a law was loaded
+        self._cmd_matched = False
         self.counts = {'samples': 0, 'bad_measurements': 0, 'switches': 0, 'reloads': 0,
                        'rejected_switches': 0, 'plant_silent': 0}
         self.compute = deque(maxlen=1000)     # compute times of the last samples [s]
@@ -249,6 +250,9 @@ class ControllerNode(Node):
         cmd.header.stamp = common.stamp_of(k, self.te)
         cmd.position = [w]
         cmd.effort = [u]
+        if not self._cmd_matched:      # the first command: every subscriber gets it
+            common.wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT)
+            self._cmd_matched = True
         self.pub_cmd.publish(cmd)
 
     def publish_diagnostics(self):

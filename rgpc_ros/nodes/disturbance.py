@@ -75,6 +75,8 @@ class DisturbanceNode(Node):
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return
+        if self.next_k == 0:           # the first window: every subscriber gets it
+            common.wait_matched(self, self.pub, DISTURBANCE, peers_of=TICK)
         for i, eta in enumerate(self.noise.take(n)):
             self.pub.publish(self.sample(self.next_k + i, eta))
         self.next_k += n

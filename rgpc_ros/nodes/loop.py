@@ -66,7 +66,11 @@ def drain_recorder(executor, nodes, timeout=5.0):
 def main(args=None):
     """Entry point; the recorder joins when RGPC_LOOP_RECORD=1 is set."""
     import os
-    rclpy.init(args=args if args is not None else sys.argv)
+    from rclpy.signals import SignalHandlerOptions
+    from .recorder import stop_on_signals
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()      # Ctrl-C/SIGTERM end the spin; the close runs after it
     nodes = {}
     ex = None
     try:
@@ -76,7 +80,7 @@ def main(args=None):
         for n in nodes.values():
             ex.add_node(n)
         plant = nodes['plant']
-        common.spin_while_ok(ex, until=lambda: plant.done)
+        common.spin_while_ok(ex, until=lambda: plant.done or bool(stop))
         if rclpy.ok():
             nodes['controller'].publish_diagnostics()
     except (KeyboardInterrupt, ExternalShutdownException):

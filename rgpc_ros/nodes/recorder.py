@@ -31,7 +31,8 @@ from ..core.config import FIELD_BY_NAME  # noqa: E402
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata  # noqa: E402
 from ..core.recording import stamp_ns_of_cdr  # noqa: E402
 
-__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger',
+           'stop_on_signals']
 
 #: topic → message type of what the loop publishes
 DEFAULT_TOPICS = {
@@ -184,23 +185,31 @@ class RecorderNode(Node):
             self._fail(exc)
 
 
-def main(args=None):
-    """recorder_node: the first Ctrl-C/SIGTERM drains what has arrived, then closes."""
+def stop_on_signals():
+    """Ctrl-C/SIGTERM handlers for a process that started rclpy without its own
+    (``SignalHandlerOptions.NO``): the first signal only sets the returned flag (the process
+    spins until it is set, then closes its files with the context still valid — no rosout
+    error, nothing raised inside a callback); the second raises KeyboardInterrupt."""
     import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
 
     def on_signal(signum, _frame):
         if stop:
-            raise KeyboardInterrupt          # the second signal: stop at once
+            raise KeyboardInterrupt
         stop.append(signum)
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    return stop
+
+
+def main(args=None):
+    """recorder_node: the first Ctrl-C/SIGTERM drains what has arrived, then closes."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
     node, ex = None, None
     try:
         node = RecorderNode()
