@@ -49,6 +49,7 @@ from ..core.switching import LawSwitcher
 from .. import interface, validation
 from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime
+from .graph import wait_matched
 from .qos import LATCHED_QOS, LOOP_QOS
 
 __all__ = ['ControllerNode', 'main']
@@ -108,6 +109,7 @@ class ControllerNode(Node):
         self.rt = None                 # active RuntimeLaw
         self.switcher = None           # every served law, one driving (LawSwitcher)
         self.pending = None            # measurement that arrived before a law was loaded
+        self._cmd_matched = False
         self.counts = {'samples': 0, 'bad_measurements': 0, 'missed_measurements': 0,
                        'applied_corrections': 0,
                        'switches': 0, 'reloads': 0,
@@ -385,6 +387,9 @@ class ControllerNode(Node):
         cmd.header.stamp = interface.stamp_of(k, self.te)
         cmd.position = [w]
         cmd.effort = [u]
+        if not self._cmd_matched:      # the first command: every subscriber gets it
+            wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT)
+            self._cmd_matched = True
         self.pub_cmd.publish(cmd)
 
     def publish_diagnostics(self):

@@ -21,6 +21,7 @@ from ..core.simulate import NoiseStream
 from .. import interface, validation
 from ..interface import DISTURBANCE, TICK, D_NAME, ETA_NAME
 from . import parameters, runtime
+from .graph import wait_matched
 from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['DisturbanceNode', 'disturbance_value', 'main']
@@ -92,6 +93,8 @@ class DisturbanceNode(Node):
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return
+        if self.next_k == 0:           # the first window: every subscriber gets it
+            wait_matched(self, self.pub, DISTURBANCE, peers_of=TICK)
         for i, eta in enumerate(self.noise.take(n)):
             self.pub.publish(self.sample(self.next_k + i, eta))
         self.next_k += n

@@ -20,7 +20,7 @@ from ..core.errors import RgpcError
 from ..domains import ensure_local_discovery
 from ..interface import COMMAND
 from .parameters import overrides_from_flat
-from .runtime import make_executor, shutdown, spin_until
+from .runtime import make_executor, shutdown, spin_until, stop_on_signals
 
 __all__ = ['NODE_NAMES', 'build_loop', 'loop_overrides', 'LoopRun', 'main']
 
@@ -42,7 +42,14 @@ def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
     from .excitation import ExcitationNode
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
-    ov = overrides or {}
+    ov = dict(overrides or {})
+    if recorder is not None:
+        # the plant starts only when the recorder subscribes (and is matched): k = 0 is in the file
+        from rclpy.parameter import Parameter
+        plant_ov = list(ov.get('plant', []))
+        if not any(p.name == 'wait_for_nodes' for p in plant_ov):
+            plant_ov.append(Parameter('wait_for_nodes', value=[recorder.get('name', 'recorder')]))
+        ov['plant'] = plant_ov
     classes = {'design_server': DesignServer, 'disturbance': DisturbanceNode,
                'controller': ControllerNode, 'plant': PlantNode}
     if open_loop:
@@ -120,10 +127,12 @@ class LoopRun:
     def __getitem__(self, name):
         return self.nodes[name]
 
-    def spin(self, timeout=None):
-        """Spin until the plant has finished (True), or ``timeout`` s / a shutdown (False)."""
+    def spin(self, timeout=None, until=None):
+        """Spin until the plant has finished (True), or ``timeout`` s / a shutdown / ``until()``
+        (False)."""
         t0 = time.monotonic()
-        done = spin_until(self.executor, self.nodes['plant'].finished, self.context, timeout)
+        done = spin_until(self.executor, self.nodes['plant'].finished, self.context, timeout,
+                          until)
         self.wall = time.monotonic() - t0
         return done
 
@@ -168,13 +177,16 @@ class LoopRun:
 
 def main(args=None):
     """Entry point: ``rgpc_loop [--ros-args …]``."""
+    from rclpy.signals import SignalHandlerOptions
     ensure_local_discovery()
-    rclpy.init(args=args if args is not None else sys.argv)
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()      # Ctrl-C/SIGTERM end the spin; the close runs after it
     record = os.environ.get('RGPC_LOOP_RECORD') == '1'
     try:
         with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
-            run.spin()
+            run.spin(until=lambda: bool(stop))
             if run.context.ok():
                 if record:
                     run.drain_recorder()

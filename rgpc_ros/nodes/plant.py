@@ -10,6 +10,12 @@ Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
 counted by reason, logged (throttled) and the loop goes on with the last good value.  The
 counts go out on /rgpc/diagnostics every ``diagnostics_period`` samples, in both modes.
+
+Start: sample 0 goes out only when the controller (and the disturbance node) are there,
+matched both ways, every subscriber seen on the plant's own topics is matched, and every node
+named in ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of
+``wait_for_topics`` — all of it for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing;
+after ``start_timeout`` s (0 = wait for ever) the plant gives up without running.
 """
 
 import math
@@ -18,7 +24,9 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.task import Future
+from rcl_interfaces.msg import ParameterDescriptor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -36,6 +44,15 @@ __all__ = ['PlantNode', 'main']
 
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
            'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
+
+
+def _full_name(info):
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
+
+
+def _is_node(info, name):
+    """Whether a graph endpoint belongs to node ``name`` ('recorder' or '/ns/recorder')."""
+    return name in (info.node_name, _full_name(info))
 
 
 class PlantNode(Node):
@@ -62,6 +79,16 @@ class PlantNode(Node):
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
             '(a sensor dropout)') if k >= 0}
+        self.wait_nodes = self._string_array(
+            'wait_for_nodes', 'nodes that must subscribe to every wait_for_topics topic before '
+            'sample 0 (e.g. [recorder]: the record is complete from k = 0)')
+        self.wait_topics = self._string_array(
+            'wait_for_topics', 'topics each wait_for_nodes node must subscribe to (empty = '
+            f'{MEASUREMENT}, {COMMAND}, /clock)') or [MEASUREMENT, COMMAND, CLOCK]
+        self.start_timeout = float(param(self, 'start_timeout', 0.0, 'wall seconds to wait '
+                                         'for the peers before giving up (0 = wait for ever)'))
+        self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
+                                        'must be there on end before sample 0'))
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
@@ -77,8 +104,9 @@ class PlantNode(Node):
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
-        self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
+        self.sub_cmd = self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
+        self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
+                                                 WINDOW_QOS)
 
         self.k = 0
         self.u = 0.0                 # command held by the actuator
@@ -98,27 +126,79 @@ class PlantNode(Node):
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
+        self._wait_t0 = time.monotonic()
+        self._ready_since = None
+        self.start_error = None       #: why the plant gave up waiting for its peers
         self.finished = Future()       #: done when the run is complete (spin on it)
 
-    # -- lock-step -----------------------------------------------------------------------------
+    def _string_array(self, name, description):
+        value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY,
+                                       ParameterDescriptor(description=description,
+                                                           read_only=True)).value
+        return [v for v in (value or []) if v]
+
+    # -- start ---------------------------------------------------------------------------------
+    def missing_peers(self):
+        """What the start still waits for, in words (empty: ready).
+
+        Graph queries go by endpoint info (they follow topic remapping; rclpy's
+        count_publishers does not).  Both directions must be matched: a sample sent on a
+        volatile topic before its writer matched a reader is lost to that reader, and in
+        lock-step a lost tick, disturbance or command would stall the loop."""
+        missing = []
+        if self.sub_cmd.get_publisher_count() == 0:
+            missing.append(f'a publisher of {COMMAND} (controller)')
+        if self.use_dist and self.sub_dist.get_publisher_count() == 0:
+            missing.append(f'a publisher of {DISTURBANCE} (disturbance node)')
+        # the nodes that answer the plant subscribe to what it sends them
+        peers = [(COMMAND, MEASUREMENT)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
+        for answer, ask in peers:
+            subs = self.get_subscriptions_info_by_topic(ask)
+            for pub in self.get_publishers_info_by_topic(answer):
+                if not any(_is_node(i, _full_name(pub)) for i in subs):
+                    missing.append(f'{_full_name(pub)} (subscription on {ask})')
+        own = {MEASUREMENT: self.pub_meas, CLOCK: self.pub_clock, TICK: self.pub_tick}
+        for topic, pub in own.items():
+            seen = len(self.get_subscriptions_info_by_topic(topic))
+            if pub.get_subscription_count() < seen:
+                missing.append(f'{topic}: {pub.get_subscription_count()} of {seen} '
+                               'subscribers matched')
+        for node in self.wait_nodes:
+            lacking = [t for t in self.wait_topics if not any(
+                _is_node(i, node) for i in self.get_subscriptions_info_by_topic(t))]
+            if lacking:
+                missing.append(f'{node} (subscription on {", ".join(lacking)})')
+        return missing
+
     def peers_ready(self):
-        ok = (self.pub_meas.get_subscription_count() > 0
-              and self.count_publishers(COMMAND) > 0)
-        if self.use_dist:
-            ok = ok and self.count_publishers(DISTURBANCE) > 0 \
-                and self.pub_tick.get_subscription_count() > 0
-        return ok
+        return not self.missing_peers()
 
     def _try_start(self):
         if self.state != 'starting':
             return
-        if not self.peers_ready():
-            if time.monotonic() - self._last_wait_log > 2.0:
-                self._last_wait_log = time.monotonic()
-                self.get_logger().info('waiting for controller' +
-                                       (' and disturbance node' if self.use_dist else ''))
+        now = time.monotonic()
+        missing = self.missing_peers()
+        if missing:
+            self._ready_since = None
+            if self.start_timeout > 0 and now - self._wait_t0 > self.start_timeout:
+                self.start_error = (f'gave up after {self.start_timeout:g} s waiting for '
+                                    + '; '.join(missing))
+                self.get_logger().error(self.start_error)
+                self._start_timer.cancel()
+                self.state = 'failed'
+                self.finished.set_result(None)
+            elif now - self._last_wait_log > 2.0:
+                self._last_wait_log = now
+                self.get_logger().info('waiting for ' + '; '.join(missing))
+            return
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since < self.start_settle:
             return
         self._start_timer.cancel()
+        if self.wait_nodes:
+            self.get_logger().info(f'starting: {", ".join(self.wait_nodes)} subscribed to '
+                                   f'{", ".join(self.wait_topics)}')
         if self.mode == 'lock_step':
             self._begin_sample()
         else:

@@ -8,18 +8,22 @@ from ..interface import LATCHED_TOPICS
 __all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'qos_for',
            'offered_is_latched']
 
-#: Samples of a lock-step loop: nothing may be dropped, a little slack for bursts.
+#: Samples of the loop: nothing may be dropped or overwritten unread.  Reliable + keep-all: a
+#: sample stays in the writer until every matched reader has acknowledged it, so a lagging
+#: subscriber (the recorder under load) slows the publisher instead of losing samples; Fast
+#: DDS bounds the queue by its resource limits (5000 samples by default), beyond which a
+#: publish blocks (README: "Recording and replay").  ``depth`` is unused under keep-all.
 LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-#: Disturbance samples are published ahead of the loop in windows: deep reliable queue.
+                      history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
+#: Disturbance samples, published ahead of the loop in windows: the same guarantee.
 WINDOW_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+                        history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
 #: The current design: late joiners must get the last one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Queue depth of the recorder's subscriptions and the player's publishers.
-RECORD_DEPTH = 2000
+RECORD_DEPTH = 1000
 
 
 def qos_for(topic=None, latched=None):
@@ -31,7 +35,7 @@ def qos_for(topic=None, latched=None):
     if latched:
         return LATCHED_QOS
     return QoSProfile(depth=RECORD_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+                      history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
 
 
 def offered_is_latched(offered_qos_profiles):

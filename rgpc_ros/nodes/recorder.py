@@ -6,11 +6,19 @@ every rgpc topic, /clock, the controller diagnostics and /parameter_events (so a
 is visible in the log).  The file is closed cleanly on shutdown, Ctrl-C and SIGTERM; the
 Python buffer is pushed to the OS every ``flush_period`` so that after a SIGKILL everything
 up to the last complete chunk can be read back.
+
+Nothing is overwritten unread: the subscriptions keep all samples (reliable, keep-all, like
+the loop's publishers: a lagging recorder slows a lock-step loop instead of losing samples).
+Every ``message_lost`` event the middleware reports is counted per topic, logged at once and
+written into the rosbag2 metadata (``custom_data: messages_lost…``) and the closing log line.
+As its own process (``recorder_node``) the first Ctrl-C/SIGTERM stops recording only after
+what has already arrived is written (at most ``drain_timeout`` s); a second one stops at once.
 """
 
 import importlib
 import time
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from ..core.config import FIELD_BY_NAME
@@ -20,7 +28,7 @@ from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
 from . import parameters, runtime
 from .qos import qos_for
 
-__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class']
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
 #: topics recorded by default: everything the loop publishes
 DEFAULT_TOPICS = TOPIC_TYPES
@@ -30,6 +38,16 @@ def msg_class(type_name):
     """'pkg/msg/Type' → the generated Python class."""
     pkg, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def closing_logger(node):
+    """The node's logger while its context is up; after Ctrl-C/SIGTERM has shut the context
+    down, a child logger that rcl does not forward to /rosout (the node's own one would print
+    "Failed to publish log message to rosout: publisher's context is invalid")."""
+    if node.context.ok():
+        return node.get_logger()
+    import rclpy.logging
+    return rclpy.logging.get_logger(f'{node.get_name()}.shutdown')
 
 
 class RecorderNode(Node):
@@ -44,6 +62,9 @@ class RecorderNode(Node):
         topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
         flush_period = float(param(self, 'flush_period', 0.5,
                                    'seconds between pushes of buffered data to the OS'))
+        self.drain_timeout = float(param(self, 'drain_timeout', 3.0, 'on Ctrl-C/SIGTERM: wall '
+                                         'seconds at most to write what has already arrived'))
+        self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
         meta = run_metadata(parameters.flat_params(self, shared), law='', mode='',
@@ -65,11 +86,22 @@ class RecorderNode(Node):
     def _subscribe(self, topic, type_name):
         latched = topic in LATCHED_TOPICS
         qos = qos_for(topic)
-        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth))
+        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth,
+                                                      keep_all=not latched))
         stamped = type_name in STAMPED_TYPES
+        self.lost.setdefault(topic, 0)
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, t=topic: self._on_lost(t, info))
         self.create_subscription(msg_class(type_name), topic,
                                  lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
-                                 qos, raw=True)
+                                 qos, raw=True, event_callbacks=events)
+
+    def _on_lost(self, topic, info):
+        n = int(info.total_count_change)
+        self.lost[topic] = self.lost.get(topic, 0) + n
+        self.rec.lost[topic] = self.lost[topic]
+        self.get_logger().error(f'{topic}: the middleware lost {n} message(s) before the '
+                                f'recorder took them ({self.lost[topic]} on this topic so far)')
 
     def _discover(self):
         known = dict(self.get_topic_names_and_types())
@@ -97,24 +129,45 @@ class RecorderNode(Node):
 
     def _fail(self, exc):
         self.failed = str(exc)
-        self.get_logger().error(f'{exc} — recording stopped, the loop goes on')
+        closing_logger(self).error(f'{exc} — recording stopped, the loop goes on')
 
     @property
     def counts(self):
         return {t: v.count for t, v in self.rec.topics.items()}
 
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+    def drain(self, executor):
+        """Spin until nothing new has arrived for 0.3 s (at most ``drain_timeout`` s)."""
+        t_end = time.monotonic() + self.drain_timeout
+        last, quiet_since = self.total, time.monotonic()
+        while time.monotonic() < t_end and time.monotonic() - quiet_since < 0.3:
+            executor.spin_once(timeout_sec=0.05)
+            if self.total != last:
+                last, quiet_since = self.total, time.monotonic()
+
     def close(self):
-        """Finish the file (idempotent)."""
+        """Finish the file (idempotent) and say what is in it."""
+        if self.rec.closed:
+            return
         try:
             self.rec.close()
-            self.get_logger().info(f'closed {self.path}')
+            lost = sum(self.lost.values())
+            counts = ', '.join(f'{t} {n}' for t, n in self.counts.items() if n)
+            log = closing_logger(self)
+            (log.error if lost else log.info)(
+                f'closed {self.path}: {self.total} messages ({counts}); messages lost: {lost}'
+                + (' (' + ', '.join(f'{t} {n}' for t, n in self.lost.items() if n) + ')'
+                   if lost else ''))
         except RecordingError as exc:
             self._fail(exc)
 
 
 def main(args=None):
+    """recorder_node: the first Ctrl-C/SIGTERM drains what has arrived, then closes."""
     runtime.run([RecorderNode], args)
-
 
 if __name__ == '__main__':
     main()

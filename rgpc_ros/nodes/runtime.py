@@ -11,8 +11,8 @@ from rclpy.executors import ExternalShutdownException
 
 from ..domains import claim_domain_id, ensure_local_discovery, release_domain_id
 
-__all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok', 'spin_until', 'run',
-           'shutdown']
+__all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok',
+           'spin_until', 'stop_on_signals', 'run', 'shutdown']
 
 #: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
 EXECUTORS = ('events', 'single_threaded')
@@ -59,16 +59,16 @@ def spin_while_ok(executor, until=None, context=None):
             raise
 
 
-def spin_until(executor, future, context=None, timeout=None):
-    """Spin until ``future`` is done, the context shuts down or ``timeout`` wall seconds pass;
-    return whether the future is done.
+def spin_until(executor, future, context=None, timeout=None, until=None):
+    """Spin until ``future`` is done, the context shuts down, ``until()`` is true or
+    ``timeout`` wall seconds pass; return whether the future is done.
 
     ``spin_until_future_complete`` keeps the EventsExecutor in its own loop (no return to
     Python per event): several times the rate of a spin_once loop.  It is called in slices of
     :data:`SPIN_SLICE` · 5 so that a shutdown is noticed.
     """
     deadline = None if timeout is None else time.monotonic() + timeout
-    while not future.done() and rclpy.ok(context=context):
+    while not future.done() and rclpy.ok(context=context) and not (until and until()):
         left = 5 * SPIN_SLICE if deadline is None else min(5 * SPIN_SLICE,
                                                            deadline - time.monotonic())
         if left <= 0:
@@ -82,24 +82,61 @@ def spin_until(executor, future, context=None, timeout=None):
     return future.done()
 
 
-def run(node_factories, args=None, executor='events'):
-    """A node process: local discovery, rclpy, the nodes, spin until Ctrl-C/SIGTERM, then a
-    clean shutdown."""
+def stop_on_signals():
+    """Ctrl-C/SIGTERM handlers for a process that started rclpy without its own
+    (``SignalHandlerOptions.NO``): the first signal only sets the returned flag (the process
+    spins until it is set, then closes its files with the context still valid — no rosout
+    error, nothing raised inside a callback); the second raises KeyboardInterrupt."""
+    import signal
+    stop = []
+
+    def on_signal(signum, _frame):
+        if stop:
+            raise KeyboardInterrupt
+        stop.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    return stop
+
+
+
+def run(node_factories, args=None, executor='events', until=None):
+    """A node process: local discovery, rclpy without its own signal handler, the nodes, spin
+    until Ctrl-C/SIGTERM (or ``until(nodes)``), let every node that has ``drain(executor)``
+    take what has already arrived, then close and shut down with the context still valid (no
+    rosout errors, nothing raised inside a callback).  A second Ctrl-C stops at once.
+
+    Returns the process's exit code: 0, or 2 when a node refuses to start (a bad parameter,
+    an unreadable file: one line on stderr)."""
+    import sys
+    from rclpy.signals import SignalHandlerOptions
+    from ..core.errors import RgpcError
     ensure_local_discovery()
-    rclpy.init(args=args)
-    nodes = []
-    ex = None
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
+    nodes, ex, code = [], None, 0
     try:
         nodes = [f() for f in node_factories]
         ex = make_executor(executor)
         for n in nodes:
             ex.add_node(n)
-        spin_while_ok(ex)
+        spin_while_ok(ex, until=lambda: bool(stop) or bool(until and until(nodes)))
+        for n in nodes:
+            drain = getattr(n, 'drain', None)
+            if drain is not None:
+                drain(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (RgpcError, ValueError) as exc:
+        name = getattr(node_factories[min(len(nodes), len(node_factories) - 1)], '__name__',
+                       'node')
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        code = 2
     finally:
         shutdown(nodes, ex)
         rclpy.try_shutdown()
+    return code
 
 
 def shutdown(nodes, executor=None):

@@ -1,0 +1,28 @@
+"""What the ROS graph says about a node's peers: whether a writer has matched the readers it
+must reach before its first sample (a sample written before a match is never delivered)."""
+
+import time
+
+__all__ = ['wait_matched']
+
+
+def wait_matched(node, publisher, topic, peers_of=None, timeout=2.0):
+    """Before a node's first sample on a volatile topic: wait (at most ``timeout`` s) until
+    every node that publishes ``peers_of`` (the one that asked, e.g. the plant) shows a
+    subscription on ``topic`` in this node's graph, and every subscription the graph shows
+    there has matched ``publisher`` — a sample written before its writer matched a reader is
+    never delivered to that reader.  Matching runs in the middleware's threads, so a short
+    poll inside a callback is enough.  Returns whether that was reached."""
+    def name(info):
+        return (info.node_namespace.rstrip('/') + '/' + info.node_name)
+
+    t_end = time.monotonic() + timeout
+    while True:
+        subs = node.get_subscriptions_info_by_topic(topic)
+        have = {name(i) for i in subs}
+        want = {name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
+            if peers_of else set()
+        if (want <= have and publisher.get_subscription_count() >= len(subs)) \
+                or time.monotonic() > t_end:
+            return want <= have and publisher.get_subscription_count() >= len(subs)
+        time.sleep(0.005)
