@@ -15,12 +15,13 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
 
 from ..core.errors import RgpcError
 from ..domains import ensure_local_discovery
 from ..interface import COMMAND
 from .parameters import overrides_from_flat
-from .runtime import make_executor, shutdown, spin_until, stop_on_signals
+from .runtime import SPIN_SLICE, make_executor, shutdown, spin_until, stop_on_signals
 
 __all__ = ['NODE_NAMES', 'build_loop', 'loop_overrides', 'LoopRun', 'main']
 
@@ -131,8 +132,22 @@ class LoopRun:
         """Spin until the plant has finished (True), or ``timeout`` s / a shutdown / ``until()``
         (False)."""
         t0 = time.monotonic()
-        done = spin_until(self.executor, self.nodes['plant'].finished, self.context, timeout,
-                          until)
+        plant = self.nodes['plant']
+        end, timer = plant.finished, None
+        if until is not None:
+            # the EventsExecutor keeps a busy loop inside spin_until_future_complete past its
+            # timeout: a timer in the loop itself ends the wait when ``until()`` turns true
+            end = Future()
+            plant.finished.add_done_callback(lambda _f: end.done() or end.set_result(True))
+
+            def check():
+                if until() and not end.done():
+                    end.set_result(False)
+            timer = plant.create_timer(5 * SPIN_SLICE, check)
+        spin_until(self.executor, end, self.context, timeout, until)
+        if timer is not None:
+            plant.destroy_timer(timer)
+        done = plant.finished.done()
         self.wall = time.monotonic() - t0
         return done
 
