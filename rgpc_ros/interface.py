@@ -12,9 +12,13 @@ topic                     type                     fields
 ``/rgpc/measurement``     sensor_msgs/JointState   name [Y_MEASURED, Y_TRUE]; position [y_m, y];
                                                    effort [u(k−1), u(k−1)] (held by the actuator)
 ``/rgpc/command``         sensor_msgs/JointState   name [ACTUATOR]; position [w(k)]; effort [u(k)]
-``/rgpc/disturbance``     sensor_msgs/JointState   name [D_NAME, ETA_NAME]; position [d(k), η(k)]
-``/rgpc/tick``            std_msgs/Header          stamp of sample k (the plant's sample clock)
-``/clock``                rosgraph_msgs/Clock      the loop's time (lock-step)
+``/rgpc/disturbance``     sensor_msgs/JointState   a window of n ≥ 1 samples from the stamp's k:
+                                                   name [D_NAME, ETA_NAME] × n; position
+                                                   [d(k), η(k), d(k+1), η(k+1), …]
+``/rgpc/tick``            std_msgs/Header          stamp of sample k (the plant's sample clock,
+                                                   every ``tick_every`` samples)
+``/clock``                rosgraph_msgs/Clock      the loop's time (lock-step, every
+                                                   ``clock_every`` samples)
 ``/rgpc/diagnostics``     diagnostic_msgs/         the nodes' counters
                           DiagnosticArray
 ``/rgpc/design``          std_msgs/String          JSON summary of the served design (latched)
@@ -24,7 +28,7 @@ topic                     type                     fields
 __all__ = ['MEASUREMENT', 'COMMAND', 'DISTURBANCE', 'TICK', 'CLOCK', 'DIAGNOSTICS', 'DESIGN',
            'GET_LAW', 'REDESIGN', 'PARAMETER_EVENTS', 'Y_MEASURED', 'Y_TRUE', 'ACTUATOR',
            'D_NAME', 'ETA_NAME', 'TOPIC_TYPES', 'LATCHED_TOPICS', 'STAMPED_TYPES',
-           'stamp_ns', 'sample_of_ns', 'stamp_of', 'sample_of']
+           'stamp_ns', 'sample_of_ns', 'stamp_of', 'set_stamp', 'sample_of']
 
 # -- topics and services -----------------------------------------------------------------------
 MEASUREMENT = '/rgpc/measurement'     #: plant → controller
@@ -78,6 +82,12 @@ def stamp_of(k, te):
     from builtin_interfaces.msg import Time
     sec, nanosec = divmod(stamp_ns(k, te), _NS)
     return Time(sec=sec, nanosec=nanosec)
+
+
+def set_stamp(stamp, k, te):
+    """Write the stamp of sample ``k`` into an existing builtin_interfaces/Time (the nodes'
+    per-sample path: no message built)."""
+    stamp.sec, stamp.nanosec = divmod(stamp_ns(k, te), _NS)
 
 
 def sample_of(stamp, te):

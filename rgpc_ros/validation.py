@@ -27,7 +27,8 @@ from .interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
 __all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
            'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
            'LAYOUT_REASONS', 'sample_index', 'measurement', 'measurement_values', 'command',
-           'disturbance', 'verdict']
+           'disturbance', 'disturbance_window', 'accepted_measurement', 'accepted_command',
+           'verdict']
 
 #: largest sample index whose stamp k·Te still fits builtin_interfaces/Time (int32 seconds)
 _INT32_MAX = 2 ** 31 - 1
@@ -130,6 +131,56 @@ def disturbance(names, position, y_abs_max):
     d, eta = float(position[0]), float(position[1])
     _bounded('disturbance', {'d': d, 'η': eta}, y_abs_max)
     return d, eta
+
+
+def disturbance_window(names, position, y_abs_max):
+    """Layout of a /rgpc/disturbance window of n ≥ 1 samples (names [D_NAME, ETA_NAME] × n,
+    position [d(k), η(k), d(k+1), η(k+1), …]) → list of ``(d, η)``, every value finite and
+    within ``y_abs_max``; n = 1 is :func:`disturbance`'s message."""
+    n = len(names) // 2
+    if n < 1 or n > DISTURBANCE_AHEAD_MAX or list(names) != _DIST_PAIR * n:
+        head = list(names)[:4]
+        raise Refused('names', f'disturbance names {head!r}{" …" if len(names) > 4 else ""}, '
+                      f'expected {list(_DIST_PAIR)!r} repeated once per sample')
+    if len(position) != 2 * n:
+        raise Refused('lengths', f'disturbance position has {len(position)} entries, '
+                      f'expected {2 * n}')
+    if n == 1:
+        return [disturbance(names, position, y_abs_max)]
+    v = position if isinstance(position, (list, tuple)) else list(position)
+    if not all(math.isfinite(x) and -y_abs_max <= x <= y_abs_max for x in v):
+        for i in range(n):
+            disturbance(_DIST_PAIR, v[2 * i:2 * i + 2], y_abs_max)      # raises the reason
+    return [(float(v[i]), float(v[i + 1])) for i in range(0, 2 * n, 2)]
+
+
+_DIST_PAIR = [D_NAME, ETA_NAME]
+_MEAS_NAMES = [Y_MEASURED, Y_TRUE]
+_CMD_NAMES = [ACTUATOR]
+
+
+# -- the hot path: a message that passes every check, without building a refusal ------------
+# Each returns what the full check returns for a message it accepts, and None for any other
+# message (the caller then runs the full check, which says why).
+
+def accepted_measurement(names, position, effort, y_abs_max):
+    """y_measured of a well-formed, finite, bounded /rgpc/measurement, else None."""
+    if names != _MEAS_NAMES or len(position) != 2 or len(effort) != 2:
+        return None
+    y, u = position[0], effort[0]
+    if math.isfinite(y) and -y_abs_max <= y <= y_abs_max and math.isfinite(u):
+        return float(y)
+    return None
+
+
+def accepted_command(names, position, effort, u_min, u_max, u_abs_max):
+    """u of a well-formed /rgpc/command within the actuator limits, else None."""
+    if names != _CMD_NAMES or len(position) != 1 or len(effort) != 1:
+        return None
+    u = effort[0]
+    if math.isfinite(u) and u_min <= u <= u_max and -u_abs_max <= u <= u_abs_max:
+        return float(u)
+    return None
 
 
 def verdict(decode, sample):

@@ -48,7 +48,8 @@ def test_round_trip_every_sample_in_order(recorded):
     assert res.channels['/rgpc/measurement'][1]['offered_qos_profiles'].startswith('- history: 1')
     assert 'MSG: std_msgs/msg/Header' in res.schemas['sensor_msgs/msg/JointState']
     assert 'rosbag2' in res.metadata and 'serialized_metadata' in res.metadata['rosbag2']
-    assert counts['/clock'] == len(log)
+    # /clock every clock_every (50) samples of the loop's time: samples 0, 50, …, 500
+    assert counts['/clock'] == len(range(0, len(log), 50))
 
 
 def test_independent_reader_rosbags(recorded):
@@ -61,10 +62,12 @@ def test_independent_reader_rosbags(recorded):
         for conn, _t, raw in reader.messages():
             msg = ts.deserialize_cdr(raw, conn.msgtype)
             n[conn.topic] = n.get(conn.topic, 0) + 1
+            if conn.topic == '/rgpc/disturbance':      # a window: a (d, η) pair per sample
+                n['disturbance samples'] = n.get('disturbance samples', 0) + len(msg.name) // 2
             if conn.topic == '/rgpc/command':
                 last = msg
     assert n['/rgpc/measurement'] == n['/rgpc/command'] == len(log)
-    assert n['/rgpc/disturbance'] >= len(log)
+    assert n['disturbance samples'] >= len(log)
     assert last.effort[0] == pytest.approx(log[-1, 3], abs=0)
 
 

@@ -74,8 +74,11 @@ def load_run(path):
         elif topic == COMMAND:
             cmd[k] = (msg.position[0] if len(msg.position) else np.nan,
                       msg.effort[0] if len(msg.effort) else np.nan)
-        else:
-            dist[k] = (vals.get(D_NAME, 0.0), vals.get(ETA_NAME, 0.0))
+        else:                          # a window: (d, η) of samples k, k + 1, …
+            pos = list(msg.position)
+            for i in range(min(len(msg.name), len(pos)) // 2):
+                pair = dict(zip(msg.name[2 * i:2 * i + 2], pos[2 * i:2 * i + 2]))
+                dist[k + i] = (pair.get(D_NAME, 0.0), pair.get(ETA_NAME, 0.0))
     ks = sorted(k for k in meas if k in cmd)
     if not ks:
         raise RgpcError(f'{path}: no matching measurement/command samples in the recording '

@@ -73,8 +73,8 @@ class ControllerNode(Node):
                                    'measurement before going to safe_output (0 = off)'))
         self.safe_output = float(param(self, 'safe_output', 0.0,
                                        'command sent while the plant is silent'))
-        self.diag_period = max(1, int(param(self, 'diagnostics_period', 100,
-                                            'samples between diagnostics messages')))
+        diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
+                         'messages; 0 = one second of the loop\'s time'))
         self.retry_max = float(param(self, 'retry_max', 5.0,
                                      'longest wait between design-service retries [s]'))
         self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
@@ -82,6 +82,8 @@ class ControllerNode(Node):
                           ('lock_step', 'real_time'))
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
+        self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
+        self._k_max = validation.k_max(self.te)
         self.y_abs_max = p['limits.y_abs_max']
         self.gate = validation.SampleGate(1 if self.mode == 'lock_step'
                                           else validation.REAL_TIME_WINDOW)
@@ -285,9 +287,24 @@ class ControllerNode(Node):
         self.gate.check(k)
         return k
 
+    def _accepted_sample(self, msg):
+        """The hot path: the sample index of a measurement the gate takes now, or None (then
+        the full check runs)."""
+        last = self.gate.last
+        if last is None:
+            return None
+        st = msg.header.stamp
+        k = interface.sample_of_ns(st.sec * 1_000_000_000 + st.nanosec, self.te)
+        return k if last < k <= min(last + self.gate.window, self._k_max) else None
+
     def _on_measurement(self, msg):
-        y, k, refusal, expected = validation.verdict(lambda: self._measured(msg),
-                                                     lambda: self._measurement_sample(msg))
+        y = validation.accepted_measurement(msg.name, msg.position, msg.effort, self.y_abs_max)
+        k = self._accepted_sample(msg) if y is not None else None
+        if k is not None:
+            refusal = None
+        else:
+            y, k, refusal, expected = validation.verdict(
+                lambda: self._measured(msg), lambda: self._measurement_sample(msg))
         if refusal is not None:
             line = self.refusals.refuse('measurement', refusal)
             if line:
@@ -341,7 +358,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, k, u, w):
         cmd = self._cmd
-        cmd.header.stamp = interface.stamp_of(k, self.te)
+        interface.set_stamp(cmd.header.stamp, k, self.te)
         cmd.position = [w]
         cmd.effort = [u]
         self.pub_cmd.publish(cmd)

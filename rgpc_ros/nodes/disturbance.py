@@ -4,7 +4,9 @@ d has a shape (step — the paper's —, none, ramp, sine) with amplitude and st
 Gaussian with the given variance from ``scenario.noise.start`` on, drawn from
 ``numpy.random.default_rng(seed)`` exactly as ``rgpc simulate`` draws it.  The node runs in
 step with the plant's sample clock (/rgpc/tick): on tick k it publishes every sample up to
-k + window that it has not published yet, so the plant seldom waits for it.  A tick whose
+k + window that it has not published yet, in one message (a window: names [D_NAME, ETA_NAME]
+once per sample, position [d(k0), η(k0), d(k0+1), η(k0+1), …], stamped with its first
+sample k0), so the plant seldom waits for it and a sample costs no message of its own.  A tick whose
 stamp is not a sample index, or lies more than ``DISTURBANCE_AHEAD_MAX`` samples beyond what
 was published, is refused and counted (it would make the node publish without end).
 """
@@ -66,12 +68,21 @@ class DisturbanceNode(Node):
         self.create_subscription(Header, TICK, self._on_tick, LOOP_QOS)
 
     def sample(self, k, eta):
-        t = k * self.te
-        d = disturbance_value(self.shape, self.scenario.disturbance_amplitude,
-                              self.scenario.disturbance_time, t, self.freq)
+        """The one-sample message of sample ``k`` with noise ``eta``."""
+        return self.window_message(k, [eta])
+
+    def window_message(self, k0, etas):
+        """The window message of samples k0, k0 + 1, … (one per value of ``etas``)."""
+        sc, te = self.scenario, self.te
+        pos = []
+        for i, eta in enumerate(etas):
+            pos.append(disturbance_value(self.shape, sc.disturbance_amplitude,
+                                         sc.disturbance_time, (k0 + i) * te, self.freq))
+            pos.append(float(eta))
         msg = self._msg
-        msg.header.stamp = interface.stamp_of(k, self.te)
-        msg.position = [d, float(eta)]
+        msg.name = [D_NAME, ETA_NAME] * len(etas)
+        interface.set_stamp(msg.header.stamp, k0, te)
+        msg.position = pos
         return msg
 
     def _tick_sample(self, msg):
@@ -92,8 +103,7 @@ class DisturbanceNode(Node):
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return
-        for i, eta in enumerate(self.noise.take(n)):
-            self.pub.publish(self.sample(self.next_k + i, eta))
+        self.pub.publish(self.window_message(self.next_k, self.noise.take(n)))
         self.next_k += n
 
 

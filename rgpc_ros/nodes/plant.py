@@ -1,7 +1,7 @@
 """plant_node: the hydraulic actuator, simulated exactly under zero-order hold at Te.
 
 Lock-step (default): sample k is published only when the command for sample k − 1 has been
-applied, and the loop's time goes out on /clock; the run is deterministic and equals
+applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is deterministic and equals
 ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
 a command that has not arrived by the next sample instant is counted late and the last one
 is held.
@@ -9,7 +9,10 @@ is held.
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
 counted by reason, logged (throttled) and the loop goes on with the last good value.  The
-counts go out on /rgpc/diagnostics every ``diagnostics_period`` samples, in both modes.
+counts go out on /rgpc/diagnostics every ``diagnostics_period`` samples (default: one second
+of the loop's time), in both modes.  Disturbance samples come in windows (one message per
+/rgpc/tick, every ``tick_every`` samples): per sample only the measurement goes out and the
+command comes in.
 """
 
 import math
@@ -34,6 +37,10 @@ from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['PlantNode', 'main']
 
+#: default samples between /rgpc/tick messages (the disturbance node answers each with one
+#: window message) and between /clock messages in lock-step
+TICK_EVERY = CLOCK_EVERY = 50
+
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
            'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
 
@@ -52,13 +59,14 @@ class PlantNode(Node):
         self.use_dist = param(self, 'use_disturbance', True,
                           'wait for d, η from disturbance_node (false: d = η = 0)')
         tick = int(param(self, 'tick_every', 0, 'samples between /rgpc/tick messages (keep it '
-                     'below the disturbance window); 0 = 50 in lock-step, 1 in real time (no '
-                     'bursts of disturbance samples)'))
+                     'below the disturbance window); 0 = 50'))
+        clock = int(param(self, 'clock_every', 0, 'lock-step: samples between /clock messages '
+                          '(the loop\'s time); 0 = 50'))
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
-        self.diag_period = max(1, int(param(self, 'diagnostics_period', 100,
-                                            'samples between diagnostics messages')))
+        diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
+                         'messages; 0 = one second of the loop\'s time'))
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
             '(a sensor dropout)') if k >= 0}
@@ -67,7 +75,9 @@ class PlantNode(Node):
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
         self.y_abs_max = p['limits.y_abs_max']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
-        self.tick_every = tick if tick > 0 else (50 if self.mode == 'lock_step' else 1)
+        self.tick_every = tick if tick > 0 else TICK_EVERY
+        self.clock_every = clock if clock > 0 else CLOCK_EVERY
+        self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
         self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
                                 self.te)
 
@@ -75,7 +85,9 @@ class PlantNode(Node):
         self._meas_msg = JointState(name=[Y_MEASURED, Y_TRUE])
         self._meas_msg.header.frame_id = 'actuator'
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
+        self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
+        self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
         self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
@@ -125,10 +137,12 @@ class PlantNode(Node):
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
-        stamp = interface.stamp_of(self.k, self.te)
-        self.pub_clock.publish(Clock(clock=stamp))
-        if self.k % self.tick_every == 0:
-            self.pub_tick.publish(Header(stamp=stamp, frame_id=str(self.k)))
+        k = self.k
+        if k % self.clock_every == 0:
+            interface.set_stamp(self._clock_msg.clock, k, self.te)
+            self.pub_clock.publish(self._clock_msg)
+        if k % self.tick_every == 0:
+            self._tick()
         self.state = 'await_disturbance'
         self._maybe_measure()
 
@@ -148,7 +162,7 @@ class PlantNode(Node):
         ym = math.nan if self.k in self.nan_samples else y + eta
         self._pending_y = (ym, y)
         msg = self._meas_msg
-        msg.header.stamp = interface.stamp_of(self.k, self.te)
+        interface.set_stamp(msg.header.stamp, self.k, self.te)
         msg.position = [ym, y]
         msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
         self.pub_meas.publish(msg)
@@ -163,28 +177,33 @@ class PlantNode(Node):
         if line:
             self.get_logger().warning(line)
 
-    def _disturbance_sample(self, msg):
-        """Sample index of a disturbance message if the plant still needs it: not past (late
-        samples are dropped), not stored already, at most DISTURBANCE_AHEAD_MAX ahead."""
+    def _disturbance_window(self, msg):
+        """First sample index of a disturbance window if the plant still needs it: not all
+        past (samples the plant has passed are dropped), its first not stored already, its
+        last at most DISTURBANCE_AHEAD_MAX ahead."""
         k = self._stamp(msg)
-        if k < self.k:
-            raise Refused('late', f'disturbance sample {k} arrived after the plant passed it '
-                          f'(sample {self.k})')
+        last = k + max(1, len(msg.name) // 2) - 1
+        if last < self.k:
+            raise Refused('late', f'disturbance sample {last} arrived after the plant passed '
+                          f'it (sample {self.k})')
         if k in self.dist:
             raise Refused('duplicate', f'disturbance sample {k} is held already')
-        if k > self.k + validation.DISTURBANCE_AHEAD_MAX:
-            raise Refused('too_far_ahead', f'disturbance sample {k} is more than '
+        if last > self.k + validation.DISTURBANCE_AHEAD_MAX:
+            raise Refused('too_far_ahead', f'disturbance sample {last} is more than '
                           f'{validation.DISTURBANCE_AHEAD_MAX} samples ahead of {self.k}')
         return k
 
     def _on_disturbance(self, msg):
         values, k, refusal, _ = validation.verdict(
-            lambda: validation.disturbance(msg.name, msg.position, self.y_abs_max),
-            lambda: self._disturbance_sample(msg))
+            lambda: validation.disturbance_window(msg.name, msg.position, self.y_abs_max),
+            lambda: self._disturbance_window(msg))
         if refusal is not None:
             self._refuse('disturbance', refusal)
             return
-        self.dist[k] = values
+        dist, first = self.dist, self.k
+        for i, v in enumerate(values):
+            if k + i >= first:
+                dist[k + i] = v
         if self.mode == 'lock_step':
             self._maybe_measure()
 
@@ -209,6 +228,14 @@ class PlantNode(Node):
         return k
 
     def _on_command(self, msg):
+        if self.mode == 'lock_step' and self.state == 'await_command':
+            # the hot path: the expected command, well formed, within the limits
+            u = validation.accepted_command(msg.name, msg.position, msg.effort, *self._u_bounds)
+            st = msg.header.stamp
+            if u is not None and st.sec * 1_000_000_000 + st.nanosec == \
+                    interface.stamp_ns(self.k, self.te):
+                self._apply_and_advance(u)
+                return
         u, k, refusal, expected = validation.verdict(
             lambda: validation.command(msg.name, msg.position, msg.effort, *self._u_bounds),
             lambda: self._command_sample(msg))
@@ -261,8 +288,7 @@ class PlantNode(Node):
             self._finish()
             return
         if self.k % self.tick_every == 0:
-            self.pub_tick.publish(Header(stamp=interface.stamp_of(self.k, self.te),
-                                         frame_id=str(self.k)))
+            self._tick()
         d, eta = (0.0, 0.0)
         if self.use_dist:
             if self.k in self.dist:
@@ -275,6 +301,12 @@ class PlantNode(Node):
         self.k += 1
 
     # -- what goes out -------------------------------------------------------------------------
+    def _tick(self):
+        msg = self._tick_msg
+        interface.set_stamp(msg.stamp, self.k, self.te)
+        msg.frame_id = str(self.k)
+        self.pub_tick.publish(msg)
+
     def _sample_done(self):
         if self.k % self.diag_period == 0 and self.k > 0:
             self.publish_diagnostics()
