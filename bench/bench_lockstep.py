@@ -1,33 +1,66 @@
-"""Lock-step loop rate over ROS against a raw rclpy ping-pong, same executor, same run.
+"""Lock-step loop rate over ROS against ping-pongs of the middleware, same executor, same run.
 
-    .venv/bin/python bench/bench_lockstep.py [--repeats 3] [--seconds 5]
+    .venv/bin/python bench/bench_lockstep.py [--repeats 3] [--seconds 3] [--duration 20]
+                                             [--executors events single] [--no-entry-point]
 
-Prints steps/s of the full loop (plant, disturbance, design server, controller, recorder on)
-and round trips/s of two in-process nodes bouncing a std_msgs/Float64, for each executor
-class, with the ratio loop/ping-pong (median of the repeats).
+Baselines (two nodes in one process bouncing one message, spun like the loop is):
+
+* ``JointState``: the loop's own message type, a new two-joint JointState built and stamped
+  at every hop (what a sample's measurement and command are);
+* ``Float64``: std_msgs/Float64, the middleware's ceiling.
+
+Measured, through what the user runs:
+
+* ``LoopRun`` (what rgpc_loop, the demo and the tests run): the paper's loop (plant,
+  disturbance, design server, controller) with and without the recorder, steps/s from the
+  plant's sample count over wall time;
+* ``rgpc_loop`` as a process (``RGPC_LOOP_RECORD=1``, events executor): steps/s from the
+  recording's receive times of /rgpc/command.
+
+Prints the medians of ``--repeats`` runs and the ratios loop / JointState ping-pong (goal: ≥ 0.5
+with the recorder, ≥ 0.8 without) and loop / Float64 ping-pong.  The machine may be shared:
+compare only figures of one run.
 """
 
 import argparse
+import os
+import subprocess
+import sys
 import tempfile
 import time
 
 import common  # noqa: F401  (sets the environment first)
 
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
 
-def ping_pong(kind, seconds):
-    """Round trips/s of two nodes bouncing one message; spun like the loop is
-    (spin_until_future_complete), for ``seconds``."""
+
+def ping_pong(kind, seconds, joint_state=False):
+    """Round trips/s of two nodes bouncing one message (a fresh, stamped two-joint JointState
+    per hop with ``joint_state``, else the same Float64), for ``seconds``."""
     from rclpy.node import Node
     from rclpy.task import Future
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
     from rgpc_ros.nodes.qos import LOOP_QOS
     ctx = common.context()
     a, b = Node('ping', context=ctx), Node('pong', context=ctx)
     n = [0]
-    pub_a = a.create_publisher(Float64, '/bench/ping', LOOP_QOS)
-    pub_b = b.create_publisher(Float64, '/bench/pong', LOOP_QOS)
-    b.create_subscription(Float64, '/bench/ping', lambda m: pub_b.publish(m), LOOP_QOS)
+    typ = JointState if joint_state else Float64
 
+    def make(m):
+        if not joint_state:
+            return m
+        k = n[0]
+        out = JointState(name=['a', 'b'], position=[m.position[0], 1.0],
+                         effort=[m.effort[0], 0.0])
+        out.header.stamp = Time(sec=k // 100, nanosec=(k % 100) * 10_000_000)
+        return out
+
+    pub_a = a.create_publisher(typ, '/bench/ping', LOOP_QOS)
+    pub_b = b.create_publisher(typ, '/bench/pong', LOOP_QOS)
+    b.create_subscription(typ, '/bench/ping', lambda m: pub_b.publish(make(m)), LOOP_QOS)
     done = Future()
     t_end = [0.0]
 
@@ -36,8 +69,8 @@ def ping_pong(kind, seconds):
         if n[0] % 256 == 0 and time.monotonic() > t_end[0]:
             done.set_result(n[0])
             return
-        pub_a.publish(m)
-    a.create_subscription(Float64, '/bench/pong', back, LOOP_QOS)
+        pub_a.publish(make(m))
+    a.create_subscription(typ, '/bench/pong', back, LOOP_QOS)
     ex = common.executor(kind, ctx)
     ex.add_node(a)
     ex.add_node(b)
@@ -46,9 +79,11 @@ def ping_pong(kind, seconds):
         ex.spin_once(timeout_sec=0.01)
         if time.monotonic() - t0 > 10:
             raise RuntimeError('ping-pong peers did not match')
+    first = JointState(name=['a', 'b'], position=[0.0, 1.0], effort=[0.0, 0.0]) \
+        if joint_state else Float64(data=1.0)
     t0 = time.monotonic()
     t_end[0] = t0 + seconds
-    pub_a.publish(Float64(data=1.0))
+    pub_a.publish(first)
     ex.spin_until_future_complete(done, timeout_sec=seconds + 30)
     rate = n[0] / (time.monotonic() - t0)
     a.destroy_node()
@@ -58,19 +93,51 @@ def ping_pong(kind, seconds):
     return rate
 
 
-def loop(kind, duration, record=True):
+def paper_flat(duration):
     from rgpc_ros.core.config import load_yaml
     from rgpc_ros.paths import config_path
-    flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
+    return dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
+
+
+def loop(kind, duration, record=True):
+    """Steps/s of a LoopRun of the paper's loop (the rate from its first sample on)."""
     tmp = tempfile.mkdtemp()
-    with common.loop_run(flat, executor='single_threaded' if kind == 'single' else kind,
+    with common.loop_run(paper_flat(duration),
+                         executor='single_threaded' if kind == 'single' else kind,
                          recorder={'path': f'{tmp}/bench.mcap'} if record else None) as run:
         plant = run['plant']
         while plant.k == 0:
             run.executor.spin_once(timeout_sec=0.01)
         t0, k0 = time.monotonic(), plant.k
         run.spin(timeout=600)
-        return (plant.k - k0) / (time.monotonic() - t0)
+        rate = (plant.k - k0) / (time.monotonic() - t0)
+        if record:
+            run.drain_recorder()
+        return rate
+
+
+def entry_point(duration):
+    """Steps/s of ``rgpc_loop`` run as a user runs it (its own process, RGPC_LOOP_RECORD=1),
+    from the recording's receive times of the commands."""
+    from rgpc_ros.core.recording import read_messages
+    from rgpc_ros.domains import claim_domain_id, release_domain_id
+    from rgpc_ros.interface import COMMAND
+    domain = claim_domain_id()
+    tmp = tempfile.mkdtemp()
+    try:
+        env = dict(os.environ, RGPC_LOOP_RECORD='1', ROS_DOMAIN_ID=str(domain),
+                   PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        subprocess.run([sys.executable, '-m', 'rgpc_ros.nodes.loop', '--ros-args',
+                        '--params-file', os.path.join(ROOT, 'config', 'paper.yaml'),
+                        '-p', f'scenario.duration:={float(duration)}'],
+                       cwd=tmp, env=env, check=True, timeout=600,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    finally:
+        release_domain_id(domain)
+    path = next(os.path.join(d, f) for d, _, fs in os.walk(tmp) for f in fs
+                if f.endswith('.mcap'))
+    t = sorted(m[2] for m in read_messages(path).messages if m[0] == COMMAND)
+    return (len(t) - 1) / ((t[-1] - t[0]) * 1e-9)
 
 
 def main():
@@ -78,15 +145,34 @@ def main():
     ap.add_argument('--repeats', type=int, default=3)
     ap.add_argument('--seconds', type=float, default=3.0, help='ping-pong measuring time')
     ap.add_argument('--duration', type=float, default=20.0, help='simulated loop seconds')
+    ap.add_argument('--executors', nargs='+', default=['events', 'single'])
+    ap.add_argument('--no-entry-point', action='store_true', help='skip the rgpc_loop process')
     args = ap.parse_args()
-    for kind in ('events', 'single'):
-        pp = [ping_pong(kind, args.seconds) for _ in range(args.repeats)]
-        lp = [loop(kind, args.duration) for _ in range(args.repeats)]
-        lp0 = [loop(kind, args.duration, record=False) for _ in range(args.repeats)]
-        mp, ml, ml0 = common.median(pp), common.median(lp), common.median(lp0)
-        print(f'{kind:7s} ping-pong {mp:9.0f} round trips/s | loop+recorder {ml:8.0f} steps/s '
-              f'(ratio {ml / mp:.3f}) | loop without recorder {ml0:8.0f} steps/s '
-              f'(ratio {ml0 / mp:.3f}) | paper 5 s run ≈ {501 / ml:.3f} s', flush=True)
+    r = args.repeats
+    for kind in args.executors:
+        # interleaved, so that a change of the machine's load hits every figure alike
+        pj, pf, lp, lp0, ep = [], [], [], [], []
+        for _ in range(r):
+            pj.append(ping_pong(kind, args.seconds, joint_state=True))
+            pf.append(ping_pong(kind, args.seconds))
+            lp.append(loop(kind, args.duration))
+            lp0.append(loop(kind, args.duration, record=False))
+            if kind == 'events' and not args.no_entry_point:
+                ep.append(entry_point(args.duration))
+        mj, mf, ml, ml0 = (common.median(x) for x in (pj, pf, lp, lp0))
+        print(f'{kind} executor, medians of {r}: ping-pong JointState {mj:7.0f} round trips/s, '
+              f'Float64 {mf:7.0f}', flush=True)
+        print(f'  LoopRun + recorder   {ml:7.0f} steps/s: {ml / mj:.3f} × JointState '
+              f'ping-pong (goal ≥ 0.5), {ml / mf:.3f} × Float64')
+        print(f'  LoopRun, no recorder {ml0:7.0f} steps/s: {ml0 / mj:.3f} × JointState '
+              f'ping-pong (goal ≥ 0.8), {ml0 / mf:.3f} × Float64')
+        if ep:
+            me = common.median(ep)
+            print(f'  rgpc_loop process + recorder {me:7.0f} steps/s (from the recording): '
+                  f'{me / mj:.3f} × JointState ping-pong, {me / mf:.3f} × Float64')
+        print(f'  runs: JointState {[round(x) for x in pj]}, Float64 {[round(x) for x in pf]}, '
+              f'loop+rec {[round(x) for x in lp]}, loop {[round(x) for x in lp0]}'
+              + (f', rgpc_loop {[round(x) for x in ep]}' if ep else ''), flush=True)
 
 
 if __name__ == '__main__':

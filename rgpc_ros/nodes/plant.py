@@ -32,7 +32,7 @@ from ..core.plant import ContinuousPlant, ZOHSimulator
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK, \
     Y_MEASURED, Y_TRUE
 from ..validation import Refusals, Refused
-from . import parameters, runtime
+from . import parameters, runtime, wire
 from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['PlantNode', 'main']
@@ -82,14 +82,16 @@ class PlantNode(Node):
                                 self.te)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
-        self._meas_msg = JointState(name=[Y_MEASURED, Y_TRUE])
-        self._meas_msg.header.frame_id = 'actuator'
+        self._meas_layout = wire.JointStateLayout([Y_MEASURED, Y_TRUE], 'actuator',
+                                                  n_position=2, n_effort=2)
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(JointState, COMMAND, self._on_command, LOOP_QOS)
+        self.create_subscription(JointState, COMMAND,
+                                 lambda data: self._on_command(wire.joint_state(data)),
+                                 LOOP_QOS, raw=True)
         self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
 
         self.k = 0
@@ -161,11 +163,10 @@ class PlantNode(Node):
         y = self.sim.output() + d
         ym = math.nan if self.k in self.nan_samples else y + eta
         self._pending_y = (ym, y)
-        msg = self._meas_msg
-        interface.set_stamp(msg.header.stamp, self.k, self.te)
-        msg.position = [ym, y]
-        msg.effort = [self.u, self.u]     # the command the actuator holds, u(k − 1)
-        self.pub_meas.publish(msg)
+        sec, nanosec = divmod(interface.stamp_ns(self.k, self.te), 1_000_000_000)
+        # effort: the command the actuator holds, u(k − 1)
+        self.pub_meas.publish(self._meas_layout.pack(sec, nanosec, position=(ym, y),
+                                                     effort=(self.u, self.u)))
 
     # -- what comes in -------------------------------------------------------------------------
     def _stamp(self, msg):
