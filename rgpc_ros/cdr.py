@@ -134,7 +134,7 @@ def _encode(sec, nanosec, frame_id, names, arrays):
 class JointStateLayout:
     """CDR bytes of JointState messages of one layout (frame id, joint names and array
     lengths fixed), packed from a template: ``pack(sec, nanosec, position, velocity,
-    effort)``."""
+    effort)``; :meth:`unpack` reads a message of the same layout packed so (zero padding)."""
 
     def __init__(self, names, frame_id='', n_position=0, n_velocity=0, n_effort=0):
         self.counts = (n_position, n_velocity, n_effort)
@@ -142,6 +142,26 @@ class JointStateLayout:
                                      [[0.0] * n for n in self.counts])
         self._template = bytes(buf)
         self._packs = [struct.Struct(f'<{n}d') for n in self.counts]
+        self._frame_id, self._names = frame_id, list(names)
+        # the bytes between the stamp and the arrays' values: frame id, names, counts, padding
+        starts = [12] + [off + 8 * n for off, n in zip(self._offsets, self.counts)][:-1]
+        self._fixed = [(a, b, self._template[a:b]) for a, b in zip(starts, self._offsets)]
+        self._end = self._offsets[-1] + 8 * n_effort
+        self._arrays = [(off, off + 8 * n, p) for off, n, p in
+                        zip(self._offsets, self.counts, self._packs)]
+
+    def unpack(self, data):
+        """JointStateView of ``data`` when it has this layout byte for byte between the stamp
+        and the arrays (what :meth:`pack` writes), else None (use
+        :func:`decode_joint_state`)."""
+        if len(data) < self._end or data[:2] != _ENCAPSULATION[:2]:
+            return None
+        for a, b, fixed in self._fixed:
+            if data[a:b] != fixed:
+                return None
+        sec, nanosec = _TIME.unpack_from(data, 4)
+        pos, vel, eff = (p.unpack_from(data, a) if b > a else () for a, b, p in self._arrays)
+        return JointStateView(sec, nanosec, self._frame_id, list(self._names), pos, vel, eff)
 
     def pack(self, sec, nanosec, position=(), velocity=(), effort=()):
         b = bytearray(self._template)

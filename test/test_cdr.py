@@ -56,3 +56,18 @@ def test_decode_refuses_what_it_cannot_read():
     for bad in (b'', good[:20], b'\x00\x00' + good[2:], good[:-12]):
         with pytest.raises(CdrError):
             decode_joint_state(bad)
+
+
+@pytest.mark.parametrize('layout', LAYOUTS)
+def test_unpack_reads_its_own_layout_and_nothing_else(layout):
+    frame, names, npos, nvel, neff = layout
+    m = _msg(*layout)
+    lay = JointStateLayout(names, frame, npos, nvel, neff)
+    v = lay.unpack(lay.pack(12, 340_000_000, list(m.position), list(m.velocity),
+                            list(m.effort)))
+    assert (v.header.stamp.sec, v.header.stamp.nanosec) == (12, 340_000_000)
+    assert v.header.frame_id == frame and v.name == names
+    for field in ('position', 'velocity', 'effort'):
+        assert list(getattr(v, field)) == list(getattr(m, field))
+    other = JointStateLayout(names + ['extra'], frame, npos + 1, nvel, neff)
+    assert lay.unpack(other.pack(1, 2, [0.0] * (npos + 1), [0.0] * nvel, [0.0] * neff)) is None

@@ -47,7 +47,7 @@ from ..core.rst import RuntimeLaw
 from ..core.simulate import seed_at_rest
 from ..core.switching import LawSwitcher
 from .. import interface, validation
-from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
+from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
 from .qos import LATCHED_QOS, LOOP_QOS
 
@@ -111,16 +111,16 @@ class ControllerNode(Node):
         self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(JointState, MEASUREMENT,
-                                 lambda data: self._on_measurement(wire.joint_state(data)),
-                                 LOOP_QOS, raw=True)
+        self.create_subscription(
+            JointState, MEASUREMENT,
+            lambda data: self._on_measurement(wire.joint_state(data, wire.MEASUREMENT_LAYOUT)),
+            LOOP_QOS, raw=True)
         self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
         self._retry = 0.1
         self._fetching = False
         self._next_fetch = 0.0
         self._wanted_id = None         # identity last announced on /rgpc/design
         self.create_timer(0.05, self._poll)
-        self._cmd = wire.JointStateLayout([ACTUATOR], n_position=1, n_effort=1)
 
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
@@ -360,7 +360,7 @@ class ControllerNode(Node):
 
     def _publish_command(self, k, u, w):
         sec, nanosec = divmod(interface.stamp_ns(k, self.te), 1_000_000_000)
-        self.pub_cmd.publish(self._cmd.pack(sec, nanosec, position=(w,), effort=(u,)))
+        self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
 
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)

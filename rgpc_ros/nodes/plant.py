@@ -29,8 +29,7 @@ from std_msgs.msg import Header
 from .. import interface, validation
 from ..core.config import validate
 from ..core.plant import ContinuousPlant, ZOHSimulator
-from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK, \
-    Y_MEASURED, Y_TRUE
+from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
 from .qos import LOOP_QOS, WINDOW_QOS
@@ -82,16 +81,15 @@ class PlantNode(Node):
                                 self.te)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
-        self._meas_layout = wire.JointStateLayout([Y_MEASURED, Y_TRUE], 'actuator',
-                                                  n_position=2, n_effort=2)
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(JointState, COMMAND,
-                                 lambda data: self._on_command(wire.joint_state(data)),
-                                 LOOP_QOS, raw=True)
+        self.create_subscription(
+            JointState, COMMAND,
+            lambda data: self._on_command(wire.joint_state(data, wire.COMMAND_LAYOUT)),
+            LOOP_QOS, raw=True)
         self.create_subscription(JointState, DISTURBANCE, self._on_disturbance, WINDOW_QOS)
 
         self.k = 0
@@ -165,7 +163,7 @@ class PlantNode(Node):
         self._pending_y = (ym, y)
         sec, nanosec = divmod(interface.stamp_ns(self.k, self.te), 1_000_000_000)
         # effort: the command the actuator holds, u(k − 1)
-        self.pub_meas.publish(self._meas_layout.pack(sec, nanosec, position=(ym, y),
+        self.pub_meas.publish(wire.MEASUREMENT_LAYOUT.pack(sec, nanosec, position=(ym, y),
                                                      effort=(self.u, self.u)))
 
     # -- what comes in -------------------------------------------------------------------------

@@ -6,12 +6,24 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..cdr import CdrError, JointStateLayout, decode_joint_state
+from ..interface import ACTUATOR, Y_MEASURED, Y_TRUE
 
-__all__ = ['JointStateLayout', 'joint_state']
+__all__ = ['MEASUREMENT_LAYOUT', 'COMMAND_LAYOUT', 'joint_state']
+
+#: /rgpc/measurement as the plant sends it (interface table): frame 'actuator'
+MEASUREMENT_LAYOUT = JointStateLayout([Y_MEASURED, Y_TRUE], 'actuator', n_position=2,
+                                      n_effort=2)
+#: /rgpc/command as the controller sends it
+COMMAND_LAYOUT = JointStateLayout([ACTUATOR], n_position=1, n_effort=1)
 
 
-def joint_state(data):
-    """The JointState in ``data`` (CDR bytes of a raw subscription)."""
+def joint_state(data, layout=None):
+    """The JointState in ``data`` (CDR bytes of a raw subscription); ``layout``: the
+    JointStateLayout the loop's own publisher packs it with (read fastest)."""
+    if layout is not None:
+        msg = layout.unpack(data)
+        if msg is not None:
+            return msg
     try:
         return decode_joint_state(data)
     except CdrError:
