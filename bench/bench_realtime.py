@@ -1,10 +1,24 @@
 """Real-time mode: sampling jitter and missed deadlines of the loop against a bare rclpy
 timer at the same period, same run.
 
-    .venv/bin/python bench/bench_realtime.py [--seconds 30] [--te 0.01 0.001]
+    .venv/bin/python bench/bench_realtime.py [--seconds 60] [--runs 5] [--te 0.01 0.001]
+                                             [--setups one_process processes] [--law …]
 
-Jitter = |period − Te| of successive plant samples (wall clock).  A sample whose command
-did not arrive before the next sample instant is a missed deadline (counted by the plant).
+Per run and Te, interleaved (so a change of the machine's load hits both alike):
+
+* **bare timer**: an rclpy timer at Te publishing a two-joint JointState to a subscriber in the
+  same process (EventsExecutor) — the floor the middleware and the OS give;
+* **one_process**: the whole loop in one process and one executor (:class:`LoopRun`, what
+  ``rgpc_loop -p mode:=real_time`` runs);
+* **processes**: design server, disturbance and controller as separate processes
+  (``python -m rgpc_ros.nodes.<node>``), the plant in this process (its sampling statistics
+  are read here).
+
+Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback).  A
+sample whose command did not arrive before the next sample instant is a missed deadline
+(counted by the plant).  Prints each run and the medians: p99 jitter loop / bare timer
+(goal ≤ 1) and missed deadlines (goal at 10 ms: 0 in every run; at 1 ms: ≤ the bare timer's
+share of periods > 1.5·Te + 0.5 percentage points).
 """
 
 import argparse
@@ -16,20 +30,35 @@ import common  # noqa: F401
 
 
 def bare_timer(te, seconds, kind='events'):
+    """Periods of an rclpy timer at ``te`` publishing a JointState to a subscriber."""
+    from builtin_interfaces.msg import Time
     from rclpy.node import Node
     from rclpy.task import Future
+    from sensor_msgs.msg import JointState
+    from rgpc_ros.nodes.qos import LOOP_QOS
     ctx = common.context()
     node = Node('bare_timer', context=ctx)
+    pub = node.create_publisher(JointState, '/bench/bare', LOOP_QOS)
+    got = [0]
+    node.create_subscription(JointState, '/bench/bare', lambda m: got.__setitem__(0, got[0] + 1),
+                             LOOP_QOS)
     stamps = []
     done = Future()
 
     def tick():
         stamps.append(time.monotonic())
+        k = len(stamps)
+        m = JointState(name=['a', 'b'], position=[0.1 * k, 0.0], effort=[0.0, 0.0])
+        m.header.stamp = Time(sec=k // 100, nanosec=(k % 100) * 10_000_000)
+        pub.publish(m)
         if stamps[-1] - stamps[0] > seconds:
             done.set_result(True)
-    node.create_timer(te, tick)
     ex = common.executor(kind, ctx)
     ex.add_node(node)
+    t0 = time.monotonic()
+    while pub.get_subscription_count() == 0 and time.monotonic() - t0 < 10:
+        ex.spin_once(timeout_sec=0.01)
+    node.create_timer(te, tick)
     ex.spin_until_future_complete(done, timeout_sec=seconds + 10)
     node.destroy_node()
     ex.shutdown()
@@ -37,42 +66,112 @@ def bare_timer(te, seconds, kind='events'):
     return np.diff(stamps)
 
 
-def loop_real_time(te, seconds, kind='events', law='robustified'):
+def real_time_flat(te, seconds):
     from rgpc_ros.core.config import load_yaml
     from rgpc_ros.paths import config_path
     flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': seconds,
                                                          'plant.te': te})
     if te < 0.005:
         flat['gpc.n2'] = int(round(0.06 / te))   # keep the 60 ms horizon of the paper
-    with common.loop_run(flat, law=law, mode='real_time',
-                         executor='single_threaded' if kind == 'single' else kind) as run:
-        run.spin(timeout=seconds * 3 + 60)
-        stats = run.stats
-        return np.asarray(stats['periods']), stats['late_commands'], run['plant'].k
+    return flat
+
+
+def one_process(te, seconds, law, during=None):
+    """(periods, missed deadlines, samples) of a real-time LoopRun; ``during(run)`` is called
+    once the plant samples (e.g. to start re-designs) and may return a stop function."""
+    with common.loop_run(real_time_flat(te, seconds), law=law, mode='real_time') as run:
+        stop = _start_when_sampling(run.executor, run['plant'], run, during)
+        run.spin(timeout=seconds * 3 + 120)
+        if stop:
+            stop()
+        return np.asarray(run.stats['periods']), run.stats['late_commands'], run['plant'].k
+
+
+def _start_when_sampling(executor, plant, arg, during):
+    if during is None:
+        return None
+    while plant.k < 10:
+        executor.spin_once(timeout_sec=0.01)
+    return during(arg)
+
+
+def processes(te, seconds, law, during=None):
+    """The same with the design server, disturbance and controller as separate processes and
+    the plant here; ``during(domain)`` as in :func:`one_process`."""
+    from rgpc_ros.nodes.loop import loop_overrides
+    from rgpc_ros.nodes.plant import PlantNode
+    from rgpc_ros.nodes.runtime import spin_until
+    flat = real_time_flat(te, seconds)
+    ctx = common.context()
+    domain = ctx.get_domain_id()
+    params = {'mode': 'real_time', 'plant.te': te, 'scenario.duration': float(seconds),
+              'law': law}
+    if 'gpc.n2' in flat and flat['gpc.n2'] != 6:
+        params['gpc.n2'] = flat['gpc.n2']
+    try:
+        with common.NodeProcesses(['design_server', 'disturbance', 'controller'], domain,
+                                  params):
+            plant = PlantNode(parameter_overrides=loop_overrides(flat, mode='real_time')['plant'],
+                              context=ctx)
+            ex = common.executor('events', ctx)
+            ex.add_node(plant)
+            stop = _start_when_sampling(ex, plant, domain, during)
+            spin_until(ex, plant.finished, ctx, timeout=seconds * 3 + 120)
+            if stop:
+                stop()
+            out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], plant.k
+            plant.destroy_node()
+            ex.shutdown()
+            return out
+    finally:
+        ctx.try_shutdown()
+
+
+SETUPS = {'one_process': one_process, 'processes': processes}
+
+
+def jitter_p99(periods, te):
+    return float(np.percentile(np.abs(periods - te), 99)) * 1e3
+
+
+def share_over(periods, te, factor=1.5):
+    return float(np.mean(periods > factor * te)) * 100
 
 
 def _stats(periods, te):
     j = np.abs(periods - te) * 1e3
-    half = float(np.mean(periods > 1.5 * te) * 100)
     return (f'jitter median {np.median(j):.3f} ms, p99 {np.percentile(j, 99):.3f} ms, max '
-            f'{j.max():.3f} ms; periods > 1.5·Te: {half:.2f} %')
+            f'{j.max():.3f} ms; periods > 1.5·Te {share_over(periods, te):.2f} %')
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--seconds', type=float, default=30.0)
+    ap.add_argument('--seconds', type=float, default=60.0)
+    ap.add_argument('--runs', type=int, default=5)
     ap.add_argument('--te', type=float, nargs='+', default=[0.01, 0.001])
-    ap.add_argument('--law', default='robustified')
+    ap.add_argument('--setups', nargs='+', default=list(SETUPS), choices=list(SETUPS))
+    ap.add_argument('--law', default=None, help='default: robustified at Te ≥ 5 ms, hinf below')
     args = ap.parse_args()
     for te in args.te:
-        base = bare_timer(te, args.seconds)
-        per, late, n = loop_real_time(te, args.seconds, law=args.law)
-        jb = np.percentile(np.abs(base - te), 99)
-        jl = np.percentile(np.abs(per - te), 99)
-        print(f'Te = {te * 1e3:g} ms, {args.seconds:g} s, law {args.law}', flush=True)
-        print(f'  bare timer: {_stats(base, te)}')
-        print(f'  loop      : {_stats(per, te)}; missed deadlines {late} of {n} '
-              f'({late / max(n, 1) * 100:.2f} %); p99 ratio loop/bare {jl / jb:.2f}', flush=True)
+        law = args.law or ('robustified' if te >= 0.005 else 'hinf')
+        res = {s: [] for s in args.setups}
+        for r in range(args.runs):
+            for setup in args.setups:
+                base = bare_timer(te, args.seconds)
+                per, late, n = SETUPS[setup](te, args.seconds, law)
+                res[setup].append((jitter_p99(base, te), jitter_p99(per, te), late, n,
+                                   share_over(base, te)))
+                print(f'Te = {te * 1e3:g} ms, run {r + 1}, {setup}, law {law}: bare timer '
+                      f'{_stats(base, te)} | loop {_stats(per, te)}; missed deadlines {late} '
+                      f'of {n} ({late / max(n, 1) * 100:.2f} %)', flush=True)
+        for setup, rows in res.items():
+            jb, jl, late, n, sb = (np.array(c, float) for c in zip(*rows))
+            print(f'== Te = {te * 1e3:g} ms, {setup}, {len(rows)} runs of {args.seconds:g} s: '
+                  f'p99 jitter median loop {np.median(jl):.3f} ms / bare timer '
+                  f'{np.median(jb):.3f} ms = ratio {np.median(jl / jb):.2f} (goal ≤ 1); '
+                  f'missed deadlines per run {late.astype(int).tolist()} (median share '
+                  f'{np.median(late / n * 100):.2f} %), bare timer periods > 1.5·Te median '
+                  f'{np.median(sb):.2f} %', flush=True)
 
 
 if __name__ == '__main__':

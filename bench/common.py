@@ -22,3 +22,52 @@ def loop_run(flat, **kwargs):
 
 def median(xs):
     return statistics.median(xs)
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = os.path.join(ROOT, 'config', 'paper.yaml')
+
+
+def _ros_value(v):
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_ros_value(x) for x in v) + ']'
+    return str(v)
+
+
+class NodeProcesses:
+    """Loop nodes as separate processes (``python -m rgpc_ros.nodes.<name>``, as a user
+    starts them) on ``domain``, with the paper's parameter file and ``params`` (-p name:=value,
+    to every node); stopped with SIGINT at exit (then SIGKILL)."""
+
+    def __init__(self, names, domain, params):
+        self.names, self.domain, self.params = names, domain, params
+        self.procs = []
+
+    def __enter__(self):
+        import subprocess
+        import sys
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
+                   PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        args = ['--ros-args', '--params-file', PAPER]
+        for k, v in self.params.items():
+            args += ['-p', f'{k}:={_ros_value(v)}']
+        for name in self.names:
+            self.procs.append(subprocess.Popen(
+                [sys.executable, '-m', f'rgpc_ros.nodes.{name}'] + args, env=env,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+        import subprocess
+        for p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -134,6 +134,8 @@ def test_an_unexpected_error_in_a_design_is_a_refusal(server, monkeypatch):
 
     def broken(p):
         raise ZeroDivisionError('float division by zero')
+    # the patch exists in this process only: this test designs on a worker thread
+    monkeypatch.setattr(ds, '_worker', design_server_module._make_worker('thread'))
     monkeypatch.setattr(design_server_module, 'design_all', broken)
     res, _ = set_(**{'gpc.lambda': 0.2})
     assert not res.successful

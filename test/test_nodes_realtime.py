@@ -20,12 +20,13 @@ def test_real_time_run_matches_offline_until_first_late_command(loop):
     p = validate(flat)
     d = design_all(p)
     sig = simulate(d.laws['robustified'], d.plant, d.te, scenario_from(p))
-    # the first samples (before the controller has its law) are late by design: counted
-    late = stats['late_commands']
+    # the first samples (before the controller has its law) go without a command by design:
+    # counted as open-loop samples, later ones as missed deadlines
+    late = stats['late_commands'] + stats['open_loop_samples']
     diff = np.abs(log[:, 3] - sig.u[:len(log)])
     first_bad = int(np.argmax(diff > 1e-9)) if np.any(diff > 1e-9) else len(diff)
     assert late == 0 or first_bad < len(diff)
     if late == 0:
         assert first_bad == len(diff)           # every command on time: exact equality
     else:
-        assert stats['late_commands'] < 0.05 * len(log)
+        assert late < 0.05 * len(log)

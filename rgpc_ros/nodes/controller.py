@@ -58,6 +58,48 @@ SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b',
              'q_drive')
 
 
+#: history samples a reload conditions its new laws on per loop sample (all laws together):
+#: ≈ 0.3 ms of Python, so a reload never holds up a sample even at Te = 1 ms
+CONDITION_PER_SAMPLE = 32
+
+
+class Conditioning:
+    """New runtime laws brought up to the present on the controller's history, a slice per
+    sample: the same recursion as :meth:`RuntimeLaw.condition` (seeded on the oldest sample,
+    then tracking the applied u and measured y of every later one), spread over samples."""
+
+    def __init__(self, laws, history, scenario, te, per_sample=CONDITION_PER_SAMPLE):
+        self.laws, self.scenario, self.te = dict(laws), scenario, te
+        self.per_sample = max(1, int(per_sample))
+        self._next = {n: history[0][0] for n in self.laws}   # next history sample per law
+        self._seeded = set()
+
+    def advance(self, history):
+        """Condition on up to ``per_sample`` history samples (a law that has caught up takes
+        each new sample besides); True once every law has seen the newest one."""
+        newest, oldest = history[-1][0], history[0][0]
+        budget = self.per_sample
+        for name, rt in self.laws.items():
+            k = max(self._next[name], oldest)          # (older samples have gone)
+            lag = newest - k + 1
+            n = lag if lag <= 1 else min(lag, budget)
+            if n <= 0:
+                continue
+            if lag > 1:
+                budget -= n
+            first = len(history) - lag
+            for i in range(first, first + n):
+                kk, u, y = history[i]
+                w = self.scenario.reference_preview(kk, self.te, rt.lead)
+                if name in self._seeded:
+                    rt.track(y, w, u)
+                else:                                  # the oldest sample: at rest on it
+                    rt.condition([u], [y], [w])
+                    self._seeded.add(name)
+            self._next[name] = k + n
+        return all(k > newest for k in self._next.values())
+
+
 class ControllerNode(Node):
     """See module docstring.  Constructor kwargs go to ``Node``."""
 
@@ -105,6 +147,7 @@ class ControllerNode(Node):
         self._last_meas_wall = time.monotonic()
         self._last_k = -1
         self.switch_log = []           # (first sample run by the new law, old, new)
+        self.incoming = None           # reloaded laws being conditioned (Conditioning)
 
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
@@ -244,15 +287,31 @@ class ControllerNode(Node):
         self.law_name = name
 
     def _reload(self, old_specs):
-        """New specs from the design server: the laws whose spec changed are rebuilt on the
-        history; the running one hands over to its new design through the blend."""
+        """New specs from the design server: the laws whose spec changed are rebuilt and
+        conditioned on the history a slice per sample (:class:`Conditioning`, so a reload
+        never holds up a sample); once they have caught up with the present they replace the
+        old ones all at once, the running one handing over through the blend."""
         sw = self.switcher
         for n in [n for n in sw.laws if n not in self.specs and n != self.law_name]:
             del sw.laws[n]
-        for n, spec in self.specs.items():
-            if spec != old_specs.get(n) or n not in sw.laws:
+        changed = [n for n, spec in self.specs.items()
+                   if spec != old_specs.get(n) or n not in sw.laws]
+        if not self.history:
+            for n in changed:
                 sw.replace(n, self._conditioned(n))
-        self.rt = sw.law
+            self.rt = sw.law
+            return
+        self.incoming = Conditioning({n: self._build(n) for n in changed}, self.history,
+                                     self.scenario, self.te)
+
+    def _swap_in(self):
+        """Put the conditioned new laws in place at a sample boundary, all at once."""
+        for n, rt in self.incoming.laws.items():
+            self.switcher.replace(n, rt)
+        self.rt = self.switcher.law
+        self.get_logger().info(f'design {self.version} running from sample {self._last_k + 1}'
+                               f': {", ".join(self.incoming.laws)}')
+        self.incoming = None
 
     def _on_set(self, params):
         for prm in params:
@@ -354,6 +413,8 @@ class ControllerNode(Node):
         self.history.append((k, u, y))
         self._last_k = k
         self._publish_command(k, u, self.scenario.reference_preview(k, self.te, 0))
+        if self.incoming is not None and self.incoming.advance(self.history):
+            self._swap_in()
         self.counts['samples'] += 1
         if self.counts['samples'] % self.diag_period == 0:
             self.publish_diagnostics()

@@ -3,9 +3,12 @@
 * Designs at start and again whenever a design field is changed through the standard
   parameter services (``ros2 param set /design_server gpc.n2 8``); a write that changes no
   design field (``use_sim_time``, a value equal to the current one) designs nothing.  The
-  on-set callback validates the values and starts the design on a worker thread, so the
-  executor goes on serving the current laws (a design may take seconds: N2 = 1000 takes
-  ≈ 30 s).  It waits up to ANSWER_WAIT s for it: a design that fails by then is refused through
+  on-set callback validates the values and starts the design on a worker **process**
+  (``design_worker``: ``process``, started once with the node, 'forkserver'; ``thread`` keeps
+  it in this process), so neither the executor nor — through the GIL — a real-time loop in
+  the same process waits for it (a design may take seconds: N2 = 1000 takes ≈ 30 s); the
+  worker also builds everything served (values, content hash), the node only swaps the
+  finished result in.  It waits up to ANSWER_WAIT s for it: a design that fails by then is refused through
   SetParametersResult with the reason.  A design that finishes later is committed and
   announced then; if it fails, the reason is logged and announced (``error``) and the design
   fields go back to the served design's values.  The laws already served stay either way.
@@ -30,8 +33,10 @@
 
 import hashlib
 import json
+import multiprocessing
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from concurrent.futures import TimeoutError as FutureTimeout
 
 import numpy as np
@@ -109,7 +114,10 @@ class DesignServer(Node):
         self.design = None
         self.designs_run = 0           #: designs computed (a write that changes nothing: none)
         self._served_flat = None       # design fields of the served design
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
+        self.worker_kind = parameters.node_param(
+            self, 'design_worker', 'process', 'where re-designs run: a worker process '
+            '(off the GIL) or a thread of this process', WORKERS)
+        self._worker = _make_worker(self.worker_kind)
         self._job = None               # (flat, future) of the design running on the worker
         self.pub = self.create_publisher(String, DESIGN, LATCHED_QOS)
         self.create_service(GetParameters, GET_LAW, self._on_get)
@@ -127,32 +135,16 @@ class DesignServer(Node):
         self.create_timer(POLL_PERIOD, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _design(self, flat):
-        t0 = time.perf_counter()
         self.designs_run += 1
-        d = design_all(validate(flat, strict=False))
-        d.exports()                    # the exact export too, here and not on the executor
-        d.seconds['wall'] = time.perf_counter() - t0
-        return d
+        return served_design(flat)
 
     def _commit(self, flat, d):
-        """Serve ``d`` (designed from ``flat``); a design equal to the served one changes
-        nothing (same identity, no announcement)."""
-        values = {}
-        for name, law in d.laws.items():
-            spec = law.runtime_spec()
-            for key, v in spec.items():
-                values[f'{name}.{key}'] = v
-            values[f'{name}.paper.R'] = [float(x) for x in law.R]
-            values[f'{name}.paper.S'] = [float(x) for x in law.S]
-            values[f'{name}.paper.T'] = [float(x) for x in law.T]
-            g = law.info.get('gamma')
-            if g is not None:
-                values[f'{name}.gamma'] = float(g)
-            values.update(_export_values(name, d.exports()[name]))
-        values['laws'] = list(d.laws)
+        """Serve ``d`` (a :class:`ServedDesign` of ``flat``); a design equal to the served
+        one changes nothing (same identity, no announcement)."""
+        values = dict(d.values)
         self._served_flat = dict(flat)
         self.last_error = ''
-        design_id = f'{content_hash(values)}@{self.start_ns}'
+        design_id = f'{d.content_hash}@{self.start_ns}'
         if design_id == self.design_id:
             return False
         self.version += 1
@@ -162,7 +154,7 @@ class DesignServer(Node):
         self.design = d
         self.pub.publish(String(data=json.dumps(self._summary())))
         self.get_logger().info(f'design {self.version} served in '
-                               f'{round(d.seconds.get("wall", 0.0), 4)} s (id {design_id})')
+                               f'{round(d.seconds, 4)} s (id {design_id})')
         for name, why in d.failures.items():
             self.get_logger().warning(f'{name} not served: {why}')
         return True
@@ -170,9 +162,7 @@ class DesignServer(Node):
     def _summary(self, error=None):
         d = self.design
         out = {'version': self.version, 'design_id': self.design_id, 'laws': list(d.laws),
-               'failures': d.failures,
-               'gamma': {n: law.info.get('gamma') for n, law in d.laws.items()},
-               'seconds': round(d.seconds.get('wall', 0.0), 4)}
+               'failures': d.failures, 'gamma': d.gamma, 'seconds': round(d.seconds, 4)}
         if error:
             out['error'] = error
         return out
@@ -181,7 +171,12 @@ class DesignServer(Node):
     def _start(self, flat):
         """Design ``flat`` on the worker and wait up to ANSWER_WAIT s: None while it runs (or
         done and committed), else the reason it failed."""
-        fut = self._worker.submit(self._design, dict(flat))
+        self.designs_run += 1
+        try:
+            fut = self._worker.submit(served_design, dict(flat))
+        except BrokenProcessPool:                 # the worker died (killed): a new one
+            self._worker = _make_worker(self.worker_kind)
+            fut = self._worker.submit(served_design, dict(flat))
         self._job = (dict(flat), fut)
         try:
             fut.result(timeout=ANSWER_WAIT)
@@ -272,7 +267,67 @@ class DesignServer(Node):
 
     def destroy_node(self):
         self._worker.shutdown(wait=False, cancel_futures=True)
+        # a design still running in the worker process is not waited for
+        for proc in list((getattr(self._worker, '_processes', None) or {}).values()):
+            proc.terminate()
         return super().destroy_node()
+
+
+#: where re-designs run (parameter ``design_worker``)
+WORKERS = ('process', 'thread')
+
+
+def _warm_up():
+    """Run once in a new worker process: the design modules imported before any design."""
+    return True
+
+
+def _make_worker(kind):
+    """One design worker: a process ('forkserver': a clean interpreter with the design
+    modules preloaded, started now and kept) or a thread."""
+    if kind == 'thread':
+        return ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
+    ctx = multiprocessing.get_context('forkserver')
+    ctx.set_forkserver_preload(['rgpc_ros.core.design', 'rgpc_ros.nodes.design_server'])
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
+    pool.submit(_warm_up)
+    return pool
+
+
+class ServedDesign:
+    """What the server serves of one design, built where the design ran (plain data, so a
+    worker process sends it back cheaply): ``values`` (name → value, without ``version`` and
+    ``design_id``), their ``content_hash``, ``laws``, ``failures`` (law → reason), ``gamma``
+    (law → γ or None) and ``seconds`` (wall time of the design)."""
+
+    def __init__(self, values, laws, failures, gamma, seconds):
+        self.values, self.laws, self.failures = values, laws, failures
+        self.gamma, self.seconds = gamma, seconds
+        self.content_hash = content_hash(values)
+
+
+def served_design(flat):
+    """Design every law of ``flat`` and build what is served (:class:`ServedDesign`); runs on
+    the design worker."""
+    t0 = time.perf_counter()
+    d = design_all(validate(flat, strict=False))
+    exports = d.exports()              # the exact export too, here and not on the executor
+    values = {}
+    for name, law in d.laws.items():
+        spec = law.runtime_spec()
+        for key, v in spec.items():
+            values[f'{name}.{key}'] = v
+        values[f'{name}.paper.R'] = [float(x) for x in law.R]
+        values[f'{name}.paper.S'] = [float(x) for x in law.S]
+        values[f'{name}.paper.T'] = [float(x) for x in law.T]
+        g = law.info.get('gamma')
+        if g is not None:
+            values[f'{name}.gamma'] = float(g)
+        values.update(_export_values(name, exports[name]))
+    values['laws'] = list(d.laws)
+    return ServedDesign(values, list(d.laws), dict(d.failures),
+                        {n: law.info.get('gamma') for n, law in d.laws.items()},
+                        time.perf_counter() - t0)
 
 
 def content_hash(values):

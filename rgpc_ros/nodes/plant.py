@@ -3,8 +3,9 @@
 Lock-step (default): sample k is published only when the command for sample k − 1 has been
 applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is deterministic and equals
 ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
-a command that has not arrived by the next sample instant is counted late and the last one
-is held.
+a command that has not arrived by the next sample instant is counted late (a missed
+deadline) and the last one is held; samples before the first command ever arrives (the
+controller not running yet) are counted apart, as ``open_loop_samples``.
 
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
@@ -100,8 +101,8 @@ class PlantNode(Node):
         self._diag_sent = {}
         self.state = 'starting'      # starting | await_disturbance | await_command | done
         self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
-        self.stats = {'late_commands': 0, 'missed_commands': 0, 'bad_commands': 0,
-                      'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
+        self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
+                      'bad_commands': 0, 'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
@@ -278,6 +279,8 @@ class PlantNode(Node):
             cmd = self._latest_cmd
             if cmd is not None and cmd[0] == self.k - 1:
                 self.u = cmd[1]
+            elif cmd is None:
+                self.stats['open_loop_samples'] += 1
             else:
                 self.stats['late_commands'] += 1
             ym, y = self._pending_y
