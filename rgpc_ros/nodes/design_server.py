@@ -34,6 +34,8 @@
 import hashlib
 import json
 import multiprocessing
+import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -282,6 +284,19 @@ def _warm_up():
     return True
 
 
+def _exit_with(node_pid):
+    """Worker initializer: end this worker process when the node's process is gone (also
+    after a SIGKILL of the node, which no shutdown handler sees)."""
+    def watch():
+        while True:
+            time.sleep(1.0)
+            try:
+                os.kill(node_pid, 0)
+            except ProcessLookupError:
+                os._exit(0)
+    threading.Thread(target=watch, name='node_watch', daemon=True).start()
+
+
 def _make_worker(kind):
     """One design worker: a process ('forkserver': a clean interpreter with the design
     modules preloaded, started now and kept) or a thread."""
@@ -289,7 +304,8 @@ def _make_worker(kind):
         return ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
     ctx = multiprocessing.get_context('forkserver')
     ctx.set_forkserver_preload(['rgpc_ros.core.design', 'rgpc_ros.nodes.design_server'])
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_exit_with,
+                               initargs=(os.getpid(),))
     pool.submit(_warm_up)
     return pool
 

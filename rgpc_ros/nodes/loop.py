@@ -10,6 +10,7 @@ The recorder joins when the environment has RGPC_LOOP_RECORD=1.
 
 import os
 import sys
+import threading
 import time
 
 import numpy as np
@@ -20,7 +21,7 @@ from ..core.errors import RgpcError
 from ..domains import ensure_local_discovery
 from ..interface import COMMAND
 from .parameters import overrides_from_flat
-from .runtime import make_executor, shutdown, spin_until
+from .runtime import make_executor, shutdown, spin_until, spin_while_ok
 
 __all__ = ['NODE_NAMES', 'build_loop', 'loop_overrides', 'LoopRun', 'main']
 
@@ -82,6 +83,10 @@ class LoopRun:
     ``context``: an initialised rclpy context to use (and shut down at exit); by default a new
     one on the environment's ROS_DOMAIN_ID.  ``overrides`` (node name → Parameter list)
     replaces those built from ``flat``/``law``/``mode``/``per_node``.
+
+    The design server spins on an executor and thread of its own (:attr:`side_executor`):
+    a parameter write it answers (it may wait up to ANSWER_WAIT for a design) never holds up
+    a sample; the design itself runs on its worker process.
     """
 
     def __init__(self, flat=None, law=None, mode=None, recorder=None, context=None,
@@ -91,6 +96,8 @@ class LoopRun:
         self._overrides, self._recorder, self._open_loop = overrides, recorder, open_loop
         self._executor_kind, self.context = executor, context
         self.nodes, self.executor, self.wall = {}, None, None
+        self.side_executor, self._side_thread = None, None
+        self._side_stop = threading.Event()
 
     def __enter__(self):
         if self.context is None:
@@ -101,8 +108,17 @@ class LoopRun:
             self.nodes = build_loop(self.context, self._overrides, self._recorder,
                                     self._open_loop)
             self.executor = make_executor(self._executor_kind, self.context)
-            for n in self.nodes.values():
-                self.executor.add_node(n)
+            for name, n in self.nodes.items():
+                if name != 'design_server':
+                    self.executor.add_node(n)
+            if 'design_server' in self.nodes:
+                self.side_executor = make_executor(self._executor_kind, self.context)
+                self.side_executor.add_node(self.nodes['design_server'])
+                self._side_thread = threading.Thread(
+                    target=spin_while_ok, name='design_server',
+                    args=(self.side_executor, self._side_stop.is_set, self.context),
+                    daemon=True)
+                self._side_thread.start()
         except BaseException:
             self.close()
             raise
@@ -113,6 +129,12 @@ class LoopRun:
 
     def close(self):
         """Destroy the nodes (the recorder finishes its file) and shut the context down."""
+        self._side_stop.set()
+        if self._side_thread is not None:
+            self._side_thread.join(timeout=5)
+        if self.side_executor is not None:
+            self.side_executor.shutdown()
+        self.side_executor, self._side_thread = None, None
         shutdown(self.nodes.values(), self.executor)
         self.nodes, self.executor = {}, None
         self.context.try_shutdown()
