@@ -14,6 +14,9 @@ Per run and Te, interleaved (so a change of the machine's load hits both alike):
   (``python -m rgpc_ros.nodes.<node>``), the plant in this process (its sampling statistics
   are read here).
 
+``--priority P`` runs the bare timer and the loop's plant and controller alike with SCHED_FIFO
+priority P (README "Real time"); by default both run at normal priority.
+
 Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback).  A
 sample whose command did not arrive before the next sample instant is a missed deadline
 (counted by the plant).  Prints each run and the medians: p99 jitter loop / bare timer
@@ -76,11 +79,18 @@ def real_time_flat(te, seconds):
     return flat
 
 
+#: SCHED_FIFO priority of the loop (--priority): the plant's and controller's parameter
+PRIORITY = {'value': 0}
+
+
 def one_process(te, seconds, law, during=None):
-    """(periods, missed deadlines, samples) of a real-time LoopRun; ``during(run)`` is called
-    once the plant samples (e.g. to start re-designs) and may return a stop function."""
-    with common.loop_run(real_time_flat(te, seconds), law=law, mode='real_time') as run:
-        stop = _start_when_sampling(run.executor, run['plant'], run, during)
+    """(periods, missed deadlines, samples) of a real-time LoopRun; ``during(domain)`` is
+    called once the plant samples (e.g. to start re-designs) and may return a stop function."""
+    prio = {'realtime_priority': PRIORITY['value']}
+    with common.loop_run(real_time_flat(te, seconds), law=law, mode='real_time', plant=prio,
+                         controller=prio) as run:
+        stop = _start_when_sampling(run.executor, run['plant'], run.context.get_domain_id(),
+                                    during)
         run.spin(timeout=seconds * 3 + 120)
         if stop:
             stop()
@@ -105,14 +115,15 @@ def processes(te, seconds, law, during=None):
     ctx = common.context()
     domain = ctx.get_domain_id()
     params = {'mode': 'real_time', 'plant.te': te, 'scenario.duration': float(seconds),
-              'law': law}
+              'law': law, 'realtime_priority': PRIORITY['value']}
     if 'gpc.n2' in flat and flat['gpc.n2'] != 6:
         params['gpc.n2'] = flat['gpc.n2']
     try:
         with common.NodeProcesses(['design_server', 'disturbance', 'controller'], domain,
                                   params):
-            plant = PlantNode(parameter_overrides=loop_overrides(flat, mode='real_time')['plant'],
-                              context=ctx)
+            ov = loop_overrides(flat, mode='real_time',
+                                plant={'realtime_priority': PRIORITY['value']})['plant']
+            plant = PlantNode(parameter_overrides=ov, context=ctx)
             ex = common.executor('events', ctx)
             ex.add_node(plant)
             stop = _start_when_sampling(ex, plant, domain, during)
@@ -144,6 +155,21 @@ def _stats(periods, te):
             f'{j.max():.3f} ms; periods > 1.5·Te {share_over(periods, te):.2f} %')
 
 
+def add_priority_option(ap):
+    ap.add_argument('--priority', type=int, default=0, help='SCHED_FIFO priority for the '
+                    'bare timer and the loop alike (this process and the plant/controller '
+                    'processes; the design worker stays normal); 0 = normal scheduling')
+
+
+def use_priority(priority):
+    """The same real-time setup for the bare timer (this process, from now on) and the
+    loop's nodes."""
+    from rgpc_ros.nodes.runtime import prepare_real_time
+    PRIORITY['value'] = priority
+    note = prepare_real_time(priority)
+    print(f'scheduling: {note or "normal (no real-time priority)"}', flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=60.0)
@@ -151,7 +177,9 @@ def main():
     ap.add_argument('--te', type=float, nargs='+', default=[0.01, 0.001])
     ap.add_argument('--setups', nargs='+', default=list(SETUPS), choices=list(SETUPS))
     ap.add_argument('--law', default=None, help='default: robustified at Te ≥ 5 ms, hinf below')
+    add_priority_option(ap)
     args = ap.parse_args()
+    use_priority(args.priority)
     for te in args.te:
         law = args.law or ('robustified' if te >= 0.005 else 'hinf')
         res = {s: [] for s in args.setups}

@@ -122,6 +122,9 @@ class ControllerNode(Node):
         self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
                           'stamps are expected (lock_step: exactly the next sample)',
                           ('lock_step', 'real_time'))
+        self.rt_priority = int(param(self, 'realtime_priority', 0, 'real time: SCHED_FIFO '
+                                     'priority of this process\'s threads (0 = normal '
+                                     'scheduling; README "Real time")'))
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
@@ -236,6 +239,10 @@ class ControllerNode(Node):
                                f'{", ".join(specs)}')
         if self.law_name in specs and self.switcher is None:
             self._activate(self.law_name)
+            if self.mode == 'real_time':
+                note = runtime.prepare_real_time(self.rt_priority)
+                if note:
+                    self.get_logger().info(note)
         elif self.switcher is not None:
             if self.law_name in specs and specs[self.law_name] != old:
                 self.counts['reloads'] += 1

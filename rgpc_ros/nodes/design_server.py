@@ -284,9 +284,17 @@ def _warm_up():
     return True
 
 
-def _exit_with(node_pid):
-    """Worker initializer: end this worker process when the node's process is gone (also
-    after a SIGKILL of the node, which no shutdown handler sees)."""
+def _worker_init(node_pid):
+    """Worker initializer: the design is background work — normal scheduling (never a
+    real-time policy inherited from the node) at nice 10, so the loop's threads run first —
+    and the worker ends when the node's process is gone (also after a SIGKILL of the node,
+    which no shutdown handler sees)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.nice(10)
+    except (AttributeError, OSError):
+        pass
+
     def watch():
         while True:
             time.sleep(1.0)
@@ -304,7 +312,7 @@ def _make_worker(kind):
         return ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
     ctx = multiprocessing.get_context('forkserver')
     ctx.set_forkserver_preload(['rgpc_ros.core.design', 'rgpc_ros.nodes.design_server'])
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_exit_with,
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
                                initargs=(os.getpid(),))
     pool.submit(_warm_up)
     return pool

@@ -67,6 +67,9 @@ class PlantNode(Node):
                                  '(0 = wait for ever)')
         diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
                          'messages; 0 = one second of the loop\'s time'))
+        self.rt_priority = int(param(self, 'realtime_priority', 0, 'real time: SCHED_FIFO '
+                                     'priority of this process\'s threads (0 = normal '
+                                     'scheduling; README "Real time")'))
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
             '(a sensor dropout)') if k >= 0}
@@ -135,6 +138,9 @@ class PlantNode(Node):
         if self.mode == 'lock_step':
             self._begin_sample()
         else:
+            note = runtime.prepare_real_time(self.rt_priority)
+            if note:
+                self.get_logger().info(note)
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):

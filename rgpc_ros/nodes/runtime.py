@@ -4,6 +4,8 @@ rclpy's EventsExecutor.spin() does not return after shutdown on Jazzy (it keeps 
 and ignores SIGTERM, seen here), so everything here spins in bounded slices.
 """
 
+import gc
+import os
 import time
 
 import rclpy
@@ -12,7 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from ..domains import claim_domain_id, ensure_local_discovery, release_domain_id
 
 __all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok', 'spin_until', 'run',
-           'shutdown']
+           'shutdown', 'prepare_real_time']
 
 #: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
 EXECUTORS = ('events', 'single_threaded')
@@ -111,3 +113,27 @@ def shutdown(nodes, executor=None):
         n.destroy_node()
     if executor is not None:
         executor.shutdown()
+
+
+def prepare_real_time(priority=0):
+    """Make this process fit for a real-time loop; returns a note for the log, or ''.
+
+    * the garbage collector's view of everything allocated so far is frozen (``gc.freeze``:
+      the designs, the node's tables) so a collection during the run only walks what the run
+      allocates — a full collection of the start-up heap takes milliseconds;
+    * ``priority`` > 0: every thread of the process (the executor's and the middleware's)
+      gets SCHED_FIFO at that priority, with SCHED_RESET_ON_FORK so processes started later
+      (the design worker) do not inherit it.  Needs CAP_SYS_NICE or an rtprio limit
+      (``ulimit -r``); without it the note says so and the loop runs at normal priority.
+    """
+    gc.collect()
+    gc.freeze()
+    if priority <= 0:
+        return ''
+    policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
+    try:
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(int(priority)))
+    except (OSError, ValueError) as exc:
+        return f'real-time priority {priority} not granted ({exc}): normal scheduling'
+    return f'SCHED_FIFO priority {priority} for every thread of this process'
