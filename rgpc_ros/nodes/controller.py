@@ -47,8 +47,8 @@ from ..core.rst import RuntimeLaw
 from ..core.simulate import seed_at_rest
 from ..core.switching import LawSwitcher
 from .. import interface, validation
-from ..interface import ACTUATOR, COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
-from . import parameters, runtime
+from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
+from . import parameters, runtime, wire
 from .graph import wait_matched
 from .qos import LATCHED_QOS, LOOP_QOS
 
@@ -69,6 +69,48 @@ RESTART_SEED_SAMPLES, HISTORY_MIN = 64, 16
 HISTORY_DEFAULT, COMPUTE_WINDOW = 1000, 1000
 
 
+#: history samples a reload conditions its new laws on per loop sample (all laws together):
+#: ≈ 0.3 ms of Python, so a reload never holds up a sample even at Te = 1 ms
+CONDITION_PER_SAMPLE = 32
+
+
+class Conditioning:
+    """New runtime laws brought up to the present on the controller's history, a slice per
+    sample: the same recursion as :meth:`RuntimeLaw.condition` (seeded on the oldest sample,
+    then tracking the applied u and measured y of every later one), spread over samples."""
+
+    def __init__(self, laws, history, scenario, te, per_sample=CONDITION_PER_SAMPLE):
+        self.laws, self.scenario, self.te = dict(laws), scenario, te
+        self.per_sample = max(1, int(per_sample))
+        self._next = {n: history[0][0] for n in self.laws}   # next history sample per law
+        self._seeded = set()
+
+    def advance(self, history):
+        """Condition on up to ``per_sample`` history samples (a law that has caught up takes
+        each new sample besides); True once every law has seen the newest one."""
+        newest, oldest = history[-1][0], history[0][0]
+        budget = self.per_sample
+        for name, rt in self.laws.items():
+            k = max(self._next[name], oldest)          # (older samples have gone)
+            lag = newest - k + 1
+            n = lag if lag <= 1 else min(lag, budget)
+            if n <= 0:
+                continue
+            if lag > 1:
+                budget -= n
+            first = len(history) - lag
+            for i in range(first, first + n):
+                kk, u, y = history[i]
+                w = self.scenario.reference_preview(kk, self.te, rt.lead)
+                if name in self._seeded:
+                    rt.track(y, w, u)
+                else:                                  # the oldest sample: at rest on it
+                    rt.condition([u], [y], [w])
+                    self._seeded.add(name)
+            self._next[name] = k + n
+        return all(k > newest for k in self._next.values())
+
+
 class ControllerNode(Node):
     """See module docstring.  Constructor kwargs go to ``Node``."""
 
@@ -85,15 +127,20 @@ class ControllerNode(Node):
                                    'measurement before going to safe_output (0 = off)'))
         self.safe_output = float(param(self, 'safe_output', 0.0,
                                        'command sent while the plant is silent'))
-        self.diag_period = max(1, int(param(self, 'diagnostics_period', 100,
-                                            'samples between diagnostics messages')))
+        diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
+                         'messages; 0 = one second of the loop\'s time'))
         self.retry_max = float(param(self, 'retry_max', 5.0,
                                      'longest wait between design-service retries [s]'))
         self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
                           'stamps are expected (lock_step: exactly the next sample)',
                           ('lock_step', 'real_time'))
+        self.rt_priority = int(param(self, 'realtime_priority', 0, 'real time: SCHED_FIFO '
+                                     'priority of this process\'s threads (0 = normal '
+                                     'scheduling; README "Real time")'))
         p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
+        self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
+        self._k_max = validation.k_max(self.te)
         self.y_abs_max = p['limits.y_abs_max']
         self.gate = validation.SampleGate(1 if self.mode == 'lock_step'
                                           else validation.REAL_TIME_WINDOW)
@@ -119,20 +166,23 @@ class ControllerNode(Node):
         self._last_meas_wall = time.monotonic()
         self._last_k = -1
         self.switch_log = []           # (first sample run by the new law, old, new)
+        self.incoming = None           # reloaded laws being conditioned (Conditioning)
 
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
         self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(JointState, MEASUREMENT, self._on_measurement, LOOP_QOS)
+        self.create_subscription(
+            JointState, MEASUREMENT,
+            lambda data: self._on_measurement(wire.joint_state(data, wire.MEASUREMENT_LAYOUT)),
+            LOOP_QOS, raw=True)
         self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
         self._retry = RETRY_FIRST
         self._fetching = False
         self._next_fetch = 0.0
         self._wanted_id = None         # identity last announced on /rgpc/design
         self.create_timer(POLL_PERIOD, self._poll)
-        self._cmd = JointState(name=[ACTUATOR])
 
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
@@ -206,6 +256,10 @@ class ControllerNode(Node):
                                f'{", ".join(specs)}')
         if self.law_name in specs and self.switcher is None:
             self._activate(self.law_name)
+            if self.mode == 'real_time':
+                note = runtime.prepare_real_time(self.rt_priority)
+                if note:
+                    self.get_logger().info(note)
         elif self.switcher is not None:
             if self.law_name in specs and specs[self.law_name] != old:
                 self.counts['reloads'] += 1
@@ -257,15 +311,31 @@ class ControllerNode(Node):
         self.law_name = name
 
     def _reload(self, old_specs):
-        """New specs from the design server: the laws whose spec changed are rebuilt on the
-        history; the running one hands over to its new design through the blend."""
+        """New specs from the design server: the laws whose spec changed are rebuilt and
+        conditioned on the history a slice per sample (:class:`Conditioning`, so a reload
+        never holds up a sample); once they have caught up with the present they replace the
+        old ones all at once, the running one handing over through the blend."""
         sw = self.switcher
         for n in [n for n in sw.laws if n not in self.specs and n != self.law_name]:
             del sw.laws[n]
-        for n, spec in self.specs.items():
-            if spec != old_specs.get(n) or n not in sw.laws:
+        changed = [n for n, spec in self.specs.items()
+                   if spec != old_specs.get(n) or n not in sw.laws]
+        if not self.history:
+            for n in changed:
                 sw.replace(n, self._conditioned(n))
-        self.rt = sw.law
+            self.rt = sw.law
+            return
+        self.incoming = Conditioning({n: self._build(n) for n in changed}, self.history,
+                                     self.scenario, self.te)
+
+    def _swap_in(self):
+        """Put the conditioned new laws in place at a sample boundary, all at once."""
+        for n, rt in self.incoming.laws.items():
+            self.switcher.replace(n, rt)
+        self.rt = self.switcher.law
+        self.get_logger().info(f'design {self.version} running from sample {self._last_k + 1}'
+                               f': {", ".join(self.incoming.laws)}')
+        self.incoming = None
 
     def _on_set(self, params):
         for prm in params:
@@ -312,9 +382,24 @@ class ControllerNode(Node):
         self._resync_run = self._resync_run + 1 if advancing else 0
         self._resync_msg = msg
 
+    def _accepted_sample(self, msg):
+        """The hot path: the sample index of a measurement the gate takes now, or None (then
+        the full check runs)."""
+        last = self.gate.last
+        if last is None:
+            return None
+        st = msg.header.stamp
+        k = interface.sample_of_ns(st.sec * 1_000_000_000 + st.nanosec, self.te)
+        return k if last < k <= min(last + self.gate.window, self._k_max) else None
+
     def _on_measurement(self, msg):
-        y, k, refusal, expected = validation.verdict(lambda: self._measured(msg),
-                                                     lambda: self._measurement_sample(msg))
+        y = validation.accepted_measurement(msg.name, msg.position, msg.effort, self.y_abs_max)
+        k = self._accepted_sample(msg) if y is not None else None
+        if k is not None:
+            refusal = None
+        else:
+            y, k, refusal, expected = validation.verdict(
+                lambda: self._measured(msg), lambda: self._measurement_sample(msg))
         if refusal is not None:
             line = self.refusals.refuse('measurement', refusal)
             if line:
@@ -378,19 +463,18 @@ class ControllerNode(Node):
         self.history.append((k, u, y))
         self._last_k = k
         self._publish_command(k, u, self.scenario.reference_preview(k, self.te, 0))
+        if self.incoming is not None and self.incoming.advance(self.history):
+            self._swap_in()
         self.counts['samples'] += 1
         if self.counts['samples'] % self.diag_period == 0:
             self.publish_diagnostics()
 
     def _publish_command(self, k, u, w):
-        cmd = self._cmd
-        cmd.header.stamp = interface.stamp_of(k, self.te)
-        cmd.position = [w]
-        cmd.effort = [u]
+        sec, nanosec = divmod(interface.stamp_ns(k, self.te), 1_000_000_000)
         if not self._cmd_matched:      # the first command: every subscriber gets it
             wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT)
             self._cmd_matched = True
-        self.pub_cmd.publish(cmd)
+        self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
 
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)
