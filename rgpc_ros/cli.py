@@ -24,7 +24,7 @@ from .core.laws import LAW_NAMES
 from .core.simulate import simulate, table1_metrics
 from .paths import config_path
 
-__all__ = ['main', 'config_arguments', 'DEFAULT_PARAMS', 'EXIT_USER', 'EXIT_INTERNAL']
+__all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER', 'EXIT_INTERNAL']
 
 #: the configuration every command reads unless --params says otherwise (the paper's)
 DEFAULT_PARAMS = 'paper.yaml'
@@ -50,8 +50,9 @@ class UsageError(RgpcError):
     """Bad command line."""
 
 
-def _params(args):
-    """The validated parameters of ``--params`` with every ``--set`` applied, and the path."""
+def flat_params(args):
+    """The parameters of ``--params`` with every ``--set`` applied (not yet validated: what
+    the nodes are given), and the path."""
     path = args.params
     flat = load_yaml(path)
     for item in args.set or []:
@@ -62,6 +63,12 @@ def _params(args):
             flat[name.strip()] = _numbers(yaml.safe_load(value))
         except yaml.YAMLError as exc:
             raise UsageError(f'--set {item!r}: value is not valid YAML') from exc
+    return flat, path
+
+
+def _params(args):
+    """The validated parameters of ``--params`` with every ``--set`` applied, and the path."""
+    flat, path = flat_params(args)
     p = validate(flat)
     _horizon_note(validate(load_yaml(path)), p)
     return p, path

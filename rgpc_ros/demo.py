@@ -15,11 +15,10 @@ import time
 
 import numpy as np
 
-from .core.config import load_yaml, validate
+from .core.config import validate
 from .core.errors import RgpcError
 from .core.laws import LAW_NAMES
 from .domains import claim_domain_id
-from .paths import config_path
 
 __all__ = ['main', 'run_law', 'claims']
 
@@ -111,11 +110,12 @@ def claims(design, analysis, runs):
 
 
 def _report(out_dir, design, runs, walls, real_time):
-    from .core.report import frequency_figures, table1_markdown, time_figures
+    from .core.report import (frequency_figures, frequency_markdown, loop_figures,
+                              margins_markdown, table1_markdown, time_figures)
     analysis = design.analysis()
     metrics = {n: r.metrics() for n, r in runs.items()}
     figs = frequency_figures(design, out_dir) + time_figures(
-        {n: r.signals for n, r in runs.items()}, out_dir)
+        {n: r.signals for n, r in runs.items()}, out_dir) + loop_figures(design, out_dir)
     cl = claims(design, analysis, runs)
     md = ['# rgpc_ros — the paper\'s experiment over ROS 2', '',
           f'Mode: {"real time" if real_time else "lock-step"}; Te = {design.te} s; '
@@ -131,16 +131,12 @@ def _report(out_dir, design, runs, walls, real_time):
                'Table 1, Figs 5–6 and the claims use the samples that have both a measurement '
                'and a command, by sample time; each claim says how many.']
     md += ['', '## Table 1 (paper values in brackets where legible)', '',
-           table1_markdown(metrics), '',
+           table1_markdown(metrics, design.params), '',
            'The paper\'s noise realization is unknown: compare bands and ratios, not digits. '
            'Its "1.04 %" steady error is the paper-route law\'s loss of integral action.', '',
-           '## Frequency domain (Figs 3–4)', '',
-           '| law | ‖Sd‖∞ | ‖Sc‖∞ | max abs(W1·Sd) | max abs(W3·Sc) | closed-loop pole radius |',
-           '|---|---|---|---|---|---|']
-    for n, a in analysis.items():
-        md.append(f'| {n} | {a["sd_peak"]:.4g} at {a["sd_peak_w"]:.4g} rad/s | '
-                  f'{a["sc_peak"]:.4g} at {a["sc_peak_w"]:.4g} rad/s | {a["w1sd_peak"]:.4g} | '
-                  f'{a["w3sc_peak"]:.4g} | {a["closed_loop_pole_radius"]:.5f} |')
+           '## Frequency domain (Figs 3–4)', '', frequency_markdown(analysis), '',
+           '## Margins (L = G·K on the analysis plant; Figs 8–9)', '',
+           margins_markdown(analysis)]
     q = design.q_report
     md += ['', f'H∞ γ (sampled problem) = {design.laws["hinf"].info["gamma"]:.4f}' + (
         f'; robustified_integral γ = {q["gamma"]:.4f} (Q order {q["order"]} of '
@@ -165,8 +161,10 @@ def _report(out_dir, design, runs, walls, real_time):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog='rgpc-demo', description=__doc__.split('\n')[0])
-    ap.add_argument('--params', default=config_path('paper.yaml'))
+    from .cli import config_arguments
+    ap = argparse.ArgumentParser(prog='rgpc-demo', description=__doc__.split('\n')[0],
+                                 parents=[config_arguments()],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument('--out', default='runs', help='parent directory of the run folder')
     ap.add_argument('--duration', type=float, help='override scenario.duration [s]')
     ap.add_argument('--real-time', action='store_true', help='wall-clock sampling at Te')
@@ -177,7 +175,8 @@ def main(argv=None):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     try:
-        flat = load_yaml(args.params)
+        from .cli import flat_params
+        flat, _ = flat_params(args)
         if args.duration is not None:
             flat['scenario.duration'] = args.duration
         params = validate(flat)
@@ -214,7 +213,7 @@ def main(argv=None):
         return 2
     from .core.report import table1_markdown
     print()
-    print(table1_markdown(metrics))
+    print(table1_markdown(metrics, params))
     print()
     for text, ok, ev in cl:
         print(f'{"OK  " if ok else "FAIL"} {text}: {ev}')
