@@ -18,6 +18,12 @@ import yaml
 from .errors import ConfigError
 from .plant import DISCRETIZATIONS
 
+#: seconds each H∞ bisection may take (a user never waits on a hang): the default of every
+#: solver entry point and of ``hinf.time_budget``
+SOLVER_TIME_BUDGET = 10.0
+#: the H∞ problems a design can solve: on the sampled loop (w-plane) or in continuous time
+HINF_DOMAINS = ('sampled', 'continuous')
+
 __all__ = ['Field', 'FIELDS', 'load_yaml', 'flatten', 'validate', 'defaults', 'FIELD_BY_NAME',
            'youla_rho']
 
@@ -63,7 +69,7 @@ FIELDS = (
     Field('hinf.w3.num', 'double_array', [0.1, 1.0], 'W3 numerator (descending s)'),
     Field('hinf.w3.den', 'double_array', [3.16 / 300, 3.16], 'W3 denominator (descending s)'),
     Field('hinf.domain', 'string', 'sampled', 'problem that yields the served H∞ law',
-          choices=('sampled', 'continuous')),
+          choices=HINF_DOMAINS),
     Field('hinf.regularize', 'double', 0.0,
           'ε: add W2 = ε to a continuous problem that is singular without W2 (0 = refuse)',
           0.0, 1e3),
@@ -73,7 +79,7 @@ FIELDS = (
           'ε in rad/s: plant poles on the imaginary axis (integrators) move to Re = −ε inside '
           'the H∞ problems only; every law is verified on the true plant (0 = refuse them)',
           0.0, 1e3),
-    Field('hinf.time_budget', 'double', 10.0, 'seconds allowed to each H∞ bisection',
+    Field('hinf.time_budget', 'double', SOLVER_TIME_BUDGET, 'seconds allowed to each H∞ bisection',
           0.01, 600.0),
     Field('youla.integral_time', 'double', 1.0,
           'time constant of the integral action of robustified_integral in s '

@@ -17,7 +17,8 @@ from .analysis import analyze_law, closed_loop_poles
 from .config import youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
-from .hinf import Weights, check_weight, design_hinf, ss_to_qpoly
+from .hinf import Weights, check_weight, design_hinf
+from .statespace import ss_to_qpoly
 from .laws import LAW_NAMES, Law
 from .plant import ContinuousPlant, discretize
 from .polynomials import DELTA, pmul

@@ -1,7 +1,9 @@
 """Exceptions raised by the numerical core.
 
-Every error subclasses a built-in (``ValueError`` or ``RuntimeError``) so that callers may
-catch either the specific class or the built-in one.  Messages are written for a user: they
+Every error the core raises on purpose is an :class:`RgpcError`; a bad value or a design that
+cannot be made (:class:`ConfigError`, :class:`DesignError` and its subclasses) is also a
+``ValueError``, and :class:`SolverTimeoutError` also a ``TimeoutError``, so callers may catch
+the specific class or the built-in one.  Messages are written for a user: they
 name the field or assumption at fault, the offending value and what to change.
 """
 

@@ -24,11 +24,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import signal
 
+from .config import HINF_DOMAINS, SOLVER_TIME_BUDGET
 from .errors import (ConfigError, DesignError, InfeasibleProblemError, SingularProblemError,
                      SolverTimeoutError)
 from .plant import ContinuousPlant
-from .polynomials import strip
-from .statespace import balanced_realization, from_wplane, residualize_fast, to_wplane
+from .statespace import (balanced_realization, from_wplane, residualize_fast, ss_to_qpoly,
+                         to_wplane)
 
 __all__ = ['Weights', 'HinfResult', 'HinfDesign', 'generalized_plant', 'check_assumptions',
            'hinfsyn_bounded', 'design_hinf', 'check_weight', 'sampled_mixsyn',
@@ -228,7 +229,8 @@ def _invariant_zeros(a, b, c, d):
     return z[np.isfinite(z)]
 
 
-def hinfsyn_bounded(a, b, c, d, nmeas=1, ncon=1, rtol=1e-6, time_budget=5.0,
+def hinfsyn_bounded(a, b, c, d, nmeas=1, ncon=1, rtol=1e-6,
+                    time_budget=SOLVER_TIME_BUDGET,
                     context='continuous', margin=0.0):
     """γ-bisection over sb10ad job 4 (one γ per call); bounded in calls and seconds.
 
@@ -292,22 +294,6 @@ def hinfsyn_bounded(a, b, c, d, nmeas=1, ncon=1, rtol=1e-6, time_budget=5.0,
 def _with_w2(weights, eps):
     return Weights(w1=weights.w1, w3=weights.w3,
                    w2=ContinuousPlant(np.array([float(eps)]), np.array([1.0])))
-
-
-def ss_to_qpoly(a, b, c, d):
-    """Discrete SISO (a, b, c, d) → (num, den) ascending in q⁻¹ with den[0] = 1.
-
-    The realization is balanced first: ``ss2tf`` of an H∞ controller as the solver returns it
-    (entries up to 1e8 at Te = 1 ms) gives coefficients whose response is off by O(1).
-    """
-    a, b, c, d = balanced_realization(a, b, c, d, dico='D')
-    if a.shape[0] == 0:                       # a static gain (every state was non-minimal)
-        return strip(np.atleast_1d(np.asarray(d, float).ravel())), np.array([1.0])
-    num, den = signal.ss2tf(a, b, c, d)
-    num = np.atleast_2d(num)[0]
-    k = len(den) - len(num)
-    num = np.concatenate([np.zeros(max(k, 0)), num])
-    return strip(num / den[0]), strip(np.asarray(den) / den[0])
 
 
 #: Routes to a served controller, tried in order until one passes verification: the central
@@ -374,7 +360,8 @@ def central_controller(pw, gamma, nmeas=1, ncon=1):
     return tuple(np.asarray(x, float) for x in out[1:5])
 
 
-def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-plane)',
+def sampled_mixsyn(qB, A, te, weights, time_budget=SOLVER_TIME_BUDGET,
+                   context='sampled (w-plane)',
                    margin=0.0, accept=None, axis_shift=0.0):
     """Mixed-sensitivity H∞ design for the sampled plant qB/A (ascending q⁻¹) in the w-plane.
 
@@ -426,7 +413,8 @@ def sampled_mixsyn(qB, A, te, weights, time_budget=10.0, context='sampled (w-pla
                       f'(best tried: {tried[0][1]})')
 
 
-def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_budget=5.0,
+def design_hinf(plant, model, weights, domain='sampled', regularize=0.0,
+                time_budget=SOLVER_TIME_BUDGET,
                 accept=None, axis_shift=0.0):
     """Design the discrete H∞ law for the sampled loop.
 
@@ -453,7 +441,7 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0, time_bu
         problems only (0 = refuse them); reported in ``shifted_poles``.
     """
     te = model.te
-    if domain not in ('sampled', 'continuous'):
+    if domain not in HINF_DOMAINS:
         raise ConfigError(f"hinf.domain: expected 'sampled' or 'continuous', got {domain!r}")
     # Continuous problem: solved when regular (or regularized), for the record or to serve.
     cont_w = weights

@@ -9,9 +9,10 @@ import numpy as np
 from scipy import linalg, signal
 
 from .errors import DesignError
+from .polynomials import strip
 
 __all__ = ['to_wplane', 'from_wplane', 'warp', 'residualize_fast', 'ss_freqresp',
-           'balanced_realization']
+           'balanced_realization', 'ss_to_qpoly']
 
 
 def warp(w, te):
@@ -138,3 +139,19 @@ def ss_freqresp(a, b, c, d, s):
     for i, si in enumerate(s):
         out[i] = ch @ np.linalg.solve(si * eye - h, bh) + d[0, 0]
     return out
+
+
+def ss_to_qpoly(a, b, c, d):
+    """Discrete SISO (a, b, c, d) → (num, den) ascending in q⁻¹ with den[0] = 1.
+
+    The realization is balanced first: ``ss2tf`` of an H∞ controller as the solver returns it
+    (entries up to 1e8 at Te = 1 ms) gives coefficients whose response is off by O(1).
+    """
+    a, b, c, d = balanced_realization(a, b, c, d, dico='D')
+    if a.shape[0] == 0:                       # a static gain (every state was non-minimal)
+        return strip(np.atleast_1d(np.asarray(d, float).ravel())), np.array([1.0])
+    num, den = signal.ss2tf(a, b, c, d)
+    num = np.atleast_2d(num)[0]
+    k = len(den) - len(num)
+    num = np.concatenate([np.zeros(max(k, 0)), num])
+    return strip(num / den[0]), strip(np.asarray(den) / den[0])

@@ -25,7 +25,8 @@ import numpy as np
 
 from .errors import DesignError
 from .polynomials import DELTA, pmul, pshift, psub, padd
-from .statespace import balanced_realization, ss_freqresp
+from .config import SOLVER_TIME_BUDGET
+from .statespace import balanced_realization, ss_freqresp, ss_to_qpoly
 
 __all__ = ['QParameter', 'q_from_controller', 'q_mixed_sensitivity', 'youla_polynomials']
 
@@ -64,7 +65,6 @@ class QParameter:
     def filter_polys(self):
         """Qf as (num, den) ascending in q⁻¹ (for inspection: expanded polynomials of high
         order lose digits; the law runs the state-space form)."""
-        from .hinf import ss_to_qpoly
         return ss_to_qpoly(*self.ss)
 
     def polys(self):
@@ -154,7 +154,8 @@ def youla_polynomials(R0, S0, T0, A, B, q):
     return R1, S1, T1
 
 
-def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12, time_budget=10.0,
+def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12,
+                        time_budget=SOLVER_TIME_BUDGET,
                         margin=0.01, axis_shift=0.0):
     """Solve Eq. (22) over stable Q; return (QParameter, report dict).
 
