@@ -172,6 +172,35 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
 
     ``reference`` is another law whose tracking response Gc this law should equal (the
     primary GPC for the robustified laws); the largest |Gc − Gc_ref| on the grid is reported.
+
+    Parameters
+    ----------
+    law : Law
+    model : SampledModel
+        The analysis plant q⁻¹B/A (ascending q⁻¹, sample time ``model.te`` in s).
+    weights : Weights, optional
+        Adds the weighted peaks (|W1·Sd|, |W3·Sc|, the mixed peak) and their verdicts.
+    w : ndarray, optional
+        Frequency grid in rad/s below π/Te (default :func:`frequency_grid`).
+    reference : Law, optional
+
+    Returns
+    -------
+    dict
+        ``sd_peak``/``sc_peak`` (and their ω in rad/s, also on the warped axis),
+        ``w1sd_peak``, ``w3sc_peak``, ``mixed_peak``, margins as python-control reports them
+        (``gain_margin_db``, ``phase_margin_deg``, ``modulus_margin`` …), ``stable``,
+        ``closed_loop_pole_radius``, hidden modes.
+
+    Examples
+    --------
+    >>> from rgpc_ros.core.config import load_yaml, validate
+    >>> from rgpc_ros.core.design import design_all
+    >>> from rgpc_ros.paths import config_path
+    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> a = analyze_law(d.laws['primary'], d.model, d.weights)
+    >>> round(a['sd_peak'], 2), round(a['sc_peak'], 2)   # the paper's ‖Sd0‖∞, ‖Sc0‖∞
+    (6.86, 5.93)
     """
     te = model.te
     if w is None:

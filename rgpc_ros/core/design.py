@@ -110,6 +110,35 @@ def design_all(p):
     mixed-sensitivity peak within 1 % of its γ: :mod:`rgpc_ros.core.verify`) and, when it
     fails, left out with its reason in ``failures``.  Each served law carries its verdict in
     ``info['verdict']``.
+
+    Parameters
+    ----------
+    p : dict
+        Flat parameters as :func:`rgpc_ros.core.config.validate` returns them (every field,
+        defaults filled in; polynomials in s descending, Te in seconds).
+
+    Returns
+    -------
+    Design
+        ``laws`` (name → :class:`~rgpc_ros.core.laws.Law`, q⁻¹ polynomials ascending),
+        ``failures`` (name → one-line reason), the analysis plant ``model``, the
+        ``design_model``, ``weights``, the H∞ result ``hinf``, the stable-Q report
+        ``q_report`` and ``seconds`` per stage.
+
+    Raises
+    ------
+    DesignError
+        When the primary GPC cannot be served (then nothing is).
+
+    Examples
+    --------
+    >>> from rgpc_ros.core.config import load_yaml, validate
+    >>> from rgpc_ros.paths import config_path
+    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> sorted(d.laws)
+    ['hinf', 'primary', 'robustified', 'robustified_integral']
+    >>> round(float(d.laws['primary'].R[0]), 2)      # the paper's R0 = 155.85 − …
+    155.85
     """
     t0 = time.perf_counter()
     secs = {}

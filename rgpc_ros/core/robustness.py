@@ -28,7 +28,37 @@ def perturbed_plant(plant, w3, r, a):
 
 
 def sweep(law, model, weights, n=10000, seed=0, n_freq=800, chunk=1000, progress=None):
-    """Fraction of perturbed plants stabilized and the perturbed peaks (dict of arrays)."""
+    """Fraction of perturbed plants stabilized and the perturbed peaks (dict of arrays).
+
+    Parameters
+    ----------
+    law : Law
+    model : SampledModel
+        The nominal analysis plant.
+    weights : Weights
+        W3 bounds the multiplicative uncertainty of the perturbed plants.
+    n : int
+        Number of perturbed plants (δ drawn from ``numpy.random.default_rng(seed)``).
+    n_freq, chunk : int
+        Frequency grid size; plants evaluated per vectorized chunk.
+    progress : callable, optional
+        ``progress(done, n)`` after each chunk.
+
+    Returns
+    -------
+    dict
+        ``stable`` (bool per plant), ``sd_peak``, ``sc_peak`` (per plant) and
+        ``fraction_stable``.
+
+    Examples
+    --------
+    >>> from rgpc_ros.core.config import load_yaml, validate
+    >>> from rgpc_ros.core.design import design_all
+    >>> from rgpc_ros.paths import config_path
+    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> sweep(d.laws['hinf'], d.model, d.weights, n=200)['fraction_stable']   # ‖W3·Sc‖∞ < 1
+    1.0
+    """
     te = model.te
     w = frequency_grid(te, n_freq)
     r = loop_responses(law, model, w, weights)

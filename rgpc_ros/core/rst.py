@@ -59,6 +59,17 @@ class RuntimeLaw:
     anti_windup : bool
         True (default): the memory holds the applied, limited command.  False: the naive law
         that remembers its own unlimited output (winds up; kept for comparison).
+    observer : array-like, optional
+        Observer polynomial Ao (ascending q⁻¹) of the conditioned (latent) form.
+
+    Examples
+    --------
+    A proportional-integral law Δu(t) = 2 (w(t) − y(t)) − 1.5 (w(t − 1) − y(t − 1)), i.e.
+    S = 1 − q⁻¹, R = T = 2 − 1.5 q⁻¹:
+
+    >>> rt = RuntimeLaw(S=[1.0, -1.0], R=[2.0, -1.5], T=[2.0, -1.5])
+    >>> rt.step(0.0, 1.0), rt.step(0.5, 1.0)
+    (2.0, 1.5)
     """
 
     def __init__(self, S, R, T, lead=0, q_ss=None, q_drive=None, A=None, B=None,

@@ -109,6 +109,36 @@ def simulate(law, plant, te, scenario, limits=None, method='auto'):
     node runs, so a lock-step ROS run equals it bit for bit); ``'linear'`` computes the same
     closed loop with vectorized filters (scipy.signal.lfilter, ~10⁷ samples/s; equal to
     'exact' to rounding, tested); ``'auto'`` takes 'linear' when no actuator limit is set.
+
+    Parameters
+    ----------
+    law : Law
+    plant : ContinuousPlant
+        The true plant (s-domain), simulated exactly under ZOH.
+    te : float
+        Sample time [s].
+    scenario : Scenario
+        Reference, load disturbance d on the output, measurement noise η (seeded).
+    limits : dict, optional
+        ``u_min``, ``u_max``, ``du_max`` (actuator saturation and rate limit).
+    method : {'auto', 'exact', 'linear'}
+
+    Returns
+    -------
+    Signals
+        ``t`` [s], ``w``, ``y`` (true output incl. d), ``ym`` (measured, y + η), ``u``,
+        ``d``, ``eta``, one entry per sample k = 0 … n − 1.
+
+    Examples
+    --------
+    >>> from rgpc_ros.core.config import load_yaml, validate
+    >>> from rgpc_ros.core.design import design_all, scenario_from
+    >>> from rgpc_ros.paths import config_path
+    >>> p = validate(load_yaml(config_path('paper.yaml')))
+    >>> d = design_all(p)
+    >>> s = simulate(d.laws['primary'], d.plant, d.te, scenario_from(p))
+    >>> len(s.t), round(float(s.y[140]), 3)          # 5 s at 10 ms; at rest on w = 1
+    (501, 1.0)
     """
     limits = limits or {}
     active = any(np.isfinite(v) for v in limits.values())

@@ -159,6 +159,39 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12,
                         margin=0.01, axis_shift=0.0):
     """Solve Eq. (22) over stable Q; return (QParameter, report dict).
 
+    Parameters
+    ----------
+    R0, S0 : array_like
+        The primary law's polynomials, ascending in q⁻¹ (S0 without Δ).
+    A, B : array_like
+        The sampled model q⁻¹B/A, ascending in q⁻¹.
+    weights : Weights
+        W1, W3 (continuous, read on the Tustin-warped axis).
+    te : float
+        Sample time [s].
+    rho : float
+        Δ′ = 1 − ρq⁻¹ stands for Δ inside the problem (the design's integral time:
+        ρ = exp(−Te/τ)).
+    order : int
+        Order Q is reduced to (balanced truncation in discrete time; 0 = keep it whole).
+    time_budget : float
+        Seconds each bisection may take.
+    margin : float
+        Relative γ margin the controller is taken at (conditioning).
+    axis_shift : float
+        Plant poles on the imaginary axis move to Re = −axis_shift inside the problem only.
+
+    Returns
+    -------
+    (QParameter, dict)
+        Q (stable, driven by the model residual) and a report: ``gamma``, ``rho``,
+        ``order``, ``order_full``, ``q_full`` and the reduction's figures.
+
+    Raises
+    ------
+    DesignError
+        An assumption fails, no γ is feasible or the time budget runs out (one line each).
+
     With Pc = AΔS0 + q⁻¹BR0 and M = q⁻¹ABΔ/Pc, Eq. (17)/(19) give Sd1 = Sd0 − MQ and
     Sc1 = Sc0 + MQ, so Eq. (22) is min over stable Q of ‖[W1(Sd0 − MQ); W3(Sc0 + MQ)]‖∞
     (Eq. 22 as printed: a W2 given for the H∞ law is not part of it).  Inside the design only, Δ in M is replaced by
