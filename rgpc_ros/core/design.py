@@ -238,6 +238,8 @@ def design_all(p):
     for law in laws.values():
         if hint and law.info['verdict']['warnings']:
             law.info['verdict']['warnings'].append(f'hint: {hint}')
+    if hint:                           # a refused law may be refused for the same slip
+        failures = {n: f'{why}; hint: {hint}' for n, why in failures.items()}
     return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
                   laws=laws, hinf=h, q_report=rep, seconds=secs, failures=failures)
 
