@@ -56,17 +56,29 @@ def bare_timer(te, seconds, kind='events'):
         pub.publish(m)
         if stamps[-1] - stamps[0] > seconds:
             done.set_result(True)
+
+    def start():
+        # as the plant starts sampling: from a callback, once the executor's threads exist
+        if pub.get_subscription_count() == 0:
+            return
+        start_timer.cancel()
+        _same_scheduling_as_the_loop()
+        node.create_timer(te, tick)
     ex = common.executor(kind, ctx)
     ex.add_node(node)
-    t0 = time.monotonic()
-    while pub.get_subscription_count() == 0 and time.monotonic() - t0 < 10:
-        ex.spin_once(timeout_sec=0.01)
-    node.create_timer(te, tick)
+    start_timer = node.create_timer(0.02, start)
     ex.spin_until_future_complete(done, timeout_sec=seconds + 10)
     node.destroy_node()
     ex.shutdown()
     ctx.try_shutdown()
     return np.diff(stamps)
+
+
+def _same_scheduling_as_the_loop():
+    """What the plant does when its sampling starts (runtime.prepare_real_time), here for
+    the bare timer: every thread that exists now (executor, timers, middleware)."""
+    from rgpc_ros.nodes.runtime import prepare_real_time
+    prepare_real_time(PRIORITY['value'])
 
 
 def real_time_flat(te, seconds):
@@ -167,7 +179,8 @@ def use_priority(priority):
     from rgpc_ros.nodes.runtime import prepare_real_time
     PRIORITY['value'] = priority
     note = prepare_real_time(priority)
-    print(f'scheduling: {note or "normal (no real-time priority)"}', flush=True)
+    print(f'scheduling: {note or "normal (no real-time priority)"}, set again on every '
+          f'thread when a bare timer or a plant starts sampling', flush=True)
 
 
 def main():

@@ -167,7 +167,9 @@ def test_design_server_serves_the_state_space():
         assert wait_for(ex, fut.done, 20)
         v = fut.result().values
         n = v[0].integer_value
-        e = ds.design.exports()[name]
+        # the served values against the same design computed here, independently of the
+        # server (which designs on its worker and keeps only what it serves)
+        e = design_all(validate(flat, strict=False)).exports()[name]
         assert n == e.order
         np.testing.assert_array_equal(np.reshape(v[1].double_array_value, (n, n)), e.a)
         np.testing.assert_array_equal(np.reshape(v[2].double_array_value, (n, 2)), e.b)

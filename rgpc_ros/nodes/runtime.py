@@ -99,6 +99,10 @@ def run(node_factories, args=None, executor='events'):
         spin_while_ok(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        if rclpy.ok():
+            raise
+        # SIGTERM/Ctrl-C while a node was still being built: a shutdown, not an error
     finally:
         shutdown(nodes, ex)
         rclpy.try_shutdown()
