@@ -17,7 +17,8 @@ Measured, through what the user runs:
 * ``rgpc_loop`` as a process (``RGPC_LOOP_RECORD=1``, events executor): steps/s from the
   recording's receive times of /rgpc/command.
 
-Prints the medians of ``--repeats`` runs and the ratios loop / JointState ping-pong (goal: ≥ 0.5
+First the per-sample costs the profile names, each measured alone (µs).  Prints the medians
+of ``--repeats`` runs and the ratios loop / JointState ping-pong (goal: ≥ 0.5
 with the recorder, ≥ 0.8 without) and loop / Float64 ping-pong.  The machine may be shared:
 compare only figures of one run.
 """
@@ -140,6 +141,65 @@ def entry_point(duration):
     return (len(t) - 1) / ((t[-1] - t[0]) * 1e-9)
 
 
+def per_sample_costs(n=20000):
+    """µs per call of what one lock-step sample does in Python, each measured alone (the
+    profile's items): {item: µs}, the least of 5 rounds of n/5 calls (a shared machine only
+    ever adds time)."""
+    import io
+    import warnings
+    warnings.filterwarnings('ignore')
+    from mcap.writer import CompressionType, Writer
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from rgpc_ros.core.config import validate
+    from rgpc_ros.core.design import design_all, scenario_from
+    from rgpc_ros.core.plant import ZOHSimulator
+    from rgpc_ros.core.simulate import seed_at_rest
+    from rgpc_ros.core.switching import LawSwitcher
+    from rgpc_ros.nodes.wire import MEASUREMENT_LAYOUT
+    p = validate(paper_flat(5.0))
+    d, sc = design_all(p), scenario_from(p)
+
+    def timed(f):
+        best = float('inf')
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for k in range(n // 5):
+                f(k)
+            best = min(best, (time.perf_counter() - t0) / (n // 5) * 1e6)
+        return best
+    rts = {}
+    for name, law in d.laws.items():
+        rt = law.runtime()
+        seed_at_rest(rt, sc, d.te, rt.lead)
+        rts[name] = rt
+    out = {}
+    sw = LawSwitcher(rts, 'robustified')
+    out['controller: every served law (LawSwitcher.step, 4 laws)'] = timed(
+        lambda k: sw.step(0.5, lambda lead: sc.reference_preview(k, d.te, lead)))
+    for name, rt in rts.items():
+        out[f'  {name} alone (RuntimeLaw.step)'] = timed(lambda k, rt=rt: rt.step(0.5, 1.0))
+    sim = ZOHSimulator(d.plant, d.te)
+    out['plant: exact ZOH step (advance + output)'] = timed(
+        lambda k: (sim.advance(0.1), sim.output()))
+    data = MEASUREMENT_LAYOUT.pack(1, 2, (0.1, 0.2), (), (0.3, 0.3))
+    out['CDR pack + read of a measurement (rgpc_ros.cdr)'] = timed(
+        lambda k: MEASUREMENT_LAYOUT.unpack(MEASUREMENT_LAYOUT.pack(1, k, (0.1, 0.2), (),
+                                                                    (0.3, 0.3))))
+    out['rclpy: build a JointState (the ping-pong, per hop)'] = timed(
+        lambda k: JointState(name=['a', 'b'], position=[0.1, 0.2], effort=[0.0, 0.0]))
+    out['rclpy: deserialize a JointState (the ping-pong, per hop)'] = timed(
+        lambda k: deserialize_message(data, JointState))
+    w = Writer(io.BytesIO(), chunk_size=32 * 1024, compression=CompressionType.ZSTD)
+    w.start(profile='ros2', library='bench')
+    cid = w.register_channel(topic='/m', message_encoding='cdr', schema_id=w.register_schema(
+        name='sensor_msgs/msg/JointState', encoding='ros2msg', data=b''))
+    out['recorder: MCAP add_message (per recorded message)'] = timed(
+        lambda k: w.add_message(channel_id=cid, log_time=k, data=data, publish_time=k,
+                                sequence=k))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--repeats', type=int, default=3)
@@ -147,7 +207,13 @@ def main():
     ap.add_argument('--duration', type=float, default=20.0, help='simulated loop seconds')
     ap.add_argument('--executors', nargs='+', default=['events', 'single'])
     ap.add_argument('--no-entry-point', action='store_true', help='skip the rgpc_loop process')
+    ap.add_argument('--costs', action='store_true', help='only the per-sample costs')
     args = ap.parse_args()
+    print('per-sample costs, each measured alone (µs per call, least of 5 rounds):')
+    for item, us in per_sample_costs().items():
+        print(f'  {item:58s} {us:7.2f}')
+    if args.costs:
+        return
     r = args.repeats
     for kind in args.executors:
         # interleaved, so that a change of the machine's load hits every figure alike
