@@ -135,6 +135,10 @@ def run(node_factories, args=None, executor='events', until=None):
                        'node')
         print(f'{name}: error: {exc}', file=sys.stderr)
         code = 2
+    except Exception:  # noqa: BLE001
+        if rclpy.ok():
+            raise
+        # SIGTERM/Ctrl-C while a node was still being built: a shutdown, not an error
     finally:
         shutdown(nodes, ex)
         rclpy.try_shutdown()
