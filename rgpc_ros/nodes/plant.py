@@ -166,13 +166,15 @@ class PlantNode(Node):
             missing.append(f'a publisher of {COMMAND} (controller)')
         if self.use_dist and self.sub_dist.get_publisher_count() == 0:
             missing.append(f'a publisher of {DISTURBANCE} (disturbance node)')
-        # the nodes that answer the plant subscribe to what it sends them
+        # a node that answers the plant subscribes to what it sends it (a foreign publisher
+        # on the answer topic that does not listen — a logger, a hostile peer — is no peer
+        # and must not hold the start up)
         peers = [(COMMAND, MEASUREMENT)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
         for answer, ask in peers:
             subs = self.get_subscriptions_info_by_topic(ask)
-            for pub in self.get_publishers_info_by_topic(answer):
-                if not any(_is_node(i, _full_name(pub)) for i in subs):
-                    missing.append(f'{_full_name(pub)} (subscription on {ask})')
+            pubs = [_full_name(p) for p in self.get_publishers_info_by_topic(answer)]
+            if pubs and not any(_is_node(i, name) for name in pubs for i in subs):
+                missing.append(f'{" or ".join(pubs)} (subscription on {ask})')
         own = {MEASUREMENT: self.pub_meas, CLOCK: self.pub_clock, TICK: self.pub_tick}
         for topic, pub in own.items():
             seen = len(self.get_subscriptions_info_by_topic(topic))
