@@ -48,8 +48,8 @@ def test_round_trip_every_sample_in_order(recorded):
     assert res.channels['/rgpc/measurement'][1]['offered_qos_profiles'].startswith('- history: 2')
     assert 'MSG: std_msgs/Header\n' in res.schemas['sensor_msgs/msg/JointState']
     assert 'rosbag2' in res.metadata and 'serialized_metadata' in res.metadata['rosbag2']
-    # /clock every clock_every (50) samples of the loop's time: samples 0, 50, …, 500
-    assert counts['/clock'] == len(range(0, len(log), 50))
+    # /clock at every sample (clock_every default 1): the loop's time at every k
+    assert counts['/clock'] == len(log)
 
 
 def test_independent_reader_rosbags(recorded):

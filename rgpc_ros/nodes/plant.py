@@ -47,7 +47,11 @@ __all__ = ['PlantNode', 'main']
 
 #: default samples between /rgpc/tick messages (the disturbance node answers each with one
 #: window message) and between /clock messages in lock-step
-TICK_EVERY = CLOCK_EVERY = 50
+#: samples between ticks (the disturbance node answers a tick with a window of samples)
+TICK_EVERY = 50
+#: /clock goes out every sample by default: a recording then has the loop's time at every k
+#: (a player or Foxglove can seek to any sample); ``clock_every`` > 1 amortizes it
+CLOCK_EVERY = 1
 
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
            'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
@@ -78,7 +82,7 @@ class PlantNode(Node):
         tick = int(param(self, 'tick_every', 0, 'samples between /rgpc/tick messages (keep it '
                      'below the disturbance window); 0 = 50'))
         clock = int(param(self, 'clock_every', 0, 'lock-step: samples between /clock messages '
-                          '(the loop\'s time); 0 = 50'))
+                          '(the loop\'s time); 0 = 1 (every sample)'))
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
