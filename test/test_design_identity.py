@@ -109,8 +109,9 @@ def test_a_write_that_changes_nothing_designs_nothing(server):
 def test_a_slow_design_does_not_block_the_server(server):
     ds, ex, client, set_ = server
     version, lead = ds.version, ds.values['primary.lead']
-    # N2 = 40: a design of seconds on 2 cores (≫ the 0.3 s the write waits for it), not minutes
-    res, took = set_(**{'gpc.n2': 40})
+    # N2 = 60 (stable, as 100): a design of seconds on 2 cores (≫ the 0.3 s the write waits),
+    # not minutes
+    res, took = set_(**{'gpc.n2': 60})
     assert res.successful, res.reason
     assert took < 2.0, took
     assert ds.version == version                         # not served yet
@@ -125,7 +126,7 @@ def test_a_slow_design_does_not_block_the_server(server):
     if ds._job is not None:                              # still designing: old laws served
         assert got == [version, lead]
     assert wait_for(ex, lambda: ds.version == version + 1, 120)
-    assert ds.values['primary.lead'] == 40
+    assert ds.values['primary.lead'] == 60
 
 
 @pytest.mark.timeout(60)
