@@ -88,11 +88,9 @@ def test_proposed_w3_covers_the_true_relative_error(case):
 
 
 def test_laws_from_identified_model_meet_bounds_on_true_plant(case):
-    """The claim W3 makes: a law meeting |W1·Sd| < 1 and |W3·Sc| < 1 on the identified model
-    meets them closed around the TRUE plant.  robustified_integral must be among them (the
-    sampled H∞ law's own low-frequency bound is fragile in core/hinf.py for some W3: its
-    nominal |W1·Sd| can exceed 1 while γ < 1 — reported, not hidden: such a law is not
-    counted as meeting the bounds on the model)."""
+    """The claim W3 makes: the laws designed from the identified model — the three H∞-derived
+    ones all meet |W1·Sd| < 1 and |W3·Sc| < 1 on it (since every served law is verified as
+    served, issue 16) — meet them closed around the TRUE plant."""
     cfg, target, p, data, ident = case
     q = identified_params(p, ident)
     d = design_all(q)
@@ -108,6 +106,7 @@ def test_laws_from_identified_model_meet_bounds_on_true_plant(case):
         assert a['w1sd_peak'] < 1 and a['w3sc_peak'] < 1, (name, a['w1sd_peak'],
                                                              a['w3sc_peak'])
     assert 'robustified_integral' in ok_nominal, ok_nominal
+    assert set(ok_nominal) >= {'hinf', 'robustified', 'robustified_integral'}, ok_nominal
 
 
 def test_validation_flags_a_wrong_order():
