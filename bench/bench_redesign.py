@@ -2,10 +2,10 @@
 without, same run.
 
     .venv/bin/python bench/bench_redesign.py [--seconds 30] [--runs 3] [--te 0.01]
-                                             [--every 2] [--setups one_process processes]
+                                             [--every 4] [--setups one_process processes]
 
 A client in a process of its own (bench/redesign_client.py, as ``ros2 param set`` would)
-changes gpc.lambda every ``--every`` s while the loop runs in real time (robustified law), so
+changes gpc.lambda every ``--every`` s (default 4) while the loop runs in real time (robustified law), so
 every write is a full re-design (all four laws, the exact exports) on the design server's
 worker process, and a reload of every law in the controller (conditioned a slice per sample,
 swapped in at once).  Per run: the loop without re-designs, then with; missed deadlines of
@@ -52,7 +52,7 @@ def main():
     ap.add_argument('--seconds', type=float, default=30.0)
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--te', type=float, default=0.01)
-    ap.add_argument('--every', type=float, default=2.0)
+    ap.add_argument('--every', type=float, default=4.0)
     ap.add_argument('--law', default='robustified')
     ap.add_argument('--setups', nargs='+', default=list(SETUPS), choices=list(SETUPS))
     add_priority_option(ap)

@@ -174,6 +174,8 @@ class DesignServer(Node):
         """Design ``flat`` on the worker and wait up to ANSWER_WAIT s: None while it runs (or
         done and committed), else the reason it failed."""
         self.designs_run += 1
+        if self._job is not None:      # superseded: drop it if it has not started yet
+            self._job[1].cancel()
         try:
             fut = self._worker.submit(served_design, dict(flat))
         except BrokenProcessPool:                 # the worker died (killed): a new one
@@ -285,13 +287,12 @@ def _warm_up():
 
 
 def _worker_init(node_pid):
-    """Worker initializer: the design is background work — normal scheduling (never a
-    real-time policy inherited from the node) at nice 10, so the loop's threads run first —
-    and the worker ends when the node's process is gone (also after a SIGKILL of the node,
-    which no shutdown handler sees)."""
+    """Worker initializer: the design runs at normal scheduling (never a real-time policy
+    inherited from the node: a loop with ``realtime_priority`` preempts it; a lower nice
+    value starved it on a loaded machine), and the worker ends when the node's process is
+    gone (also after a SIGKILL of the node, which no shutdown handler sees)."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        os.nice(10)
     except (AttributeError, OSError):
         pass
 
