@@ -46,12 +46,14 @@ from .qos import LOOP_QOS, WINDOW_QOS
 __all__ = ['PlantNode', 'main']
 
 #: default samples between /rgpc/tick messages (the disturbance node answers each with one
-#: window message) and between /clock messages in lock-step
-#: samples between ticks (the disturbance node answers a tick with a window of samples)
+#: window message)
 TICK_EVERY = 50
 #: /clock goes out every sample by default: a recording then has the loop's time at every k
 #: (a player or Foxglove can seek to any sample); ``clock_every`` > 1 amortizes it
 CLOCK_EVERY = 1
+#: wall seconds between checks whether the peers are there (start), and between the log
+#: lines that say who is missing
+START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
 
 _SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
            'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
@@ -142,7 +144,7 @@ class PlantNode(Node):
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
         self._t_prev = None
-        self._start_timer = self.create_timer(0.02, self._try_start)
+        self._start_timer = self.create_timer(START_POLL, self._try_start)
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         self._last_wait_log = time.monotonic()
@@ -209,7 +211,7 @@ class PlantNode(Node):
                 self._start_timer.cancel()
                 self.state = 'failed'
                 self.finished.set_result(None)
-            elif now - self._last_wait_log > 2.0:
+            elif now - self._last_wait_log > WAIT_LOG_PERIOD:
                 self._last_wait_log = now
                 self.get_logger().info('waiting for ' + '; '.join(missing))
             return

@@ -29,6 +29,13 @@ from .recorder import msg_class
 
 __all__ = ['PlayerNode', 'main']
 
+#: wall seconds between the player's publishing ticks
+TICK_PERIOD = 0.001
+#: messages a lock-step tick publishes at most (the rest on the next tick)
+LOCK_STEP_BATCH = 200
+#: wall seconds between the log lines that say whom the player waits for
+WAIT_LOG_PERIOD = 2.0
+
 
 class PlayerNode(Node):
     """See module docstring."""
@@ -80,7 +87,7 @@ class PlayerNode(Node):
         self._start = None
         self._t_created = self._last_wait_log = time.monotonic()
         self._ready_since = None
-        self.create_timer(0.001, self._tick)
+        self.create_timer(TICK_PERIOD, self._tick)
 
     def missing_subscribers(self):
         """Recorded topics whose subscribers have not all matched yet, in words."""
@@ -112,7 +119,7 @@ class PlayerNode(Node):
                 self.get_logger().warning(f'playing after {self.wait_timeout:g} s without '
                                           'every subscriber: ' + '; '.join(missing))
                 return True
-            if now - self._last_wait_log > 2.0:
+            if now - self._last_wait_log > WAIT_LOG_PERIOD:
                 self._last_wait_log = now
                 self.get_logger().info('waiting for ' + '; '.join(missing))
             return False
@@ -131,7 +138,7 @@ class PlayerNode(Node):
         if self._start is None:
             self._start = time.monotonic()
         if self.mode == 'lock_step':
-            end = min(self.i + 200, len(self.messages))
+            end = min(self.i + LOCK_STEP_BATCH, len(self.messages))
         else:
             elapsed = (time.monotonic() - self._start) * self.rate * 1e9
             end = self.i
