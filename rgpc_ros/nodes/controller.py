@@ -472,7 +472,8 @@ class ControllerNode(Node):
     def _publish_command(self, k, u, w):
         sec, nanosec = divmod(interface.stamp_ns(k, self.te), 1_000_000_000)
         if not self._cmd_matched:      # the first command: every subscriber gets it
-            wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT)
+            wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT,
+                         listeners_of=MEASUREMENT)
             self._cmd_matched = True
         self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
 

@@ -6,13 +6,15 @@ import time
 __all__ = ['wait_matched']
 
 
-def wait_matched(node, publisher, topic, peers_of=None, timeout=2.0):
+def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeout=2.0):
     """Before a node's first sample on a volatile topic: wait (at most ``timeout`` s) until
     every node that publishes ``peers_of`` (the one that asked, e.g. the plant) shows a
     subscription on ``topic`` in this node's graph, and every subscription the graph shows
     there has matched ``publisher`` — a sample written before its writer matched a reader is
     never delivered to that reader.  Matching runs in the middleware's threads, so a short
-    poll inside a callback is enough.  Returns whether that was reached."""
+    poll inside a callback is enough.  ``listeners_of``: every other node subscribing to that
+    topic (a recorder of the loop) must show a subscription on ``topic`` too.  Returns
+    whether that was reached."""
     def name(info):
         return (info.node_namespace.rstrip('/') + '/' + info.node_name)
 
@@ -22,6 +24,9 @@ def wait_matched(node, publisher, topic, peers_of=None, timeout=2.0):
         have = {name(i) for i in subs}
         want = {name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
             if peers_of else set()
+        if listeners_of:
+            me = node.get_namespace().rstrip('/') + '/' + node.get_name()
+            want |= {name(i) for i in node.get_subscriptions_info_by_topic(listeners_of)} - {me}
         if (want <= have and publisher.get_subscription_count() >= len(subs)) \
                 or time.monotonic() > t_end:
             return want <= have and publisher.get_subscription_count() >= len(subs)
