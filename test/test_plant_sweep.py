@@ -1,12 +1,14 @@
 """Designs a user can trust on their own plant (issue 16): a sweep over seeded plants.
 
 35 plants of seven kinds (the paper's plant with every coefficient ±30 %, lightly damped
-servos, dead time as a first-order Padé factor, integrating cylinders, non-minimum-phase and
-open-loop-unstable plants), generated from seeds — not picked to pass — at every Te in
-{1, 2, 5, 10, 20} ms with N2 scaled to the paper's horizon N2·Te = 60 ms.
+servos, the paper's plant with a dead time of 1–3 samples (``plant.delay``), integrating
+cylinders, non-minimum-phase and open-loop-unstable plants), generated from seeds — not picked
+to pass — at every Te in {1, 2, 5, 10, 20} ms with N2 scaled to the paper's horizon
+N2·Te = 60 ms (plus the dead time, as the design's hint says).
 
 Independent check of every served law, from what is served (``runtime_spec``), against the
-true plant sampled by ``control.sample_system`` (ZOH), not the design's own model:
+true plant sampled by ``control.sample_system`` (ZOH) times z^−delay, not the design's own
+model:
 the closed loop of the served law (every internal state of its runtime form) is stable,
 and an H∞ law's (hinf, robustified) mixed-sensitivity peak max √(|W1·Sd|² + |W3·Sc|²)
 (weights read on the Tustin-warped axis, the design's criterion) is within 1 % of its reported
@@ -39,21 +41,22 @@ H_INF_LAWS = ('hinf', 'robustified')
 
 
 def plant_of(seed):
-    """(kind, num, den, te) of case ``seed``: kind = seed mod 7, Te = seed mod 5."""
+    """(kind, num, den, te, delay) of case ``seed``: kind = seed mod 7, Te = seed mod 5;
+    delay in samples."""
     rng = np.random.default_rng(1000 + seed)
     kind = KINDS[seed % len(KINDS)]
     te = TES[seed % len(TES)]
     f = lambda: rng.uniform(0.7, 1.3)                                   # noqa: E731
+    delay = 0
     if kind == 'paper±30%':
         num, den = [9000.0 * f()], [1.0, 30.0 * f(), 700.0 * f(), 1000.0 * f()]
     elif kind == 'servo':                 # K ω² / ((s² + 2ζω s + ω²)(τ s + 1))
         w, z, tau, k = rng.uniform(15, 60), rng.uniform(0.05, 0.3), rng.uniform(0.005, 0.05), \
             rng.uniform(2, 20)
         num, den = [k * w * w], list(np.polymul([1.0, 2 * z * w, w * w], [tau, 1.0]))
-    elif kind == 'dead time':             # paper plant × first-order Padé of 1–3 samples
-        d = rng.integers(1, 4) * te
-        num = list(np.polymul([9000.0 * f()], [-d / 2, 1.0]))
-        den = list(np.polymul([1.0, 30.0 * f(), 700.0 * f(), 1000.0 * f()], [d / 2, 1.0]))
+    elif kind == 'dead time':             # paper plant with a dead time of 1–3 samples
+        delay = int(rng.integers(1, 4))
+        num, den = [9000.0 * f()], [1.0, 30.0 * f(), 700.0 * f(), 1000.0 * f()]
     elif kind == 'integrator':            # cylinder: k / (s (τ s + 1))
         k, tau = rng.uniform(5, 40), rng.uniform(0.02, 0.1)
         num, den = [k], [tau, 1.0, 0.0]
@@ -65,25 +68,31 @@ def plant_of(seed):
     else:                                 # k / ((s − a)(s + b))
         a, b, k = rng.uniform(1, 8), rng.uniform(30, 80), rng.uniform(80, 400)
         num, den = [k], list(np.polymul([1.0, -a], [1.0, b]))
-    return kind, [float(x) for x in num], [float(x) for x in den], te
+    return kind, [float(x) for x in num], [float(x) for x in den], te, delay
 
 
 _CACHE = {}
 
 
 def case(seed):
-    """Design once per case (module-level cache): (kind, num, den, te, design or error)."""
+    """Design once per case (module-level cache): (kind, num, den, te, delay, design or
+    error)."""
     if seed not in _CACHE:
-        kind, num, den, te = plant_of(seed)
+        kind, num, den, te, delay = plant_of(seed)
         flat = load_yaml(config_path('default.yaml'))
-        flat.update({'plant.num': num, 'plant.den': den, 'plant.te': te,
-                     'gpc.n2': max(2, int(round(HORIZON / te)))})
+        flat.update({'plant.num': num, 'plant.den': den, 'plant.te': te, 'plant.delay': delay,
+                     'gpc.n2': n2_of(te, delay)})
         try:
             out = design_all(validate(flat))
         except RgpcError as exc:
             out = exc
-        _CACHE[seed] = (kind, num, den, te, out)
+        _CACHE[seed] = (kind, num, den, te, delay, out)
     return _CACHE[seed]
+
+
+def n2_of(te, delay):
+    """N2 of the paper's horizon at ``te``, plus the dead time."""
+    return max(2, int(round(HORIZON / te))) + delay
 
 
 def _fir(p, te):
@@ -128,11 +137,12 @@ def served_closed_loop(spec, gz, te):
     return cl, loop
 
 
-def independent_check(d, name, num, den, te):
+def independent_check(d, name, num, den, te, delay):
     """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of a served law on
-    control.sample_system(G)."""
+    control.sample_system(G)·z^−delay."""
     law = d.laws[name]
-    gz = ct.ss(ct.sample_system(ct.tf(num, den), te, 'zoh'))
+    dead = ct.tf([1.0], np.r_[1.0, np.zeros(delay)], te)
+    gz = ct.ss(ct.sample_system(ct.tf(num, den), te, 'zoh') * dead)
     cl, loop = served_closed_loop(law.runtime_spec(), gz, te)
     rad = float(np.max(np.abs(np.linalg.eigvals(cl.A))))
     w = np.geomspace(1e-3, np.pi / te * (1 - 1e-6), 6000)
@@ -159,7 +169,7 @@ def independent_check(d, name, num, den, te):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize('seed', range(N_CASES))
 def test_every_served_law_meets_its_claim(seed):
-    kind, num, den, te, d = case(seed)
+    kind, num, den, te, delay, d = case(seed)
     if isinstance(d, RgpcError):                     # the whole design refused: one line
         assert str(d) and '\n' not in str(d)
         return
@@ -172,7 +182,7 @@ def test_every_served_law_meets_its_claim(seed):
         for name, law in d.laws.items():
             v = law.info['verdict']
             assert v['spec_met'] and v['stable']
-            rad, peak, w1sd, w3sc = independent_check(d, name, num, den, te)
+            rad, peak, w1sd, w3sc = independent_check(d, name, num, den, te, delay)
             assert rad < 1.0, f'{name}: closed-loop pole radius {rad} on the true plant'
             if name in H_INF_LAWS:
                 gamma = law.info['gamma']
@@ -190,6 +200,7 @@ def test_sweep_has_the_kinds_and_sample_times_asked_for():
     assert {c[3] for c in cases} == set(TES)
     for kind in set(KINDS):          # every kind at every Te
         assert {c[3] for c in cases if c[0] == kind} == set(TES)
+    assert {c[4] for c in cases if c[0] == 'dead time'} == {1, 2, 3}
 
 
 def teardown_module(module):
@@ -199,9 +210,11 @@ def teardown_module(module):
     rows = ['| seed | kind | Te [ms] | N2 | primary | hinf γ / peak | robustified | '
             'robustified_integral γ / peak | refused |', '|' + '---|' * 9]
     for seed in range(N_CASES):
-        kind, num, den, te, d = _CACHE[seed]
+        kind, num, den, te, delay, d = _CACHE[seed]
+        if delay:
+            kind = f'{kind} {delay}'
         if isinstance(d, RgpcError):
-            rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {max(2, round(HORIZON / te))} | '
+            rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {n2_of(te, delay)} | '
                         f'refused | — | — | — | {str(d)[:90]} |')
             continue
 
@@ -213,7 +226,7 @@ def teardown_module(module):
                 return f'stable, GM {v["gain_margin_db"] or float("inf"):.1f} dB'
             return f'{v["gamma"]:.4f} / {v["mixed_peak"]:.4f}'
         why = '; '.join(f'{k}: {v[:70]}' for k, v in d.failures.items())
-        rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {max(2, round(HORIZON / te))} | '
+        rows.append(f'| {seed} | {kind} | {te * 1e3:g} | {n2_of(te, delay)} | '
                     f'{cell("primary")} | {cell("hinf")} | {cell("robustified")} | '
                     f'{cell("robustified_integral")} | {why or "—"} |')
     with open(path, 'w', encoding='utf-8') as fh:

@@ -48,12 +48,16 @@ FIELDS = (
     Field('plant.den', 'double_array', [1.0, 30.0, 700.0, 1000.0],
           'true plant denominator, descending powers of s'),
     Field('plant.te', 'double', 0.01, 'sample time Te in s', 1e-6, 100.0),
+    Field('plant.delay', 'integer', 0,
+          'dead time of the true plant in whole samples (u(t) acts from t + delay); the '
+          'design model inherits it unless model.num is given', 0, 100),
     Field('model.num', 'double_array', [], 'design-model numerator (empty = plant.num)',
           optional=True),
     Field('model.den', 'double_array', [], 'design-model denominator (empty = plant.den)',
           optional=True),
     Field('model.extra_delay', 'integer', 0,
-          'extra whole-sample delays of the model the GPC is designed on', 0, 100),
+          'extra whole-sample delays of the model the GPC is designed on (on top of '
+          'plant.delay when model.num is empty)', 0, 100),
     Field('model.discretization', 'string', 'zoh', 'sampling of the design model',
           choices=DISCRETIZATIONS),
     Field('gpc.n1', 'integer', 1, 'minimum prediction horizon N1', 1, 1000),
@@ -252,6 +256,10 @@ def _cross_checks(p):
     if 0.0 < p['youla.rho'] < 0.5:
         raise ConfigError(f"youla.rho = {p['youla.rho']}: allowed are 0 (derive ρ from "
                           'youla.integral_time) or [0.5, 0.999999]')
+    if p['plant.delay'] and p['hinf.domain'] == 'continuous':
+        raise ConfigError(f"plant.delay = {p['plant.delay']} with hinf.domain = continuous: "
+                          'the continuous H∞ problem has no dead time; use hinf.domain: '
+                          'sampled (the dead time is then part of the problem)')
     if p['hinf.w2.den'] and not p['hinf.w2.num']:
         raise ConfigError('hinf.w2.den is set but hinf.w2.num is empty')
 

@@ -143,12 +143,13 @@ def design_all(p):
     t0 = time.perf_counter()
     secs = {}
     te = p['plant.te']
-    plant = ContinuousPlant.from_lists(p['plant.num'], p['plant.den'], 'plant')
-    model = discretize(plant, te, 'zoh', 0)
-    dplant = plant
+    plant = ContinuousPlant.from_params(p)
+    model = discretize(plant, te, 'zoh', 0, field='plant')
+    dplant = plant          # the design model is the plant, dead time included, unless given
     if p['model.num']:
         dplant = ContinuousPlant.from_lists(p['model.num'], p['model.den'], 'model')
-    dmodel = discretize(dplant, te, p['model.discretization'], p['model.extra_delay'])
+    dmodel = discretize(dplant, te, p['model.discretization'], p['model.extra_delay'],
+                        field='model')
     shift = p['hinf.weight_pole_shift']
     weights = Weights(w1=_weight(p, 'w1', shift), w3=_weight(p, 'w3', shift),
                       w2=_weight(p, 'w2', shift))
@@ -158,7 +159,10 @@ def design_all(p):
     g = design_gpc(dmodel.A, dmodel.B, tuning)
     laws = {'primary': Law('primary', te, g.R, g.S, g.T, g.lead,
                            info={'gains': g.gains.tolist()})}
-    _require_stable(laws['primary'], model, 'primary GPC')
+    dead = dmodel.delay - 1        # samples of dead time the GPC's model has beyond q⁻¹
+    _require_stable(laws['primary'], model, 'primary GPC',
+                    hint=f"; the model's dead time is {dead} samples: let the horizon reach "
+                         f"past it, e.g. gpc.n2 = {p['gpc.n2'] + dead}" if dead else '')
     _require_not_marginal(laws['primary'], model, dmodel, p)
     _verdict(laws['primary'], model, weights, None)
     secs['gpc'] = time.perf_counter() - t0
@@ -341,7 +345,7 @@ def _youla_law(name, te, base, lead, model, q, info):
                info=dict(info))
 
 
-def _require_stable(law, model, label):
+def _require_stable(law, model, label, hint=''):
     hidden = [r for r in (law.cancelled if law.cancelled is not None else [])
               if abs(r) > 1 + 1e-9]
     if hidden and law.kind == 'rst':
@@ -352,4 +356,4 @@ def _require_stable(law, model, label):
     rad = float(np.max(np.abs(poles))) if poles.size else 0.0
     if not rad < 1.0:
         raise DesignError(f'{label}: the law does not stabilize the analysis plant '
-                          f'(closed-loop pole radius {rad:.6f} ≥ 1); change the tuning')
+                          f'(closed-loop pole radius {rad:.6f} ≥ 1); change the tuning{hint}')

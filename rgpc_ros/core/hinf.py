@@ -451,6 +451,9 @@ def design_hinf(plant, model, weights, domain='sampled', regularize=0.0,
     cont_gamma, cont_note, cont_res = None, '', None
     g_ss, _ = shift_axis_poles(signal.tf2ss(plant.num, plant.den), axis_shift)
     try:
+        if plant.delay:
+            raise DesignError(f'not solved: the continuous problem has no dead time '
+                              f'(plant.delay = {plant.delay} samples)')
         pc = generalized_plant(g_ss, cont_w)
         check_assumptions(*pc, context='continuous')
         cont_res = hinfsyn_bounded(*pc, time_budget=time_budget, context='continuous')

@@ -18,10 +18,11 @@ from .report import _db, _plt, frequency_figures
 __all__ = ['write_report', 'closed_around']
 
 
-def closed_around(design, plant_num, plant_den):
-    """Analysis of every served law of ``design`` closed around the plant (num, den)."""
+def closed_around(design, plant):
+    """Analysis of every served law of ``design`` closed around ``plant``
+    (:class:`ContinuousPlant`)."""
     from .analysis import analyze_law
-    model = discretize(ContinuousPlant.from_lists(plant_num, plant_den), design.te, 'zoh', 0)
+    model = discretize(plant, design.te)
     return {n: analyze_law(law, model, design.weights) for n, law in design.laws.items()}
 
 
@@ -42,8 +43,7 @@ def write_report(ident, base, recorded, out_dir, source=''):
     plt = _plt()
     m, te, w = ident.model, ident.model.te, ident.w
     g = m.freqresp(w)
-    rig = discretize(ContinuousPlant.from_lists(recorded['plant.num'], recorded['plant.den']),
-                     te, 'zoh', 0)
+    rig = discretize(ContinuousPlant.from_params(recorded), te)
     z = np.exp(1j * w * te)
     g_rig = evaluate(rig.qB, z) / evaluate(rig.A, z)
     figs = []
@@ -129,7 +129,7 @@ def write_report(ident, base, recorded, out_dir, source=''):
         for f in ('fig3_stability_robustness.png', 'fig4_nominal_performance.png'):
             os.replace(os.path.join(out_dir, f), os.path.join(out_dir, 'id_' + f))
         an_id = des.analysis()
-        an_rec = closed_around(des, recorded['plant.num'], recorded['plant.den'])
+        an_rec = closed_around(des, ContinuousPlant.from_params(recorded))
         md += ['## Design from the identified model', '',
                '| law | max abs(W1·Sd) / abs(W3·Sc), identified model | same, recording\'s '
                'plant | stable on the recording\'s plant |', '|---|---|---|---|']

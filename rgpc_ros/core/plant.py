@@ -11,8 +11,12 @@ Conventions
 
   so ``B[0]`` multiplies u(t − 1).  Extra sample delays of a model appear as leading zeros
   of B.  ``A[0] = 1``.
+* A dead time of the true plant is given in **whole samples** (``plant.delay``): the command
+  computed at sample t acts on the plant over [(t + delay)·Te, (t + delay + 1)·Te).  It makes
+  a biproper plant (numerator degree = denominator degree) usable in a sampled loop.
 """
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,14 +33,21 @@ DISCRETIZATIONS = ('zoh', 'foh', 'tustin', 'bilinear', 'impulse', 'euler', 'back
 
 @dataclass(frozen=True)
 class ContinuousPlant:
-    """A continuous SISO transfer function num(s)/den(s), descending powers of s."""
+    """A continuous SISO transfer function num(s)/den(s), descending powers of s, with an
+    input dead time of ``delay`` whole samples of the loop's sample time (0 = none).
+
+    :meth:`freqresp` and :meth:`poles` are those of the rational part num/den; the dead time
+    enters wherever the plant is sampled (:func:`discretize`, :class:`ZOHSimulator`).
+    """
 
     num: np.ndarray
     den: np.ndarray
+    delay: int = 0
 
     @classmethod
-    def from_lists(cls, num, den, name='plant'):
-        """Validate and build; the plant must be proper with a non-zero denominator."""
+    def from_lists(cls, num, den, name='plant', delay=0):
+        """Validate and build; the plant must be proper with a non-zero denominator and
+        ``delay`` an integer ≥ 0 (samples)."""
         num = np.trim_zeros(as_poly(num, f'{name}.num'), 'f')
         den = np.trim_zeros(as_poly(den, f'{name}.den'), 'f')
         if den.size == 0:
@@ -48,7 +59,15 @@ class ContinuousPlant:
         if num.size > den.size:
             raise ConfigError(f'{name}: improper transfer function (numerator degree '
                               f'{num.size - 1} > denominator degree {den.size - 1})')
-        return cls(num / den[0], den / den[0])
+        if isinstance(delay, bool) or int(delay) != delay or delay < 0:
+            raise ConfigError(f'{name}.delay: expected an integer ≥ 0 (samples), got {delay!r}')
+        return cls(num / den[0], den / den[0], int(delay))
+
+    @classmethod
+    def from_params(cls, p):
+        """The true plant of validated flat parameters: ``plant.num``, ``plant.den``,
+        ``plant.delay`` (a recording's parameters from before ``plant.delay`` mean none)."""
+        return cls.from_lists(p['plant.num'], p['plant.den'], 'plant', p.get('plant.delay', 0))
 
     @property
     def strictly_proper(self):
@@ -83,25 +102,30 @@ class SampledModel:
         return pshift(self.B, 1)
 
 
-def discretize(plant, te, method='zoh', extra_delay=0):
+def discretize(plant, te, method='zoh', extra_delay=0, field='plant'):
     """Sample a continuous plant into the CARIMA form q⁻¹B/A.
 
     Parameters
     ----------
     plant : ContinuousPlant
+        Its dead time ``plant.delay`` (samples) is part of the sampled model.
     te : float
         Sample time in s (> 0).
     method : str
         Any method of :func:`scipy.signal.cont2discrete`; ``'zoh'`` is exact for a plant
         driven through a zero-order hold.
     extra_delay : int
-        Additional whole-sample input delays (≥ 0) put in front of the sampled numerator.
+        Whole-sample input delays (≥ 0) added to ``plant.delay``.
+    field : {'plant', 'model'}
+        Which configuration entry the plant comes from; it words the remedy of an error.
 
     Raises
     ------
     ConfigError
-        When the sampled model has a direct feed-through (q⁰ term) and ``extra_delay`` is 0:
-        a law that uses y(t) to compute u(t) cannot run on such a model.
+        When the sampled model has a direct feed-through (q⁰ term): a law that reads y(t)
+        to compute u(t) cannot run on such a model.  The message names the change that
+        removes it: ``plant.delay`` for a biproper true plant, ``model.discretization`` or
+        ``model.extra_delay`` for a design model.
     """
     if not (np.isfinite(te) and te > 0):
         raise ConfigError(f'plant.te: sample time must be > 0 s, got {te!r}')
@@ -117,36 +141,56 @@ def discretize(plant, te, method='zoh', extra_delay=0):
     numq[n - len(numd):] = numd        # same length: descending z ≡ ascending q⁻¹
     a = np.asarray(dend, dtype=float)
     numq, a = numq / a[0], a / a[0]
-    numq = pshift(numq, int(extra_delay))
+    numq = pshift(numq, plant.delay + int(extra_delay))
     if abs(numq[0]) > 1e-14 * max(1.0, np.max(np.abs(numq))):
-        raise ConfigError(
-            f'the {method} model has a direct feed-through ({numq[0]:.4g} u(t)); a law that '
-            'reads y(t) to compute u(t) needs at least one sample of delay: use '
-            "method 'zoh' or set model.extra_delay ≥ 1")
+        raise ConfigError(_feedthrough_message(field, method, plant, numq[0]))
     return SampledModel(A=strip(a), B=strip(numq[1:]), te=float(te))
+
+
+def _feedthrough_message(field, method, plant, d0):
+    """Why a sampled model has a q⁰ term, and the one change that removes it."""
+    head = (f'{field}: the {method} sample has a direct feed-through ({d0:.4g}·u(t)) but a '
+            'sampled loop reads y(t) before it computes u(t)')
+    if not plant.strictly_proper:
+        remedy = ('set plant.delay ≥ 1 (the computation or transport delay the real loop '
+                  'has) or give a strictly proper plant' if field == 'plant' else
+                  'set model.extra_delay ≥ 1 or give a strictly proper model')
+        return f'{head}: the {field} is biproper (numerator degree = denominator degree); {remedy}'
+    return f"{head}: use model.discretization 'zoh' or set model.extra_delay ≥ 1"
 
 
 class ZOHSimulator:
     """Exact zero-order-hold simulation of a continuous plant, one sample at a time.
 
-    The state advances as x(k+1) = Ad x(k) + Bd u(k) with u held over [k·te, (k+1)·te);
-    the output y(k) = Cd x(k) is read before u(k) is applied (strictly proper plant).
+    The state advances as x(k+1) = Ad x(k) + Bd u_a(k) with the acting command
+    u_a(k) = u(k − delay) held over [k·te, (k+1)·te); the output y(k) = Cd x(k) + Dd u_a(k)
+    is read before u(k) is given.  A biproper plant (Dd ≠ 0) therefore needs ``delay ≥ 1``.
     """
 
     def __init__(self, plant, te):
-        if not plant.strictly_proper:
-            raise ConfigError('plant: a sampled loop needs a strictly proper plant '
-                              '(numerator degree < denominator degree)')
+        if not plant.strictly_proper and plant.delay == 0:
+            raise ConfigError('plant: a sampled loop needs a strictly proper plant or a dead '
+                              'time: the plant is biproper (numerator degree = denominator '
+                              'degree); set plant.delay ≥ 1')
         a, b, c, d = signal.tf2ss(plant.num, plant.den)
-        ad, bd, cd, _, _ = signal.cont2discrete((a, b, c, d), te, method='zoh')
+        ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='zoh')
         self.ad, self.bd, self.cd = ad, bd[:, 0], cd[0]
+        self.dd = float(dd[0, 0])
         self.te = float(te)
         self.x = np.zeros(ad.shape[0])
+        #: commands in transit, oldest first: u(k − delay) … u(k − 1)
+        self.in_transit = deque([0.0] * plant.delay)
 
     def output(self):
         """Plant output y(k) for the current state (before the disturbance)."""
-        return float(self.cd @ self.x)
+        y = float(self.cd @ self.x)
+        if self.dd:
+            y += self.dd * self.in_transit[0]
+        return y
 
     def advance(self, u):
-        """Apply u over one sample and move to the next sample instant."""
+        """Give u(k) and move to the next sample instant (u acts ``delay`` samples later)."""
+        if self.in_transit:
+            self.in_transit.append(float(u))
+            u = self.in_transit.popleft()
         self.x = self.ad @ self.x + self.bd * float(u)

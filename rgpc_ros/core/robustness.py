@@ -20,11 +20,11 @@ __all__ = ['sweep', 'perturbed_plant']
 def perturbed_plant(plant, w3, r, a):
     """The continuous plant G·(1 + W3·δ) for δ(s) = r·(a − s)/(a + s) (one plant of the
     sweep's family, |r| < 1, a in rad/s): G·(W3d·(a + s) + W3n·r·(a − s)) / (W3d·(a + s)),
-    coefficients descending in s."""
+    coefficients descending in s, with the dead time of ``plant``."""
     num = np.polymul(plant.num, np.polyadd(np.polymul(w3.den, [1, a]),
                                            r * np.polymul(w3.num, [-1, a])))
     den = np.polymul(plant.den, np.polymul(w3.den, [1, a]))
-    return ContinuousPlant.from_lists(num, den)
+    return ContinuousPlant.from_lists(num, den, delay=plant.delay)
 
 
 def sweep(law, model, weights, n=10000, seed=0, n_freq=800, chunk=1000, progress=None):

@@ -114,8 +114,7 @@ class PlantNode(Node):
         self.tick_every = tick if tick > 0 else TICK_EVERY
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
         self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
-        self.sim = ZOHSimulator(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']),
-                                self.te)
+        self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
