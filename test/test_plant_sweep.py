@@ -26,12 +26,13 @@ import warnings
 import numpy as np
 import pytest
 
-import control as ct
 
 from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all
 from rgpc_ros.core.errors import RgpcError
 from rgpc_ros.paths import config_path
+
+from law_checks import independent_check
 
 TES = (0.001, 0.002, 0.005, 0.01, 0.02)
 KINDS = ('paper±30%', 'servo', 'dead time', 'integrator', 'NMP', 'unstable', 'paper±30%')
@@ -93,77 +94,6 @@ def case(seed):
 def n2_of(te, delay):
     """N2 of the paper's horizon at ``te``, plus the dead time."""
     return max(2, int(round(HORIZON / te))) + delay
-
-
-def _fir(p, te):
-    """Polynomial ascending in q⁻¹ as a discrete transfer function."""
-    p = np.asarray(p, float)
-    return ct.tf(p, np.r_[1.0, np.zeros(len(p) - 1)], te)
-
-
-def served_closed_loop(spec, gz, te):
-    """The loop a served runtime spec closes around the plant ``gz`` (w = 0), as it runs:
-    RST: S u = −R y; Youla: S0Δ u = −R0 y − Qf·x, x = Δε or ε, ε = A y − q⁻¹B u.
-    Returns (closed-loop state space with every internal state, loop gain L(z) function)."""
-    def ss(sys, name, inp, out):
-        return ct.ss(sys, name=name, inputs=inp, outputs=out)
-
-    plant = ss(gz, 'P', 'u', 'y')
-    s = np.asarray(spec['S'])
-    h1 = ss(ct.tf(np.r_[1.0, np.zeros(len(s) - 1)], s, te), 'H', 'e', 'u')
-    blocks = [plant, h1, ss(-1 * _fir(spec['R'], te), 'R', 'y', 'r')]
-    if spec['kind'] == 'rst':
-        sums = [ct.summing_junction(['r'], 'e', dt=te)]
-    else:
-        n = spec['q_n']
-        qf = ct.ss(np.reshape(spec['q_a'], (n, n)), np.reshape(spec['q_b'], (n, 1)),
-                   np.reshape(spec['q_c'], (1, n)), np.reshape(spec['q_d'], (1, 1)), te)
-        drive = _fir([1.0, -1.0] if spec['q_drive'] == 'delta_eps' else [1.0], te)
-        blocks += [ss(_fir(spec['A'], te), 'A', 'y', 'ay'),
-                   ss(_fir(np.r_[0.0, spec['B']], te), 'B', 'u', 'bu'),
-                   ss(drive, 'D', 'eps', 'x'), ss(-1 * qf, 'Q', 'x', 'v')]
-        sums = [ct.summing_junction(['ay', '-bu'], 'eps', dt=te),
-                ct.summing_junction(['r', 'v'], 'e', dt=te)]
-    cl = ct.interconnect(blocks + sums, inplist=['u'], outlist=['y'], dt=te)
-
-    def loop(z):                                  # L = G·K, K = (R0 + D·Qf·A)/(S − D·Qf·q⁻¹B)
-        ev = lambda p: np.polyval(np.asarray(p, float)[::-1], 1 / z)   # noqa: E731
-        if spec['kind'] == 'rst':
-            k = ev(spec['R']) / ev(spec['S'])
-        else:
-            dq = (1 - 1 / z if spec['q_drive'] == 'delta_eps' else 1) * qf(z)
-            k = (ev(spec['R']) + dq * ev(spec['A'])) / (ev(spec['S']) - dq * ev(spec['B']) / z)
-        return gz(z) * k
-    return cl, loop
-
-
-def independent_check(d, name, num, den, te, delay):
-    """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of a served law on
-    control.sample_system(G)·z^−delay."""
-    law = d.laws[name]
-    dead = ct.tf([1.0], np.r_[1.0, np.zeros(delay)], te)
-    gz = ct.ss(ct.sample_system(ct.tf(num, den), te, 'zoh') * dead)
-    cl, loop = served_closed_loop(law.runtime_spec(), gz, te)
-    rad = float(np.max(np.abs(np.linalg.eigvals(cl.A))))
-    w = np.geomspace(1e-3, np.pi / te * (1 - 1e-6), 6000)
-    nu = 2 / te * np.tan(w * te / 2)
-
-    def parts(ww, nn):
-        L = loop(np.exp(1j * ww * te))
-        w1 = np.polyval(d.weights.w1.num, 1j * nn) / np.polyval(d.weights.w1.den, 1j * nn)
-        w3 = np.polyval(d.weights.w3.num, 1j * nn) / np.polyval(d.weights.w3.den, 1j * nn)
-        return np.abs(w1 / (1 + L)), np.abs(w3 * L / (1 + L))
-
-    def mixed(ww, nn):
-        a, b = parts(ww, nn)
-        return np.sqrt(a ** 2 + b ** 2)
-
-    m = mixed(w, nu)
-    i = int(np.argmax(m))
-    fine = np.geomspace(w[max(i - 1, 0)], w[min(i + 1, len(w) - 1)], 400)
-    w1sd, w3sc = parts(w, nu)
-    return (rad, float(max(m[i], np.max(mixed(fine, 2 / te * np.tan(fine * te / 2))))),
-            float(np.max(w1sd)), float(np.max(w3sc)))
 
 
 @pytest.mark.timeout(120)

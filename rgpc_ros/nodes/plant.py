@@ -55,8 +55,9 @@ CLOCK_EVERY = 1
 #: lines that say who is missing
 START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
 
-_SHARED = ['plant.num', 'plant.den', 'plant.te', 'scenario.duration', 'limits.u_min',
-           'limits.u_max', 'limits.u_abs_max', 'limits.y_abs_max']
+#: the shared parameters the plant reads: the whole true plant (dead time included), the run's
+#: length and the command/measurement bounds
+_SHARED = parameters.fields_with_prefix('plant.', 'limits.') + ['scenario.duration']
 
 
 def _full_name(info):
