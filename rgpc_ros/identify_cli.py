@@ -104,6 +104,7 @@ def cmd_identify(args, out):
           file=out)
     print(f'plant.num = {[float(f"{c:.6g}") for c in ident.num]}', file=out)
     print(f'plant.den = {[float(f"{c:.6g}") for c in ident.den]}', file=out)
+    print(f'plant.delay = {ident.delay}', file=out)
     print(f'uncertainty: 99 % band up to {100 * np.max(ident.band):.3g} % relative; '
           f'continuous-equivalent error up to {100 * np.max(ident.cont_error):.3g} %', file=out)
     print(f'proposed W3 (covers {ident.margin} × the estimated relative error): num = '

@@ -28,7 +28,7 @@ def experiment(cfg, target, **extra):
     flat['scenario.excitation.target'] = target
     flat.update(extra)
     p = validate(flat)
-    plant = ContinuousPlant.from_lists(p['plant.num'], p['plant.den'])
+    plant = ContinuousPlant.from_params(p)
     sc = scenario_from(p)
     if target == 'command':
         s = simulate_open_loop(plant, p['plant.te'], sc)
@@ -39,15 +39,15 @@ def experiment(cfg, target, **extra):
 
 
 def true_response(p, w):
-    m = discretize(ContinuousPlant.from_lists(p['plant.num'], p['plant.den']), p['plant.te'])
+    m = discretize(ContinuousPlant.from_params(p), p['plant.te'])
     z = np.exp(1j * w * p['plant.te'])
     return evaluate(m.qB, z) / evaluate(m.A, z), m
 
 
 def identified_params(p, ident):
     flat = dict(p)
-    flat.update({'plant.num': list(ident.num), 'plant.den': list(ident.den),
-                 'hinf.w3.num': list(ident.w3_num), 'hinf.w3.den': list(ident.w3_den),
+    flat.update(ident.plant_params())
+    flat.update({'hinf.w3.num': list(ident.w3_num), 'hinf.w3.den': list(ident.w3_den),
                  'scenario.excitation.shape': 'none'})
     return validate(flat)
 
@@ -82,7 +82,7 @@ def test_proposed_w3_covers_the_true_relative_error(case):
     cfg, target, p, data, ident = case
     w = frequency_grid(p['plant.te'], 800)
     g0, _ = true_response(p, w)
-    _, gc = continuous_error(ident.model, ident.num, ident.den, w)   # the design's plant
+    _, gc = continuous_error(ident.model, ident.num, ident.den, w, ident.delay)   # the design's plant
     true_rel = np.abs(g0 - gc) / np.abs(gc)
     assert np.all(w3_magnitude(ident.w3_num, ident.w3_den, w, p['plant.te']) >= true_rel)
 
@@ -141,3 +141,24 @@ def test_order_the_data_cannot_support():
     short = IdData(u=d.u[:600], y=d.y[:600], te=d.te)
     with pytest.raises(IdentificationError, match='order the data cannot support'):
         identify(short, order=(30, 30, 1))
+
+
+def test_dead_time_identified_as_plant_delay():
+    """A lag 200/(s + 20) with a dead time of two samples (plant.delay = 2): the automatic order
+    finds nk = 3 and the continuous plant carries the two samples as plant.delay (exact, no
+    Padé), so the written parameters rebuild the true delayed plant."""
+    import yaml
+    from rgpc_ros.core.identify import parameter_yaml
+    p, data = experiment('paper.yaml', 'command', **{'plant.num': [200.0],
+                                                     'plant.den': [1.0, 20.0], 'plant.delay': 2})
+    ident = identify(data)
+    assert ident.model.nk == 3 and ident.delay == 2
+    assert np.max(ident.cont_error) < 1e-6          # the inverse ZOH is exact
+    doc = yaml.safe_load(parameter_yaml(ident, p))
+    assert doc['/**']['ros__parameters']['plant']['delay'] == 2
+    assert doc['plant']['ros__parameters']['plant']['delay'] == 2       # the rig's own
+    w = frequency_grid(p['plant.te'], 400)
+    g0, _ = true_response(p, w)
+    _, gc = continuous_error(ident.model, ident.num, ident.den, w, ident.delay)
+    low = w <= 30.0
+    assert np.max(np.abs(gc[low] - g0[low]) / np.abs(g0[low])) < 0.05

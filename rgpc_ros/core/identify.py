@@ -43,8 +43,9 @@ tested: in closed loop the input depends on past residuals by design).
 
 Continuous equivalent (inverse ZOH): the discrete state space [[Ad, Bd], [0, 1]] =
 expm([[Ac, Bc], [0, 0]]·Te) is inverted by the matrix logarithm; the remaining nk − 1 whole
-samples of delay become a Padé approximant of that order.  The representation error of that
-continuous plant (re-sampled by ZOH) against the discrete model is part of the W3 bound.
+samples of delay are the plant's dead time ``plant.delay`` (exact, no Padé approximant).  The
+representation error of that continuous plant (re-sampled by ZOH, delayed) against the
+discrete model is part of the W3 bound.
 
 Uncertainty: the parameter covariance P = σ̂²(JᵀJ)⁻¹ of the PEM estimate maps through the
 gradient of G(e^jωTe) to a 2×2 covariance of (Re, Im) at each ω; the band radius is
@@ -354,9 +355,10 @@ def validate_model(model, u, y, n_est, noise_order=0):
 
 # -- continuous equivalent and W3 ------------------------------------------------------------------
 def continuous_equivalent(model):
-    """(num, den) descending s of the inverse ZOH of q^-nk B/A, the nk − 1 extra samples of
-    delay as a Padé approximant of order nk − 1.  IdentificationError when no real
-    continuous equivalent exists (a discrete pole on the negative real axis or at 0)."""
+    """(num, den, delay) of the inverse ZOH of q^-nk B/A: num, den descending s, the nk − 1
+    extra samples of delay as the dead time ``delay`` in samples (``plant.delay``).
+    IdentificationError when no real continuous equivalent exists (a discrete pole on the
+    negative real axis or at 0)."""
     te = model.te
     na = model.na
     if model.nb > na:
@@ -384,19 +386,15 @@ def continuous_equivalent(model):
     num = np.atleast_2d(num)[0]
     num[np.abs(num) < 1e-12 * np.max(np.abs(num))] = 0.0
     num = np.trim_zeros(num, 'f')
-    if model.nk > 1:
-        import control
-        pn, pd = control.pade((model.nk - 1) * te, model.nk - 1)
-        num, den = np.polymul(num, pn), np.polymul(den, pd)
-    return num / den[0], den / den[0]
+    return num / den[0], den / den[0], model.nk - 1
 
 
-def continuous_error(model, num, den, w):
-    """e_c(ω) = |Ĝ − G_c|/|G_c|, G_c = ZOH of the continuous (num, den)."""
+def continuous_error(model, num, den, w, delay=0):
+    """e_c(ω) = |Ĝ − G_c|/|G_c|, G_c = z^−delay · ZOH of the continuous (num, den)."""
     numd, dend, _ = signal.cont2discrete((num, den), model.te, method='zoh')
     numd = np.atleast_2d(numd)[0]
     z = np.exp(1j * np.asarray(w, float) * model.te)
-    gc = np.polyval(numd, z) / np.polyval(dend, z)
+    gc = np.polyval(numd, z) / np.polyval(dend, z) * z ** -float(delay)
     return np.abs(model.freqresp(w) - gc) / np.abs(gc), gc
 
 
@@ -453,6 +451,13 @@ class Identification:
     candidates: list
     n_est: int
     data: IdData = None
+    delay: int = 0            #: dead time of the continuous plant in samples (nk − 1)
+
+    def plant_params(self):
+        """The identified plant as flat parameters: ``plant.num``, ``plant.den`` (descending
+        s) and ``plant.delay`` (samples)."""
+        return {'plant.num': [float(v) for v in self.num],
+                'plant.den': [float(v) for v in self.den], 'plant.delay': int(self.delay)}
 
     def to_dict(self):
         m = self.model
@@ -461,7 +466,8 @@ class Identification:
                 'discrete': {'A': m.A.tolist(), 'B': m.carima_B.tolist(),
                              'convention': 'q^-1 B/A, ascending q^-1'},
                 'covariance': m.cov.tolist(), 'sigma2': m.sigma2,
-                'plant': {'num': self.num.tolist(), 'den': self.den.tolist()},
+                'plant': {'num': self.num.tolist(), 'den': self.den.tolist(),
+                          'delay': int(self.delay)},
                 'w3': {'num': self.w3_num.tolist(), 'den': self.w3_den.tolist(),
                        'margin': self.margin},
                 'band_max_rel': float(np.max(self.band)),
@@ -512,17 +518,17 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
         raise IdentificationError(f'{model.order_str()}: the identified model is unstable '
                                   f'(pole radius {np.max(np.abs(model.poles())):.4f})')
     val = validate_model(model, u, y, n_est, noise_order)
-    num, den = continuous_equivalent(model)
+    num, den, delay = continuous_equivalent(model)
     w = _grid(data.te)
     band = model.band(w)
-    ec, _ = continuous_error(model, num, den, w)
+    ec, _ = continuous_error(model, num, den, w, delay)
     target = np.maximum(margin * (ec + band * (1 + ec)), floor)
     w3n, w3d = propose_w3(w, target, data.te)
     method = ('PEM, output-error noise model' if not noise_order else
               f'PEM, Box–Jenkins noise model of order {noise_order}') + \
         (', closed loop (direct)' if data.closed_loop else ', open loop')
     return Identification(model, val, num, den, w3n, w3d, w, band, ec, target, margin, method,
-                          candidates, n_est, data)
+                          candidates, n_est, data, delay)
 
 
 def parameter_yaml(ident, base, source=''):
@@ -531,9 +537,9 @@ def parameter_yaml(ident, base, source=''):
     (``plant`` node section) keeps the recording's plant."""
     import yaml
     flat = dict(base)
-    rig = {'num': list(flat['plant.num']), 'den': list(flat['plant.den'])}
-    flat['plant.num'] = [float(v) for v in ident.num]
-    flat['plant.den'] = [float(v) for v in ident.den]
+    rig = {'num': list(flat['plant.num']), 'den': list(flat['plant.den']),
+           'delay': int(flat.get('plant.delay', 0))}
+    flat.update(ident.plant_params())
     flat['model.num'], flat['model.den'] = [], []
     flat['hinf.w3.num'] = [float(v) for v in ident.w3_num]
     flat['hinf.w3.den'] = [float(v) for v in ident.w3_den]
@@ -552,7 +558,8 @@ def parameter_yaml(ident, base, source=''):
             f'# {ident.method}; {m.order_str()}, Te = {m.te} s; validation fit '
             f'{ident.validation["fit_pct"]:.2f} %, residual tests '
             f'{"passed" if ident.validation["passed"] else "FAILED"}.\n'
-            f'# plant.num/den: inverse ZOH of the discrete model (descending s).\n'
+            f'# plant.num/den: inverse ZOH of the discrete model (descending s); plant.delay: '
+            'its nk - 1 samples of dead time.\n'
             f'# hinf.w3: covers {ident.margin} x the estimated relative model error '
             '(99 % parameter band + continuous representation error) up to pi/Te.\n'
             '# The `plant` section keeps the simulated rig (plant_node) on the recorded plant.\n')

@@ -101,8 +101,8 @@ def write_report(ident, base, recorded, out_dir, source=''):
     figs.append(_save(fig, out_dir, 'id_validation.png'))
     # 4. the design from the identified model
     flat = dict(base)
-    flat.update({'plant.num': list(ident.num), 'plant.den': list(ident.den),
-                 'model.num': [], 'model.den': [], 'hinf.w3.num': list(ident.w3_num),
+    flat.update(ident.plant_params())
+    flat.update({'model.num': [], 'model.den': [], 'hinf.w3.num': list(ident.w3_num),
                  'hinf.w3.den': list(ident.w3_den), 'scenario.excitation.shape': 'none'})
     md = [f'# rgpc identify — {source}', '', f'Method: {ident.method}; order {m.order_str()};'
           f' {len(d.y)} samples, {ident.n_est} for estimation, the rest held out.', '',
@@ -115,6 +115,7 @@ def write_report(ident, base, recorded, out_dir, source=''):
           f'{"passed" if v["input_residual"]["passed"] else "FAILED"}',
           f'- plant.num = {[float(f"{c:.6g}") for c in ident.num]}',
           f'- plant.den = {[float(f"{c:.6g}") for c in ident.den]}',
+          f'- plant.delay = {ident.delay} samples',
           f'- largest 99 % relative band: {100 * np.max(ident.band):.3g} % (at Nyquist side)',
           f'- proposed W3: num {[float(f"{c:.6g}") for c in ident.w3_num]}, den '
           f'{[float(f"{c:.6g}") for c in ident.w3_den]} (covers {ident.margin} × the '
