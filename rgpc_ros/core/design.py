@@ -2,10 +2,12 @@
 
 Two plants are kept apart (design notes §1):
 
-* the **analysis plant** — the true ``plant`` sampled exactly under ZOH; the loop is analysed,
-  simulated, robustified (Youla) and H∞-designed against it;
-* the **design model** — the plant (or ``model.num/den``) sampled with
-  ``model.discretization`` plus ``model.extra_delay`` samples; only the GPC is designed on it.
+* the **analysis plant** — the true ``plant`` sampled exactly under ZOH, delayed by its dead
+  time ``plant.delay``; the loop is analysed, simulated, robustified (Youla) and H∞-designed
+  against it;
+* the **design model** — the plant with its dead time (or ``model.num/den`` without it)
+  sampled with ``model.discretization`` plus ``model.extra_delay`` samples; only the GPC is
+  designed on it.
 """
 
 import time
