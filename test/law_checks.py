@@ -54,7 +54,7 @@ def served_closed_loop(spec, gz, te):
     return cl, loop
 
 
-def independent_check(d, name, num, den, te, delay):
+def independent_check(d, name, num, den, te, delay=0):
     """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of a served law on
     control.sample_system(G)·z^−delay."""
     law = d.laws[name]

@@ -16,7 +16,7 @@ robustified_integral meeting |W1·Sd| < 1 and |W3·Sc| < 1), and the figures mus
   The design's γ_opt and the achieved peak of the served hinf and robustified laws must be
   within 2 % of that γ_opt; the stable-Q law's γ within 2 % of its own second-route optimum.
 * The achieved peaks of every served law are re-gridded from the served runtime form on
-  ``control.sample_system(G)`` (test_plant_sweep.independent_check) and must match the
+  ``control.sample_system(G)`` (law_checks.independent_check) and must match the
   verdicts within 0.2 %.
 """
 
@@ -32,7 +32,7 @@ from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all
 from rgpc_ros.paths import config_path
 
-from test_plant_sweep import independent_check
+from law_checks import independent_check
 
 TES = (0.001, 0.002, 0.005, 0.01)
 HORIZON = 0.06                      # N2·Te of the paper: 6 × 10 ms
