@@ -37,7 +37,12 @@ def run_law(flat, law, path, real_time=False, timeout=120.0):
         raise RgpcError(f'{law}: {exc}') from exc
 
 
-def claims(design, analysis, runs):
+def _sample_indices(run):
+    """Sample index k of every sample of a replayed run (t = k·Te, its own Te)."""
+    return np.round(run.signals.t / run.params['plant.te']).astype(int)
+
+
+def claims(analysis, runs):
     """(claim, reproduced?, evidence) lines from the analysis and the replayed runs."""
     out = []
     a = analysis
@@ -48,8 +53,7 @@ def claims(design, analysis, runs):
             if n in runs:
                 # compare sample by sample on the samples both runs have (by sample time)
                 r = runs[n]
-                _, i, j = np.intersect1d(np.round(r.signals.t / design.te).astype(int),
-                                         np.round(p0.signals.t / design.te).astype(int),
+                _, i, j = np.intersect1d(_sample_indices(r), _sample_indices(p0),
                                          return_indices=True)
                 pre = r.signals.t[i] < r.scenario.disturbance_time
                 used = int(np.count_nonzero(pre))
@@ -116,7 +120,7 @@ def _report(out_dir, design, runs, walls, real_time):
     metrics = {n: r.metrics() for n, r in runs.items()}
     figs = frequency_figures(design, out_dir) + time_figures(
         {n: r.signals for n, r in runs.items()}, out_dir) + loop_figures(design, out_dir)
-    cl = claims(design, analysis, runs)
+    cl = claims(analysis, runs)
     md = ['# rgpc_ros — the paper\'s experiment over ROS 2', '',
           f'Mode: {"real time" if real_time else "lock-step"}; Te = {design.te} s; '
           f'seed {next(iter(runs.values())).scenario.seed}. Every time-domain number below '

@@ -77,11 +77,11 @@ def test_replay_names_the_gaps(runs):
         assert mg[key] == pytest.approx(mf[key], rel=1e-12), key
 
 
-def test_claims_on_runs_with_gaps(runs, paper_design, paper_analysis):
+def test_claims_on_runs_with_gaps(runs, paper_analysis):
     gapped = {n: g for n, (_f, g) in runs.items()}
     full = {n: f for n, (f, _g) in runs.items()}
-    cl = {text: (ok, ev) for text, ok, ev in claims(paper_design, paper_analysis, gapped)}
-    ref = {text: (ok, ev) for text, ok, ev in claims(paper_design, paper_analysis, full)}
+    cl = {text: (ok, ev) for text, ok, ev in claims(paper_analysis, gapped)}
+    ref = {text: (ok, ev) for text, ok, ev in claims(paper_analysis, full)}
     ok, ev = cl['robustified: tracking identical to the primary GPC']
     assert ok, ev
     assert 'over 149 common samples' in ev          # k 0…149 minus k 120
