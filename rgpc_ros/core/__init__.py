@@ -6,7 +6,7 @@ in s; times in s; frequencies in rad/s; the RST law is S(q⁻¹)Δu(t) = T(q⁻�
 R(q⁻¹)y(t).
 """
 
-from .config import FIELDS, load_yaml, validate
+from .config import FIELDS, load_yaml, shipped_params, validate
 from .design import Design, design_all, limits_from, scenario_from
 from .errors import (ConfigError, DesignError, InfeasibleProblemError, RgpcError,
                      SingularProblemError, SolverTimeoutError)
@@ -14,7 +14,7 @@ from .laws import LAW_NAMES, Law
 from .rst import RuntimeLaw
 from .simulate import Scenario, Signals, simulate, table1_metrics
 
-__all__ = ['FIELDS', 'load_yaml', 'validate', 'Design', 'design_all', 'limits_from',
-           'scenario_from', 'ConfigError', 'DesignError', 'InfeasibleProblemError',
+__all__ = ['FIELDS', 'load_yaml', 'shipped_params', 'validate', 'Design', 'design_all',
+           'limits_from', 'scenario_from', 'ConfigError', 'DesignError', 'InfeasibleProblemError',
            'RgpcError', 'SingularProblemError', 'SolverTimeoutError', 'LAW_NAMES', 'Law',
            'RuntimeLaw', 'Scenario', 'Signals', 'simulate', 'table1_metrics']

@@ -194,10 +194,8 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
 
     Examples
     --------
-    >>> from rgpc_ros.core.config import load_yaml, validate
-    >>> from rgpc_ros.core.design import design_all
-    >>> from rgpc_ros.paths import config_path
-    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> from rgpc_ros.core import design_all, shipped_params
+    >>> d = design_all(shipped_params('paper.yaml'))
     >>> a = analyze_law(d.laws['primary'], d.model, d.weights)
     >>> round(a['sd_peak'], 2), round(a['sc_peak'], 2)   # the paper's ‖Sd0‖∞, ‖Sc0‖∞
     (6.86, 5.93)

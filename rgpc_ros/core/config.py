@@ -9,6 +9,7 @@ meaning.  The CLI validates a file against it; the nodes declare their ROS param
 it (with descriptors carrying the same ranges).
 """
 
+import dataclasses
 from dataclasses import dataclass
 import difflib
 import math
@@ -25,7 +26,7 @@ SOLVER_TIME_BUDGET = 10.0
 HINF_DOMAINS = ('sampled', 'continuous')
 
 __all__ = ['Field', 'FIELDS', 'load_yaml', 'flatten', 'validate', 'defaults', 'FIELD_BY_NAME',
-           'youla_rho']
+           'youla_rho', 'shipped_params', 'parameter_record', 'record_from']
 
 
 @dataclass(frozen=True)
@@ -275,3 +276,43 @@ def youla_rho(p):
     if p['youla.rho'] > 0.0:
         return float(p['youla.rho']), 'youla.rho'
     return math.exp(-p['plant.te'] / p['youla.integral_time']), 'youla.integral_time'
+
+
+def shipped_params(name='paper.yaml'):
+    """Validated flat parameters of a configuration file shipped in ``config/`` (e.g. the
+    paper's experiment, ``paper.yaml``)."""
+    from ..paths import config_path
+    return validate(load_yaml(config_path(name)))
+
+
+_PYTHON_TYPE = {'double': float, 'integer': int, 'string': str, 'bool': bool}
+
+
+def parameter_record(prefix, exclude=None, names=None):
+    """Class decorator (apply under ``@dataclass``): a field per scalar parameter of
+    :data:`FIELDS` whose name starts with ``prefix`` (and not with ``exclude``), so a record
+    and the table cannot disagree.
+
+    The attribute is the name after ``prefix`` with dots as underscores
+    (``scenario.reference.amplitude`` → ``reference_amplitude``) unless ``names`` maps the
+    parameter to another; type and default are the table's.  These fields come first, in
+    table order, then the ones the class declares.  :func:`record_from` fills them in.
+    """
+    def add_fields(cls):
+        generated = {}
+        for f in FIELDS:
+            if f.name.startswith(prefix) and not (exclude and f.name.startswith(exclude)):
+                attr = (names or {}).get(f.name) or f.name[len(prefix):].replace('.', '_')
+                generated[attr] = _PYTHON_TYPE[f.kind]
+                setattr(cls, attr, dataclasses.field(default=f.default,
+                                                     metadata={'parameter': f.name}))
+        cls.__annotations__ = {**generated, **cls.__dict__.get('__annotations__', {})}
+        return cls
+    return add_fields
+
+
+def record_from(cls, p, **derived):
+    """An instance of the :func:`parameter_record` dataclass ``cls`` from validated flat
+    parameters ``p``; ``derived`` gives the fields the class declares itself."""
+    return cls(**{f.name: p[f.metadata['parameter']] for f in dataclasses.fields(cls)
+                  if 'parameter' in f.metadata}, **derived)

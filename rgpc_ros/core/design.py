@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_law, closed_loop_poles
-from .config import youla_rho
+from .config import record_from, youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
 from .hinf import Weights, check_weight, design_hinf
@@ -87,14 +87,7 @@ def _weight(p, key, shift):
 
 def scenario_from(p):
     """:class:`Scenario` from validated flat parameters."""
-    return Scenario(duration=p['scenario.duration'],
-                    reference_amplitude=p['scenario.reference.amplitude'],
-                    reference_time=p['scenario.reference.time'],
-                    disturbance_amplitude=p['scenario.disturbance.amplitude'],
-                    disturbance_time=p['scenario.disturbance.time'],
-                    noise_variance=p['scenario.noise.variance'],
-                    noise_start=p['scenario.noise.start'], seed=p['scenario.noise.seed'],
-                    excitation=excitation_from(p))
+    return record_from(Scenario, p, excitation=excitation_from(p))
 
 
 def limits_from(p):
@@ -132,9 +125,8 @@ def design_all(p):
 
     Examples
     --------
-    >>> from rgpc_ros.core.config import load_yaml, validate
-    >>> from rgpc_ros.paths import config_path
-    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> from rgpc_ros.core.config import shipped_params
+    >>> d = design_all(shipped_params('paper.yaml'))
     >>> sorted(d.laws)
     ['hinf', 'primary', 'robustified', 'robustified_integral']
     >>> round(float(d.laws['primary'].R[0]), 2)      # the paper's R0 = 155.85 − …

@@ -24,6 +24,8 @@ from functools import cached_property
 import numpy as np
 from scipy import signal
 
+from .config import parameter_record, record_from
+
 __all__ = ['Excitation', 'excitation_from', 'simulate_open_loop', 'SHAPES', 'TARGETS']
 
 SHAPES = ('none', 'prbs', 'multisine')
@@ -31,16 +33,15 @@ TARGETS = ('reference', 'command')
 
 
 @dataclass(frozen=True)
+@parameter_record('scenario.excitation.')
 class Excitation:
-    """See module docstring.  Times in s, ``band`` in rad/s."""
+    """See module docstring.  Times in s, ``band`` in rad/s.
 
-    shape: str = 'none'
-    target: str = 'reference'
-    amplitude: float = 0.0
-    band: float = 0.0
-    start: float = 0.0
-    length: float = 0.0
-    seed: int = 1
+    Its fields are the ``scenario.excitation.*`` parameters (``shape``, ``target``,
+    ``amplitude``, ``band``, ``start``, ``length``, ``seed``; defaults and meanings in
+    :data:`rgpc_ros.core.config.FIELDS`), then ``te`` and ``n_total``.
+    """
+
     te: float = 0.01
     n_total: int = 0          #: samples of the run (used when ``length`` is 0)
 
@@ -114,14 +115,8 @@ class Excitation:
 def excitation_from(p):
     """:class:`Excitation` from validated flat parameters (``scenario.excitation.*``)."""
     te = p['plant.te']
-    return Excitation(shape=p['scenario.excitation.shape'],
-                      target=p['scenario.excitation.target'],
-                      amplitude=p['scenario.excitation.amplitude'],
-                      band=p['scenario.excitation.band'],
-                      start=p['scenario.excitation.start'],
-                      length=p['scenario.excitation.length'],
-                      seed=p['scenario.excitation.seed'], te=te,
-                      n_total=int(round(p['scenario.duration'] / te)) + 1)
+    return record_from(Excitation, p, te=te,
+                       n_total=int(round(p['scenario.duration'] / te)) + 1)
 
 
 def simulate_open_loop(plant, te, scenario, limits=None):

@@ -70,9 +70,8 @@ def is_paper_configuration(params):
     """Whether ``params`` describe the paper's experiment (plant, design model, GPC tuning,
     weights and scenario as config/paper.yaml has them): only then are the paper's printed
     values comparable."""
-    from ..paths import config_path
-    from .config import load_yaml, validate
-    paper = validate(load_yaml(config_path('paper.yaml')))
+    from .config import shipped_params
+    paper = shipped_params('paper.yaml')
     keys = [k for k in paper if k.split('.')[0] in ('plant', 'model', 'gpc', 'hinf')
             or k.startswith('scenario.') and k != 'scenario.duration']
     return all(params.get(k) == paper[k] for k in keys)

@@ -52,10 +52,8 @@ def sweep(law, model, weights, n=10000, seed=0, n_freq=800, chunk=1000, progress
 
     Examples
     --------
-    >>> from rgpc_ros.core.config import load_yaml, validate
-    >>> from rgpc_ros.core.design import design_all
-    >>> from rgpc_ros.paths import config_path
-    >>> d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    >>> from rgpc_ros.core import design_all, shipped_params
+    >>> d = design_all(shipped_params('paper.yaml'))
     >>> sweep(d.laws['hinf'], d.model, d.weights, n=200)['fraction_stable']   # ‖W3·Sc‖∞ < 1
     1.0
     """

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import parameter_record
 from .plant import ZOHSimulator
 
 __all__ = ['Scenario', 'Signals', 'NoiseStream', 'simulate', 'seed_at_rest',
@@ -16,22 +17,20 @@ __all__ = ['Scenario', 'Signals', 'NoiseStream', 'simulate', 'seed_at_rest',
 
 
 @dataclass(frozen=True)
+@parameter_record('scenario.', exclude='scenario.excitation.',
+                  names={'scenario.noise.seed': 'seed'})
 class Scenario:
     """Time-domain experiment (paper §5): reference step, load step on y, noise on y_m.
 
+    Its fields are the ``scenario.*`` parameters (defaults and meanings in
+    :data:`rgpc_ros.core.config.FIELDS`): ``duration``, ``reference_amplitude``,
+    ``reference_time``, ``disturbance_amplitude``, ``disturbance_time``, ``noise_variance``,
+    ``noise_start``, ``seed`` (``scenario.noise.seed``), then ``excitation``.
     Times in s.  ``noise_variance`` is the variance of η (the paper's 0.001); η is drawn
     from ``numpy.random.default_rng(seed)`` for the whole run (zero before noise_start), so a
     run is reproducible from its seed.
     """
 
-    duration: float = 5.0
-    reference_amplitude: float = 1.0
-    reference_time: float = 0.0
-    disturbance_amplitude: float = 0.35
-    disturbance_time: float = 1.5
-    noise_variance: float = 0.001
-    noise_start: float = 2.5
-    seed: int = 0
     #: identification excitation (:class:`~rgpc_ros.core.excitation.Excitation`) or None;
     #: with ``target == 'reference'`` it is added to the reference
     excitation: object = None
@@ -131,10 +130,8 @@ def simulate(law, plant, te, scenario, limits=None, method='auto'):
 
     Examples
     --------
-    >>> from rgpc_ros.core.config import load_yaml, validate
-    >>> from rgpc_ros.core.design import design_all, scenario_from
-    >>> from rgpc_ros.paths import config_path
-    >>> p = validate(load_yaml(config_path('paper.yaml')))
+    >>> from rgpc_ros.core import design_all, scenario_from, shipped_params
+    >>> p = shipped_params('paper.yaml')
     >>> d = design_all(p)
     >>> s = simulate(d.laws['primary'], d.plant, d.te, scenario_from(p))
     >>> len(s.t), round(float(s.y[140]), 3)          # 5 s at 10 ms; at rest on w = 1
