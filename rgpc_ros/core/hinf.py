@@ -44,6 +44,11 @@ AXIS_ZERO_RTOL = 1e-7
 #: The same for a zero shared by every row (column) of a non-square P12 (P21): looser, since
 #: each row's zero carries the error of the w-plane mapping (1.6e-6 seen for a zero at s = 0).
 AXIS_ZERO_COMMON_RTOL = 1e-5
+#: Assumption A1: a mode with Re s ≥ −this × max(1, |s|) is checked, and its PBH matrix
+#: [A − sI, B2] ([A − sI; C2]) loses rank when its smallest singular value ≤ this × its largest.
+A1_RTOL = 1e-9
+#: Assumption A2: D12 (D21) loses rank when its smallest singular value ≤ this × max(1, max|D|).
+A2_RTOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -156,30 +161,26 @@ def check_assumptions(a, b, c, d, nmeas=1, ncon=1, context='continuous'):
     c1, c2 = c[:nz], c[nz:]
     d12, d21 = d[:nz, nw:], d[nz:, :nw]
     eig = np.linalg.eigvals(a) if n else np.array([])
-    for lam in eig[eig.real >= -1e-9 * np.maximum(1.0, np.abs(eig))]:
-        m = np.hstack([a - lam * np.eye(n), b2])
-        sv = np.linalg.svd(m, compute_uv=False)
-        if sv[-1] <= 1e-9 * max(1.0, sv[0]):
+    for lam in eig[eig.real >= -A1_RTOL * np.maximum(1.0, np.abs(eig))]:
+        pencil = a - lam * np.eye(n)
+        if _below_rank(np.hstack([pencil, b2]), n, A1_RTOL):
             raise SingularProblemError(
                 f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j cannot '
                 'be stabilized by the controller (assumption A1). It usually comes from a weight '
                 'with a pole on or right of the imaginary axis: make every weight stable')
-        m = np.vstack([a - lam * np.eye(n), c2])
-        sv = np.linalg.svd(m, compute_uv=False)
-        if sv[-1] <= 1e-9 * max(1.0, sv[0]):
+        if _below_rank(np.vstack([pencil, c2]), n, A1_RTOL):
             raise SingularProblemError(
                 f'{context} H∞ problem: the mode at s = {lam.real:.4g}{lam.imag:+.4g}j is not '
                 'seen by the measurement (assumption A1, detectability)')
-    sv12 = np.linalg.svd(d12, compute_uv=False) if d12.size else np.array([0.0])
-    if sv12.size < ncon or sv12[-1] <= 1e-8 * max(1.0, np.max(np.abs(d))):
+    d_scale = np.max(np.abs(d))
+    if _below_rank(d12, ncon, A2_RTOL, d_scale):
         raise SingularProblemError(
             f'{context} H∞ problem is singular: D12 = {np.ravel(d12).tolist()} has not full '
             'column rank (assumption A2) — the plant is strictly proper and no control weight '
             'W2 penalizes u at high frequency. Remedies: give hinf.w2 (a small constant such as '
             '0.01), set hinf.regularize: 1e-3 to let the design add W2 = ε and report it, or use '
             "hinf.domain: sampled, which is regular for a sampled plant")
-    sv21 = np.linalg.svd(d21, compute_uv=False) if d21.size else np.array([0.0])
-    if sv21.size < nmeas or sv21[-1] <= 1e-8 * max(1.0, np.max(np.abs(d))):
+    if _below_rank(d21, nmeas, A2_RTOL, d_scale):
         raise SingularProblemError(
             f'{context} H∞ problem is singular: D21 has not full row rank (assumption A2) — '
             'the measurement carries no direct part of the exogenous input')
@@ -192,6 +193,13 @@ def check_assumptions(a, b, c, d, nmeas=1, ncon=1, context='continuous'):
                     f's = {zero.real:.3g}{zero.imag:+.4g}j (assumption {label}); no '
                     'controller can shape the loop there. Move the plant or weight zero off '
                     'the axis')
+
+
+def _below_rank(m, rank, rtol, scale=None):
+    """Whether ``m`` has fewer than ``rank`` singular values above ``rtol`` × max(1, scale)
+    (``scale``: the largest singular value of ``m`` unless given; an empty ``m`` has none)."""
+    sv = np.linalg.svd(m, compute_uv=False) if m.size else np.array([0.0])
+    return sv.size < rank or sv[-1] <= rtol * max(1.0, sv[0] if scale is None else scale)
 
 
 def _common_axis_zeros(a, b, c, d):
