@@ -223,25 +223,16 @@ class RuntimeLaw:
         ws.insert(0, float(w_lead))
         ws.pop()
         us = self._u
-        acc = 0.0
-        for c, w in zip(self.T, ws):
-            acc += c * w
-        for c, yy in zip(self.R, ys):
-            acc -= c * yy
-        for c, uu in zip(self.S[1:], us):
-            acc -= c * uu
+        acc = _add_products(0.0, self.T, ws)
+        acc = _add_products(acc, self.R, ys, -1.0)
+        acc = _add_products(acc, self.S[1:], us, -1.0)
         if self.q is not None:
-            eps = 0.0
-            for c, yy in zip(self.A, ys):
-                eps += c * yy
-            for c, uu in zip(self.B, us):
-                eps -= c * uu
+            eps = _add_products(_add_products(0.0, self.A, ys), self.B, us, -1.0)
             acc -= self._drive_q(eps)
         u = acc / self.S[0]
         es = self._e
         if es[0] or any(es):
-            for c, e in zip(self._ao, es):
-                u -= c * e
+            u = _add_products(u, self._ao, es, -1.0)
         return self._apply_limits(u)
 
     def _apply_limits(self, u):
@@ -284,6 +275,14 @@ class RuntimeLaw:
     def last_u(self):
         """The last command sent to the actuator."""
         return self._applied if not self.anti_windup else self._u[0]
+
+
+def _add_products(acc, coeffs, values, sign=1.0):
+    """acc + sign·Σ cᵢ·vᵢ, added term by term in order (sign ±1: the same rounding as
+    ``acc ±= c * v`` in a loop, so every run of a law is bit for bit the same)."""
+    for c, v in zip(coeffs, values):
+        acc += sign * c * v
+    return acc
 
 
 def _fill(buf, hist):
