@@ -66,28 +66,28 @@ class Law:
             self.cancelled = com
 
     # -- frequency domain -------------------------------------------------------------------
+    def _srt_at(self, z):
+        """S(z), R(z), T(z) of u = (T w − R y)/S as the law runs (Youla: S = Δ·(S0 − Q·z⁻¹B),
+        R = R0 + Δ·Q·A, T = T0, with Δ = 1 − z⁻¹); ``z`` a complex array."""
+        if self.kind == 'youla':
+            R0, S0, T0 = self.base
+            Q = self.q.freqresp(z)
+            delta = 1 - 1 / z
+            return (delta * (evaluate(S0, z) - Q * evaluate(self.B, z) / z),
+                    evaluate(R0, z) + delta * Q * evaluate(self.A, z), evaluate(T0, z))
+        s, r, t = self.implemented
+        return evaluate(s, z), evaluate(r, z), evaluate(t, z)
+
     def feedback(self, z):
         """K(z) with u = F w − K y."""
-        z = np.asarray(z, dtype=complex)
-        if self.kind == 'youla':
-            R0, S0, _ = self.base
-            Q = self.q.freqresp(z)
-            num = evaluate(R0, z) + (1 - 1 / z) * Q * evaluate(self.A, z)
-            den = (1 - 1 / z) * (evaluate(S0, z) - Q * evaluate(self.B, z) / z)
-            return num / den
-        s, r, _ = self.implemented
-        return evaluate(r, z) / evaluate(s, z)
+        s, r, _ = self._srt_at(np.asarray(z, dtype=complex))
+        return r / s
 
     def reference(self, z):
         """F(z) with u = F w − K y (includes the preview z^lead)."""
         z = np.asarray(z, dtype=complex)
-        if self.kind == 'youla':
-            _, S0, T0 = self.base
-            Q = self.q.freqresp(z)
-            den = (1 - 1 / z) * (evaluate(S0, z) - Q * evaluate(self.B, z) / z)
-            return evaluate(T0, z) * z ** self.lead / den
-        s, _, t = self.implemented
-        return evaluate(t, z) * z ** self.lead / evaluate(s, z)
+        s, _, t = self._srt_at(z)
+        return t * z ** self.lead / s
 
     # -- runtime ------------------------------------------------------------------------------
     def runtime(self, u_min=-np.inf, u_max=np.inf, du_max=np.inf, anti_windup=True):
