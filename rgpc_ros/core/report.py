@@ -28,6 +28,14 @@ LAW_LABELS = {'primary': 'primary GPC', 'robustified': 'robustified GPC (paper, 
               'robustified_integral': 'robustified GPC (stable Q, integral)', 'hinf': 'H∞'}
 _STYLE = {'primary': ('tab:red', '-'), 'robustified': ('tab:blue', '-'),
           'robustified_integral': ('tab:green', '--'), 'hinf': ('black', ':')}
+#: Figs 3, 4: (loop response, the weight whose inverse bounds it, file, title)
+_SENSITIVITY_FIGURES = (
+    ('Sc', 'W3', 'fig3_stability_robustness.png', 'Fig. 3 — complementary sensitivity Sc'),
+    ('Sd', 'W1', 'fig4_nominal_performance.png', 'Fig. 4 — sensitivity Sd'))
+#: Figs 5, 6: (signal of Signals, file, title, y label)
+_SIGNAL_FIGURES = (
+    ('y', 'fig5_outputs.png', 'Fig. 5 — process outputs', 'y (actuator position)'),
+    ('u', 'fig6_control.png', 'Fig. 6 — control signals', 'u'))
 
 
 def _plt():
@@ -53,6 +61,15 @@ def _save(plt, fig, ax, out_dir, fname, title, xlabel, ylabel):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _plot_laws(plot, curves, **line):
+    """``plot(x, y, …)`` of each law's curve, ``curves`` = {law: (x, y)}, in the law's colour,
+    line style and label; return the y arrays shown."""
+    for name, (x, y) in curves.items():
+        color, ls = _STYLE.get(name, (None, '-'))
+        plot(x, y, color=color, ls=ls, label=LAW_LABELS.get(name, name), **line)
+    return [y for _x, y in curves.values()]
 
 
 def _limits(values, pad=0.05):
@@ -82,18 +99,15 @@ def frequency_figures(design, out_dir):
     (Sd, 1/|W1|); return their paths."""
     plt = _plt()
     w = frequency_grid(design.te, 1500)
+    responses = {name: loop_responses(law, design.model, w, design.weights)
+                 for name, law in design.laws.items()}
+    weight_responses = next(iter(responses.values()))     # W1, W3: the same for every law
     paths = []
-    for key, wkey, fname, title in (
-            ('Sc', 'W3', 'fig3_stability_robustness.png', 'Fig. 3 — complementary sensitivity Sc'),
-            ('Sd', 'W1', 'fig4_nominal_performance.png', 'Fig. 4 — sensitivity Sd')):
+    for key, wkey, fname, title in _SENSITIVITY_FIGURES:
         fig, ax = plt.subplots(figsize=(8, 5))
-        shown = []
-        for name, law in design.laws.items():
-            r = loop_responses(law, design.model, w, design.weights)
-            color, ls = _STYLE.get(name, (None, '-'))
-            shown.append(_db(r[key]))
-            ax.semilogx(w, shown[-1], color=color, ls=ls, label=LAW_LABELS.get(name, name))
-        bound = -_db(r[wkey])
+        shown = _plot_laws(ax.semilogx, {name: (w, _db(resp[key]))
+                                         for name, resp in responses.items()})
+        bound = -_db(weight_responses[wkey])
         ax.semilogx(w, bound, color='gray', lw=2, alpha=0.6, label=f'1/|{wkey}|')
         lo, hi = _limits(shown + [bound])
         ax.set_ylim(max(lo, -120), hi + 5)          # below −120 dB nothing is legible
@@ -108,16 +122,10 @@ def time_figures(runs, out_dir):
     fit the signals shown."""
     plt = _plt()
     paths = []
-    for attr, fname, title, ylabel in (
-            ('y', 'fig5_outputs.png', 'Fig. 5 — process outputs', 'y (actuator position)'),
-            ('u', 'fig6_control.png', 'Fig. 6 — control signals', 'u')):
+    for attr, fname, title, ylabel in _SIGNAL_FIGURES:
         fig, ax = plt.subplots(figsize=(8, 5))
-        shown = []
-        for name, sig in runs.items():
-            color, ls = _STYLE.get(name, (None, '-'))
-            ax.plot(sig.t, getattr(sig, attr), color=color, ls=ls, lw=1,
-                    label=LAW_LABELS.get(name, name))
-            shown.append(getattr(sig, attr))
+        shown = _plot_laws(ax.plot, {name: (sig.t, getattr(sig, attr))
+                                     for name, sig in runs.items()}, lw=1)
         first = next(iter(runs.values()), None)
         if attr == 'y' and first is not None:
             ax.plot(first.t, first.w, color='gray', lw=1.5, alpha=0.6, label='reference w')
