@@ -40,7 +40,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..core.config import validate
 from ..core.design import limits_from, scenario_from
 from ..core.laws import LAW_NAMES
 from ..core.rst import RuntimeLaw
@@ -116,7 +115,7 @@ class ControllerNode(Node):
 
     def __init__(self, name='controller', **kwargs):
         super().__init__(name, **kwargs)
-        parameters.declare_fields(self, _SHARED, read_only=True)
+        p = parameters.shared_params(self, _SHARED)
         param = parameters.node_param
         self.law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
                               read_only=False)
@@ -127,19 +126,14 @@ class ControllerNode(Node):
                                    'measurement before going to safe_output (0 = off)'))
         self.safe_output = float(param(self, 'safe_output', 0.0,
                                        'command sent while the plant is silent'))
-        diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
-                         'messages; 0 = one second of the loop\'s time'))
+        self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
         self.retry_max = float(param(self, 'retry_max', 5.0,
                                      'longest wait between design-service retries [s]'))
         self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
                           'stamps are expected (lock_step: exactly the next sample)',
                           ('lock_step', 'real_time'))
-        self.rt_priority = int(param(self, 'realtime_priority', 0, 'real time: SCHED_FIFO '
-                                     'priority of this process\'s threads (0 = normal '
-                                     'scheduling; README "Real time")'))
-        p = validate(parameters.flat_params(self, _SHARED), strict=False)
+        self.rt_priority = parameters.realtime_priority(self)
         self.te = p['plant.te']
-        self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
         self._k_max = validation.k_max(self.te)
         self.y_abs_max = p['limits.y_abs_max']
         self.gate = validation.SampleGate(1 if self.mode == 'lock_step'

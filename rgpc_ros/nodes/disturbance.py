@@ -17,7 +17,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from ..core.config import validate
 from ..core.design import scenario_from
 from ..core.simulate import NoiseStream
 from .. import interface, validation
@@ -49,7 +48,7 @@ class DisturbanceNode(Node):
 
     def __init__(self, name='disturbance', **kwargs):
         super().__init__(name, **kwargs)
-        parameters.declare_fields(self, _SHARED, read_only=True)
+        p = parameters.shared_params(self, _SHARED)
         param = parameters.node_param
         self.shape = param(self, 'shape', 'step', 'load disturbance shape', SHAPES)
         self.freq = param(self, 'frequency', 1.0, 'sine frequency in Hz')
@@ -59,7 +58,6 @@ class DisturbanceNode(Node):
             raise ValueError(f'window = {self.window}: the plant takes samples at most '
                              f'{validation.DISTURBANCE_AHEAD_MAX} ahead; choose less')
         self.refusals = validation.Refusals()
-        p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self.scenario = scenario_from(p)
         self.noise = NoiseStream(self.scenario, self.te)

@@ -15,7 +15,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from .. import interface
-from ..core.config import validate
 from ..core.excitation import excitation_from
 from ..interface import ACTUATOR, COMMAND, MEASUREMENT
 from . import parameters, runtime
@@ -31,8 +30,7 @@ class ExcitationNode(Node):
 
     def __init__(self, name='excitation', **kwargs):
         super().__init__(name, **kwargs)
-        parameters.declare_fields(self, _SHARED, read_only=True)
-        p = validate(parameters.flat_params(self, _SHARED), strict=False)
+        p = parameters.shared_params(self, _SHARED)
         self.te = p['plant.te']
         self.exc = excitation_from(p)
         if self.exc.target != 'command' or not self.exc.active:

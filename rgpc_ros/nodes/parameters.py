@@ -8,10 +8,10 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from ..core.config import FIELD_BY_NAME
+from ..core.config import FIELD_BY_NAME, validate
 
 __all__ = ['descriptor', 'declare_fields', 'node_param', 'flat_params', 'fields_with_prefix',
-           'overrides_from_flat']
+           'shared_params', 'diagnostics_period', 'realtime_priority', 'overrides_from_flat']
 
 _PARAMETER_TYPE = {'double': ParameterType.PARAMETER_DOUBLE,
                    'integer': ParameterType.PARAMETER_INTEGER,
@@ -77,6 +77,27 @@ def flat_params(node, names):
             v = [float(x) for x in v]
         out[name] = v
     return out
+
+
+def shared_params(node, names):
+    """Declare the shared fields ``names`` read-only on ``node`` and return their values
+    validated (:func:`rgpc_ros.core.config.validate`; the other fields at their defaults)."""
+    declare_fields(node, names, read_only=True)
+    return validate(flat_params(node, names), strict=False)
+
+
+def diagnostics_period(node, te):
+    """Declare ``diagnostics_period`` and return it in samples (0: one second of loop time,
+    at sample time ``te`` s)."""
+    period = int(node_param(node, 'diagnostics_period', 0, 'samples between diagnostics '
+                            'messages; 0 = one second of the loop\'s time'))
+    return period if period > 0 else max(1, int(round(1.0 / te)))
+
+
+def realtime_priority(node):
+    """Declare ``realtime_priority`` and return it (README "Real time")."""
+    return int(node_param(node, 'realtime_priority', 0, 'real time: SCHED_FIFO priority of '
+                          'this process\'s threads (0 = normal scheduling; README "Real time")'))
 
 
 def fields_with_prefix(*prefixes):

@@ -36,7 +36,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from .. import interface, validation
-from ..core.config import validate
 from ..core.plant import ContinuousPlant, ZOHSimulator
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
@@ -73,7 +72,7 @@ class PlantNode(Node):
 
     def __init__(self, name='plant', **kwargs):
         super().__init__(name, **kwargs)
-        parameters.declare_fields(self, _SHARED, read_only=True)
+        p = parameters.shared_params(self, _SHARED)
         param = parameters.node_param
         self.mode = param(self, 'mode', 'lock_step', 'lock_step or real_time',
                       ('lock_step', 'real_time'))
@@ -88,11 +87,8 @@ class PlantNode(Node):
         self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
                                  'wait for a command before holding the last one and going on '
                                  '(0 = wait for ever)')
-        diag = int(param(self, 'diagnostics_period', 0, 'samples between diagnostics '
-                         'messages; 0 = one second of the loop\'s time'))
-        self.rt_priority = int(param(self, 'realtime_priority', 0, 'real time: SCHED_FIFO '
-                                     'priority of this process\'s threads (0 = normal '
-                                     'scheduling; README "Real time")'))
+        self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
+        self.rt_priority = parameters.realtime_priority(self)
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
             '(a sensor dropout)') if k >= 0}
@@ -106,14 +102,12 @@ class PlantNode(Node):
                                          'for the peers before giving up (0 = wait for ever)'))
         self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
                                         'must be there on end before sample 0'))
-        p = validate(parameters.flat_params(self, _SHARED), strict=False)
         self.te = p['plant.te']
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
         self.y_abs_max = p['limits.y_abs_max']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.tick_every = tick if tick > 0 else TICK_EVERY
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
-        self.diag_period = diag if diag > 0 else max(1, int(round(1.0 / self.te)))
         self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
