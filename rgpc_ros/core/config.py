@@ -289,8 +289,8 @@ _PYTHON_TYPE = {'double': float, 'integer': int, 'string': str, 'bool': bool}
 
 
 def parameter_record(prefix, exclude=None, names=None):
-    """Class decorator (apply under ``@dataclass``): a field per scalar parameter of
-    :data:`FIELDS` whose name starts with ``prefix`` (and not with ``exclude``), so a record
+    """Class decorator (apply under ``@dataclass``): a field per parameter of :data:`FIELDS`
+    whose name starts with ``prefix`` (and not with ``exclude``; scalars only), so a record
     and the table cannot disagree.
 
     The attribute is the name after ``prefix`` with dots as underscores
