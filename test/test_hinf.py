@@ -119,10 +119,8 @@ def test_unstable_weight_caught_by_assumption_check():
 
 def test_bisection_is_bounded_in_time():
     # a budget of 0 s must raise at once instead of running
-    model = discretize(G, 0.01)
     from scipy import signal
     p = generalized_plant(signal.tf2ss(G.num, G.den), Weights(w1=W1, w3=W3, w2=_w2(0.1)))
     from rgpc_ros.core.errors import SolverTimeoutError
     with pytest.raises(SolverTimeoutError, match='time_budget'):
         hinfsyn_bounded(*p, time_budget=0.0)
-    del model
