@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-import common  # noqa: F401
+import common
 
 warnings.filterwarnings('ignore')
 
@@ -123,10 +123,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--repeats', type=int, default=5)
     args = ap.parse_args()
-    from rgpc_ros.core.config import load_yaml, validate
-    from rgpc_ros.core.design import design_all
-    from rgpc_ros.paths import config_path
-    design = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    design = common.paper_design()
     st = bench_step(design)
     base = st.pop('baseline_fir8')
     print(f'controller step (µs, median / p99); baseline 8-tap Python FIR '

@@ -167,6 +167,18 @@ def _stats(periods, te):
             f'{j.max():.3f} ms; periods > 1.5·Te {share_over(periods, te):.2f} %')
 
 
+def _summary(te, setup, rows, seconds):
+    """The line over the runs of one setup; ``rows``: (bare timer p99 jitter, loop p99 jitter,
+    missed deadlines, samples, bare timer share over 1.5·Te) per run."""
+    jb, jl, late, n, sb = common.columns(rows)
+    return (f'== Te = {te * 1e3:g} ms, {setup}, {len(rows)} runs of {seconds:g} s: '
+            f'p99 jitter median loop {np.median(jl):.3f} ms / bare timer '
+            f'{np.median(jb):.3f} ms = ratio {np.median(jl / jb):.2f} (goal ≤ 1); '
+            f'missed deadlines per run {late.astype(int).tolist()} (median share '
+            f'{np.median(late / n * 100):.2f} %), bare timer periods > 1.5·Te median '
+            f'{np.median(sb):.2f} %')
+
+
 def add_priority_option(ap):
     ap.add_argument('--priority', type=int, default=0, help='SCHED_FIFO priority for the '
                     'bare timer and the loop alike (this process and the plant/controller '
@@ -206,13 +218,7 @@ def main():
                       f'{_stats(base, te)} | loop {_stats(per, te)}; missed deadlines {late} '
                       f'of {n} ({late / max(n, 1) * 100:.2f} %)', flush=True)
         for setup, rows in res.items():
-            jb, jl, late, n, sb = (np.array(c, float) for c in zip(*rows))
-            print(f'== Te = {te * 1e3:g} ms, {setup}, {len(rows)} runs of {args.seconds:g} s: '
-                  f'p99 jitter median loop {np.median(jl):.3f} ms / bare timer '
-                  f'{np.median(jb):.3f} ms = ratio {np.median(jl / jb):.2f} (goal ≤ 1); '
-                  f'missed deadlines per run {late.astype(int).tolist()} (median share '
-                  f'{np.median(late / n * 100):.2f} %), bare timer periods > 1.5·Te median '
-                  f'{np.median(sb):.2f} %', flush=True)
+            print(_summary(te, setup, rows, args.seconds), flush=True)
 
 
 if __name__ == '__main__':

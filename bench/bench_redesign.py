@@ -47,6 +47,16 @@ def with_redesigns(every, served):
     return during
 
 
+def _summary(te, setup, rows, seconds):
+    """The line over the runs of one setup; ``rows``: (missed deadlines without, with
+    re-designs, re-designs announced, p99 jitter without, with) per run."""
+    l0, l1, ann, j0, j1 = common.columns(rows)
+    return (f'== {setup}, {len(rows)} runs of {seconds:g} s at Te = {te * 1e3:g} ms: '
+            f'missed deadlines without re-design {l0.astype(int).tolist()}, with '
+            f'{l1.astype(int).tolist()} ({ann.astype(int).tolist()} re-designs); median p99 '
+            f'jitter with/without {np.median(j1):.3f}/{np.median(j0):.3f} ms')
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=30.0)
@@ -72,11 +82,7 @@ def main():
                   f'missed deadlines of {n0} (p99 jitter {jitter_p99(per0, te):.3f} ms) | with '
                   f'{announced} re-designs served ({writes} writes): {late1} missed of {n1} '
                   f'(p99 jitter {jitter_p99(per1, te):.3f} ms)', flush=True)
-        l0, l1, ann, j0, j1 = (np.array(c, float) for c in zip(*rows))
-        print(f'== {setup}, {len(rows)} runs of {args.seconds:g} s at Te = {te * 1e3:g} ms: '
-              f'missed deadlines without re-design {l0.astype(int).tolist()}, with '
-              f'{l1.astype(int).tolist()} ({ann.astype(int).tolist()} re-designs); median p99 '
-              f'jitter with/without {np.median(j1):.3f}/{np.median(j0):.3f} ms', flush=True)
+        print(_summary(te, setup, rows, args.seconds), flush=True)
 
 
 if __name__ == '__main__':

@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-import common  # noqa: F401
+import common
 
 warnings.filterwarnings('ignore')
 
@@ -43,11 +43,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--n', type=int, default=10000)
     args = ap.parse_args()
-    from rgpc_ros.core.config import load_yaml, validate
-    from rgpc_ros.core.design import design_all
     from rgpc_ros.core.robustness import sweep
-    from rgpc_ros.paths import config_path
-    d = design_all(validate(load_yaml(config_path('paper.yaml'))))
+    d = common.paper_design()
     for name, law in d.laws.items():
         print(f'{name}:')
         t0 = time.perf_counter()

@@ -1,8 +1,10 @@
 """Shared bench helpers: local-only discovery, a fresh context (on a domain of its own) per
-measurement, executors, medians."""
+measurement, executors, medians, the paper's design."""
 
 import os
 import statistics
+
+import numpy as np
 
 from rgpc_ros.nodes.runtime import claimed_context as context  # noqa: F401 (shared name)
 
@@ -22,6 +24,19 @@ def loop_run(flat, **kwargs):
 
 def median(xs):
     return statistics.median(xs)
+
+
+def paper_design():
+    """``design_all`` of config/paper.yaml (every law, the plant, the analysis model)."""
+    from rgpc_ros.core.config import load_yaml, validate
+    from rgpc_ros.core.design import design_all
+    from rgpc_ros.paths import config_path
+    return design_all(validate(load_yaml(config_path('paper.yaml'))))
+
+
+def columns(rows):
+    """Per-run result tuples → one float array per field."""
+    return tuple(np.array(c, float) for c in zip(*rows))
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

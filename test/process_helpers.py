@@ -5,7 +5,10 @@ their log lines; stopped by signal, by process id.
 Other test runs on this machine may run a loop on the same ROS domain (the in-process tests
 take the domains after their own): a test gives its processes a ``prefix`` and every loop name
 is remapped under it (``-r /rgpc/measurement:=/<prefix>/rgpc/measurement`` …), as a user runs
-two loops on one domain; the nodes and the names in the recording are unchanged."""
+two loops on one domain; the nodes and the names in the recording are unchanged.
+
+:class:`LoopProcesses` is a set of such nodes, one test's loop: started one by one (in the order
+the test needs), all stopped when it ends, whatever happened, their exit codes kept."""
 
 import os
 import signal
@@ -36,9 +39,11 @@ def node_env():
 
 
 class NodeProcess:
-    """One node process; ``log`` is its combined stdout/stderr so far."""
+    """One node process; ``log`` is its combined stdout/stderr so far.  ``env``: the process
+    variables over :func:`node_env` (default: none, this process's domain)."""
 
-    def __init__(self, module, log_path, params=(), param_files=(PAPER,), prefix=None):
+    def __init__(self, module, log_path, params=(), param_files=(PAPER,), prefix=None,
+                 env=None):
         self.module, self.log_path = module, str(log_path)
         args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args']
         if prefix:
@@ -47,8 +52,8 @@ class NodeProcess:
             args += ['--params-file', str(f)]
         for p in params:
             args += ['-p', p]
-        self._fh = open(self.log_path, 'w')
-        self.proc = subprocess.Popen(args, env=node_env(), stdout=self._fh,
+        self._fh = open(self.log_path, 'w')    # a pipe nobody reads would block the node
+        self.proc = subprocess.Popen(args, env=dict(node_env(), **(env or {})), stdout=self._fh,
                                      stderr=subprocess.STDOUT, cwd=ROOT)
 
     @property
@@ -73,12 +78,81 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             return None
 
-    def stop(self, sig=signal.SIGINT, timeout=15):
-        """Signal the process and wait; SIGKILL if it does not end.  Returns its exit code."""
+    def interrupt(self, sig=signal.SIGINT):
+        """Send ``sig`` unless the process has ended already."""
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
-            if self.wait_exit(timeout) is None:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+
+    def finish(self, timeout=15):
+        """Wait ``timeout`` s for the end, then SIGKILL; closes the log.  Returns the exit
+        code."""
+        if self.wait_exit(timeout) is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
         self._fh.close()
         return self.proc.returncode
+
+    def stop(self, sig=signal.SIGINT, timeout=15):
+        """Signal the process and wait; SIGKILL if it does not end.  Returns its exit code."""
+        self.interrupt(sig)
+        return self.finish(timeout)
+
+
+class LoopProcesses:
+    """Loop nodes as separate processes, one test's set, as a context manager.
+
+    Every node gets ``param_files`` (default config/paper.yaml), then ``params`` (``-p``
+    rules for every node), then its own ``-p`` rules given to :meth:`start`; its names are
+    remapped under ``prefix`` if one is given (:func:`remaps`); it logs into
+    ``logdir/<module>.log``; ``env``: environment variables over :func:`node_env`.
+    On exit every node still running gets SIGINT (all at once, the last started first), then
+    SIGKILL after ``timeout`` s.  ``codes[module]`` is each node's exit code once stopped."""
+
+    def __init__(self, logdir, params=(), param_files=(PAPER,), prefix=None, env=None,
+                 timeout=20):
+        self.logdir, self.params, self.param_files = logdir, list(params), param_files
+        self.prefix, self.env, self.timeout = prefix, env, timeout
+        self.procs, self.codes = {}, {}
+
+    def start(self, module, *params):
+        """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`."""
+        assert module not in self.procs, module
+        self.procs[module] = NodeProcess(
+            module, os.path.join(self.logdir, f'{module}.log'), self.params + list(params),
+            self.param_files, self.prefix, self.env)
+        return self.procs[module]
+
+    def __getitem__(self, module):
+        return self.procs[module]
+
+    def ended(self):
+        """The nodes that have ended by themselves so far: {module: exit code}."""
+        return {m: p.proc.returncode for m, p in self.procs.items()
+                if m not in self.codes and p.proc.poll() is not None}
+
+    def logs(self):
+        return {m: p.log for m, p in self.procs.items()}
+
+    def stop(self, module):
+        """SIGINT to ``module``, wait for its end (SIGKILL after ``timeout`` s); its exit
+        code."""
+        return self._stop([module])[module]
+
+    def stop_all(self):
+        """SIGINT to every node not stopped yet (the last started first), then wait for each
+        (SIGKILL after ``timeout`` s); ``codes``."""
+        return self._stop(reversed(list(self.procs)))
+
+    def _stop(self, modules):
+        todo = [m for m in modules if m not in self.codes]
+        for m in todo:
+            self.procs[m].interrupt()
+        for m in todo:
+            self.codes[m] = self.procs[m].finish(self.timeout)
+        return self.codes
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop_all()

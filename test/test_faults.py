@@ -48,6 +48,16 @@ class Rig:
     def spin(self, cond, timeout=30):
         return wait_for(self.ex, cond, timeout, step=0.01)
 
+    def parameter_client(self, target, name='client'):
+        """A parameter client of node ``target`` on a client node of its own, services
+        ready."""
+        client = Node(name, context=self.ctx)
+        self.ex.add_node(client)
+        self.nodes.append(client)
+        pc = AsyncParameterClient(client, target)
+        assert self.spin(pc.services_are_ready, 10)
+        return pc
+
     def close(self):
         for n in list(self.nodes):
             n.destroy_node()
@@ -71,11 +81,7 @@ def test_gpc_that_does_not_stabilize_is_refused():
 
 def test_design_server_refuses_bad_values_with_reasons(rig):
     ds = rig.add(DesignServer)
-    client = Node('client', context=rig.ctx)
-    rig.ex.add_node(client)
-    rig.nodes.append(client)
-    pc = AsyncParameterClient(client, 'design_server')
-    assert rig.spin(pc.services_are_ready, 10)
+    pc = rig.parameter_client('design_server')
     cases = [('gpc.nu', 9, 'gpc.nu = 9: need 1 ≤ nu ≤ n2 = 6'),
              ('plant.te', -1.0, 'plant.te'),
              ('hinf.w1.den', [0.01, 0.02, 0.0], 'hinf.w1: pole at s = '),
@@ -246,11 +252,7 @@ def test_partial_design_serves_the_rest_and_refuses_the_missing_law(rig):
     ds = rig.add(DesignServer, FAST)
     ctrl = rig.add(ControllerNode, FAST, law='primary')
     assert rig.spin(lambda: ctrl.version == 1, 20)
-    client = Node('client2', context=rig.ctx)
-    rig.ex.add_node(client)
-    rig.nodes.append(client)
-    pc = AsyncParameterClient(client, 'controller')
-    assert rig.spin(pc.services_are_ready, 10)
+    pc = rig.parameter_client('controller', 'client2')
     fut = pc.set_parameters([Parameter('law', value='robustified_integral')])
     assert rig.spin(fut.done, 10)
     res = fut.result().results[0]

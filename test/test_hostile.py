@@ -10,10 +10,6 @@ message whatever its stamp (the file read by the mcap reader and by rosbags).
 
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from collections import Counter
@@ -33,10 +29,9 @@ from rgpc_ros.interface import (ACTUATOR, COMMAND, D_NAME, DIAGNOSTICS, DISTURBA
 from rgpc_ros.nodes.qos import WINDOW_QOS
 from rgpc_ros.nodes.runtime import make_executor
 
+from process_helpers import LoopProcesses
 from ros_helpers import process_env
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CFG = os.path.join(ROOT, 'config', 'paper.yaml')
 TE = 0.01
 REFERENCE = 1.0
 TOLERANCE = 0.01 * REFERENCE            # "back within 1 % of the reference"
@@ -45,15 +40,6 @@ INT32_MAX = 2 ** 31 - 1
 FIGURES = {}                            # case → max |y − w| after its burst (printed at the end)
 
 pytestmark = pytest.mark.timeout(240)
-
-
-def _start(env, logdir, module, *params):
-    args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args', '--params-file',
-            CFG, '-p', 'scenario.noise.variance:=0.0']
-    for p in params:
-        args += ['-p', p]
-    log = open(logdir / f'{module}.log', 'w')     # a pipe nobody reads would block the node
-    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
 class Observer:
@@ -144,33 +130,23 @@ def hostile(tmp_path_factory):
     env = process_env()
     logdir = tmp_path_factory.mktemp('hostile')
     path = logdir / 'rec' / 'run.mcap'
-    procs = {
-        'design_server': _start(env, logdir, 'design_server'),
-        'disturbance': _start(env, logdir, 'disturbance'),
-        'controller': _start(env, logdir, 'controller', 'law:=primary', 'mode:=real_time',
-                             'diagnostics_period:=20'),
-        'recorder': _start(env, logdir, 'recorder', f'path:={path}', 'flush_period:=0.2'),
-        'plant': _start(env, logdir, 'plant', 'mode:=real_time', 'steps:=-1',
-                        'diagnostics_period:=20'),
-    }
-    obs = Observer(int(env['ROS_DOMAIN_ID']))
-    try:
-        ok = obs.wait(lambda: obs.k > 300 and obs.max_error(obs.k - 50, obs.k) < TOLERANCE, 90)
-        dead = {n: p.poll() for n, p in procs.items() if p.poll() is not None}
-        assert ok and not dead, (obs.k, dead)
-        yield obs, procs, path, logdir
-    finally:
-        obs.close()
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        print('\nmax |y − w| in the second after each burst:',
-              json.dumps({k: float(f'{v:.3g}') for k, v in FIGURES.items()}, indent=1))
+    with LoopProcesses(logdir, ['scenario.noise.variance:=0.0'], env=env) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary', 'mode:=real_time', 'diagnostics_period:=20')
+        procs.start('recorder', f'path:={path}', 'flush_period:=0.2')
+        procs.start('plant', 'mode:=real_time', 'steps:=-1', 'diagnostics_period:=20')
+        obs = Observer(int(env['ROS_DOMAIN_ID']))
+        try:
+            ok = obs.wait(lambda: obs.k > 300 and obs.max_error(obs.k - 50, obs.k) < TOLERANCE,
+                          90)
+            dead = procs.ended()
+            assert ok and not dead, (obs.k, dead)
+            yield obs, procs, path
+        finally:
+            obs.close()
+    print('\nmax |y − w| in the second after each burst:',
+          json.dumps({k: float(f'{v:.3g}') for k, v in FIGURES.items()}, indent=1))
 
 
 def _joint(names, position, effort=(), k=None, stamp=None):
@@ -211,27 +187,49 @@ MEAS_CASES = {
     'non_finite': lambda k: _joint([Y_MEASURED, Y_TRUE], [math.nan, math.inf], [0, 0], k + 1),
     'not_expected': lambda k: _joint([Y_MEASURED, Y_TRUE], [3.0, 3.0], [0, 0], 200_000_000_000),
     'stamp_range': lambda k: _joint([Y_MEASURED, Y_TRUE], [3.0, 3.0], [0, 0], -100_000_000),
+    'stamp_range at the int32 limit': lambda k: _joint(
+        [Y_MEASURED, Y_TRUE], [1.0, 1.0], [0, 0], stamp=Time(sec=INT32_MAX, nanosec=999_999_999)),
 }
 
 
-@pytest.mark.parametrize('reason', list(MEAS_CASES))
-def test_hostile_measurements_refused(hostile, reason):
-    obs = hostile[0]
-    key = f'refused.measurement.{reason}'
-    before, k0 = obs.count('controller', key), obs.k
-    _burst(obs, MEASUREMENT, MEAS_CASES[reason])
-    _refused(obs, 'controller', key, before, BURST // 2)
-    _recovered(obs, f'measurement {reason}', k0)
+CMD_CASES = {
+    'names': lambda k: _joint(['gripper'], [1.0], [1.75], k),
+    'lengths': lambda k: _joint([ACTUATOR], [1.0], [1.75, 2.0], k),
+    'out_of_bounds': lambda k: _joint([ACTUATOR], [1.0], [1e300], k),
+    'non_finite': lambda k: _joint([ACTUATOR], [1.0], [math.nan], k),
+    'not_expected': lambda k: _joint([ACTUATOR], [1.0], [1.75], 200_000_000_000),
+    'stamp_range': lambda k: _joint([ACTUATOR], [1.0], [1.75], -100_000_000),
+}
 
 
-def test_measurement_at_the_int32_limit_refused(hostile):
+DIST_CASES = {
+    'names': lambda k: _joint(['gripper', ETA_NAME], [0.35, 0.0], k=k + 3),
+    'lengths': lambda k: _joint([D_NAME, ETA_NAME], [], k=k + 3),
+    'out_of_bounds': lambda k: _joint([D_NAME, ETA_NAME], [1e300, 0.0], k=k + 3),
+    'non_finite': lambda k: _joint([D_NAME, ETA_NAME], [math.nan, math.inf], k=k + 3),
+    'late': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=k - 100),
+    'too_far_ahead': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=200_000_000_000),
+    'stamp_range': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=-100_000_000),
+}
+
+
+#: the kind of message (its refusal counters: refused.<kind>.<reason>) → its topic, the node
+#: that refuses it, the cases by name (the reason it is refused, then what makes it special)
+HOSTILE = {'measurement': (MEASUREMENT, 'controller', MEAS_CASES),
+           'command': (COMMAND, 'plant', CMD_CASES),
+           'disturbance': (DISTURBANCE, 'plant', DIST_CASES)}
+
+
+@pytest.mark.parametrize('kind, case', [(kind, case) for kind, (_, _, cases) in HOSTILE.items()
+                                        for case in cases])
+def test_hostile_messages_refused(hostile, kind, case):
     obs = hostile[0]
-    key = 'refused.measurement.stamp_range'
-    before, k0 = obs.count('controller', key), obs.k
-    _burst(obs, MEASUREMENT, lambda k: _joint([Y_MEASURED, Y_TRUE], [1.0, 1.0], [0, 0],
-                                              stamp=Time(sec=INT32_MAX, nanosec=999_999_999)))
-    _refused(obs, 'controller', key, before, BURST // 2)
-    _recovered(obs, 'measurement int32 stamp', k0)
+    topic, node, cases = HOSTILE[kind]
+    key = f'refused.{kind}.{case.split()[0]}'
+    before, k0 = obs.count(node, key), obs.k
+    _burst(obs, topic, cases[case])
+    _refused(obs, node, key, before, BURST // 2)
+    _recovered(obs, f'{kind} {case}', k0)
 
 
 def test_twenty_thousand_duplicates_not_answered(hostile):
@@ -264,26 +262,6 @@ def test_twenty_thousand_duplicates_not_answered(hostile):
     assert not answered_twice, answered_twice[:10]
 
 
-CMD_CASES = {
-    'names': lambda k: _joint(['gripper'], [1.0], [1.75], k),
-    'lengths': lambda k: _joint([ACTUATOR], [1.0], [1.75, 2.0], k),
-    'out_of_bounds': lambda k: _joint([ACTUATOR], [1.0], [1e300], k),
-    'non_finite': lambda k: _joint([ACTUATOR], [1.0], [math.nan], k),
-    'not_expected': lambda k: _joint([ACTUATOR], [1.0], [1.75], 200_000_000_000),
-    'stamp_range': lambda k: _joint([ACTUATOR], [1.0], [1.75], -100_000_000),
-}
-
-
-@pytest.mark.parametrize('reason', list(CMD_CASES))
-def test_hostile_commands_refused(hostile, reason):
-    obs = hostile[0]
-    key = f'refused.command.{reason}'
-    before, k0 = obs.count('plant', key), obs.k
-    _burst(obs, COMMAND, CMD_CASES[reason])
-    _refused(obs, 'plant', key, before, BURST // 2)
-    _recovered(obs, f'command {reason}', k0)
-
-
 def test_duplicate_commands_refused(hostile):
     obs = hostile[0]
     def refused():
@@ -298,27 +276,6 @@ def test_duplicate_commands_refused(hostile):
     _recovered(obs, 'command 2000 duplicates', k0)
 
 
-DIST_CASES = {
-    'names': lambda k: _joint(['gripper', ETA_NAME], [0.35, 0.0], k=k + 3),
-    'lengths': lambda k: _joint([D_NAME, ETA_NAME], [], k=k + 3),
-    'out_of_bounds': lambda k: _joint([D_NAME, ETA_NAME], [1e300, 0.0], k=k + 3),
-    'non_finite': lambda k: _joint([D_NAME, ETA_NAME], [math.nan, math.inf], k=k + 3),
-    'late': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=k - 100),
-    'too_far_ahead': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=200_000_000_000),
-    'stamp_range': lambda k: _joint([D_NAME, ETA_NAME], [0.35, 0.0], k=-100_000_000),
-}
-
-
-@pytest.mark.parametrize('reason', list(DIST_CASES))
-def test_hostile_disturbance_samples_refused(hostile, reason):
-    obs = hostile[0]
-    key = f'refused.disturbance.{reason}'
-    before, k0 = obs.count('plant', key), obs.k
-    _burst(obs, DISTURBANCE, DIST_CASES[reason])
-    _refused(obs, 'plant', key, before, BURST // 2)
-    _recovered(obs, f'disturbance {reason}', k0)
-
-
 def test_hostile_ticks_do_not_flood(hostile):
     obs = hostile[0]
     k0 = obs.k
@@ -329,7 +286,7 @@ def test_hostile_ticks_do_not_flood(hostile):
 
 def test_recorder_keeps_every_stamp(hostile):
     """Runs last in this module: stops the recorder and reads its file with two readers."""
-    obs, procs, path, logdir = hostile
+    obs, procs, path = hostile
     k0 = obs.k
     for stamp in (Time(sec=-1_000_000, nanosec=0), Time(sec=-1, nanosec=5),
                   Time(sec=INT32_MAX, nanosec=999_999_999)):
@@ -337,10 +294,8 @@ def test_recorder_keeps_every_stamp(hostile):
                                             stamp=stamp))
     _recovered(obs, 'recorder stamps', k0)
     rec = procs['recorder']
-    log = (logdir / 'recorder.log')
-    assert rec.poll() is None, log.read_text()[-2000:]
-    rec.send_signal(signal.SIGINT)
-    assert rec.wait(timeout=20) == 0, log.read_text()[-2000:]
+    assert rec.proc.poll() is None, rec.log[-2000:]
+    assert procs.stop('recorder') == 0, rec.log[-2000:]
     res = read_messages(str(path))
     assert res.complete, res.note
     assert int(res.metadata['rgpc_publish_time']['replaced']) >= 2

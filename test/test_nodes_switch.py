@@ -9,7 +9,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rgpc_ros.core.config import load_yaml
 from rgpc_ros.paths import config_path
 
-from ros_helpers import loop_run, wait_for
+from ros_helpers import wait_for
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -17,11 +17,10 @@ FLAT = load_yaml(config_path('paper.yaml'))
 
 
 class Loop:
-    """The four nodes plus a client node, in one context and one executor."""
+    """The nodes of a :class:`LoopRun` plus a client node, in its context and executor."""
 
-    def __init__(self, law='primary', duration=5.0, **extra):
-        flat = dict(FLAT, **{'scenario.duration': duration})
-        self.run = loop_run(flat, law=law, plant=extra).__enter__()
+    def __init__(self, run):
+        self.run = run
         self.nodes, self.ex = self.run.nodes, self.run.executor
         self.client_node = Node('test_client', context=self.run.context)
         self.ex.add_node(self.client_node)
@@ -41,22 +40,14 @@ class Loop:
         assert self.run.spin(timeout=60)
         return self.run.log
 
-    def close(self):
-        self.client_node.destroy_node()
-        self.run.close()
-
 
 @pytest.fixture
-def loop_factory():
-    made = []
-
-    def make(**kw):
-        lp = Loop(**kw)
-        made.append(lp)
-        return lp
-    yield make
-    for lp in made:
-        lp.close()
+def loop_factory(loop):
+    """``loop_factory(law=…, duration=…, **plant)``: a :class:`Loop` on a run of conftest's
+    ``loop`` fixture (shut down after the test, the client node with its context)."""
+    def make(law='primary', duration=5.0, **plant):
+        return Loop(loop(dict(FLAT, **{'scenario.duration': duration}), law=law, plant=plant))
+    return make
 
 
 def _unswitched_u(loop_factory, law):

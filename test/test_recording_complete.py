@@ -14,7 +14,7 @@ import yaml
 
 from rgpc_ros.core.recording import read_messages
 
-from process_helpers import ROOT, NodeProcess, node_env, remaps
+from process_helpers import ROOT, LoopProcesses, NodeProcess, node_env, remaps
 
 STEPS = 6000
 TE_NS = 10_000_000
@@ -29,30 +29,21 @@ def run_five_nodes(d, steps=STEPS, law='robustified', design_server=None):
     recorder, then the others.  Returns (path, logs, seconds)."""
     path = d / 'run.mcap'
     t0 = time.monotonic()
-    procs = {'recorder': NodeProcess('recorder', d / 'recorder.log',
-                                     [f'path:={path}'], prefix=PREFIX)}
-    if design_server is None:
-        procs['design_server'] = NodeProcess('design_server', d / 'design_server.log',
-                                                prefix=PREFIX)
-    procs['controller'] = NodeProcess('controller', d / 'controller.log', [f'law:={law}'],
-                                     prefix=PREFIX)
-    procs['disturbance'] = NodeProcess('disturbance', d / 'disturbance.log', prefix=PREFIX)
-    procs['plant'] = NodeProcess('plant', d / 'plant.log', [
-        f'steps:={steps}', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0'], prefix=PREFIX)
-    codes = {}
-    try:
+    with LoopProcesses(d, prefix=PREFIX) as procs:
+        procs.start('recorder', f'path:={path}')
+        if design_server is None:
+            procs.start('design_server')
+        procs.start('controller', f'law:={law}')
+        procs.start('disturbance')
+        procs.start('plant', f'steps:={steps}', 'wait_for_nodes:=[recorder]',
+                    'start_timeout:=60.0')
         done = procs['plant'].wait_log(f'run complete: {steps} samples', timeout=150)
         wall = time.monotonic() - t0
-        codes['recorder'] = procs['recorder'].stop()
-        assert done, '\n'.join(f'--- {n}\n{p.log[-1500:]}' for n, p in procs.items()) + \
+        procs.stop('recorder')
+        assert done, '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in procs.logs().items()) + \
             '\n--- recorded: ' + _last_samples(path)
-    finally:
-        for name, p in procs.items():
-            codes_ = p.stop()
-            if name != 'recorder':
-                codes.setdefault(name, codes_)
-    logs = {n: p.log for n, p in procs.items()}
-    assert codes['recorder'] == 0, logs['recorder'][-2000:]
+    logs = procs.logs()
+    assert procs.codes['recorder'] == 0, logs['recorder'][-2000:]
     return path, logs, wall
 
 

@@ -4,9 +4,6 @@ judged on the recorded signals against the two laws run alone offline (same seed
 equals the offline simulation, tested elsewhere)."""
 
 import dataclasses
-import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -25,6 +22,7 @@ from rgpc_ros.core.switching import BLEND_SAMPLES, SwitchRun, observer_polynomia
     switch_ratios
 from rgpc_ros.paths import config_path
 
+from process_helpers import LoopProcesses
 from ros_helpers import executor_for, process_env, wait_for
 
 pytestmark = pytest.mark.timeout(240)
@@ -32,13 +30,6 @@ pytestmark = pytest.mark.timeout(240)
 NODES = ['design_server', 'disturbance', 'controller', 'recorder', 'plant']
 DURATION = 30.0
 WINDOW = 200
-
-
-def _start(node, params, env, log):
-    return subprocess.Popen([sys.executable, '-m', f'rgpc_ros.nodes.{node}', '--ros-args',
-                             '--params-file', config_path('paper.yaml'),
-                             '--params-file', str(params)],
-                            env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
 def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_law(tmp_path):
@@ -56,14 +47,13 @@ def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_la
     ticks = []
     node.create_subscription(Header, '/rgpc/tick', lambda m: ticks.append(int(m.frame_id)), 100)
     ex = executor_for(ctx, [node])
-    procs = {}
-    log = open(tmp_path / 'nodes.log', 'w')
+    procs = LoopProcesses(tmp_path, param_files=(config_path('paper.yaml'), params), env=env)
     try:
         for name in NODES[:-1]:
-            procs[name] = _start(name, params, env, log)
+            procs.start(name)
         # the plant goes last, once the recorder listens (nothing of the run is missed)
         assert wait_for(ex, lambda: node.count_subscribers('/rgpc/measurement') >= 2, 60)
-        procs['plant'] = _start('plant', params, env, log)
+        procs.start('plant')
         assert wait_for(ex, lambda: ticks and ticks[-1] >= 300, 60)    # noise from k = 250
         cli = AsyncParameterClient(node, 'controller')
         assert wait_for(ex, cli.services_are_ready, 10)
@@ -80,14 +70,7 @@ def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_la
         served = dict(zip(names, (parameter_value_to_python(v) for v in f2.result().values)))
         time.sleep(0.5)
     finally:
-        for p in reversed(list(procs.values())):
-            p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        log.close()
+        procs.stop_all()
         node.destroy_node()
         ex.shutdown()
         ctx.try_shutdown()
