@@ -12,7 +12,14 @@ the loop's publishers: a lagging recorder slows a lock-step loop instead of losi
 Every ``message_lost`` event the middleware reports is counted per topic, logged at once and
 written into the rosbag2 metadata (``custom_data: messages_lost…``) and the closing log line.
 As its own process (``recorder_node``) the first Ctrl-C/SIGTERM stops recording only after
-what has already arrived is written (at most ``drain_timeout`` s); a second one stops at once.
+what was already sent is written (:meth:`RecorderNode.drain`, at most ``drain_timeout`` s); a
+second one stops at once.
+
+Why a drain waits for the tails: a reliable reader delivers in order, so when the middleware
+drops one sample on the way to a busy recorder (a full transport buffer) every later sample of
+that writer is held back until the writer repairs it, which Fast DDS does on its heartbeat
+(3 s by default).  A recording stopped within that window would miss the whole tail of one
+topic (seen: /rgpc/command 5623…5999 of 6000 while /rgpc/measurement was complete).
 """
 
 import importlib
@@ -24,7 +31,7 @@ from rclpy.node import Node
 from ..core.config import FIELD_BY_NAME
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
 from ..core.recording import stamp_ns_of_cdr
-from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
+from ..interface import CLOCK, COMMAND, LATCHED_TOPICS, MEASUREMENT, STAMPED_TYPES, TOPIC_TYPES
 from . import parameters, runtime
 from .qos import qos_for
 
@@ -32,6 +39,15 @@ __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logge
 
 #: topics recorded by default: everything the loop publishes
 DEFAULT_TOPICS = TOPIC_TYPES
+#: topics with one message per loop sample (or every few, /clock), stamped with it: a drain
+#: waits until each has reached the last sample any of them had when it began
+PER_SAMPLE_TOPICS = (MEASUREMENT, COMMAND, CLOCK)
+#: seconds without a new per-sample message after which a drain of a finished run stops: more
+#: than Fast DDS's default heartbeat period (3 s), by which a held-back tail is repaired
+REPAIR_QUIET = 3.5
+#: seconds without any message after which a drain of a recording with no per-sample topic
+#: stops
+QUIET = 0.3
 
 
 def msg_class(type_name):
@@ -62,8 +78,8 @@ class RecorderNode(Node):
         topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
         flush_period = float(param(self, 'flush_period', 0.5,
                                    'seconds between pushes of buffered data to the OS'))
-        self.drain_timeout = float(param(self, 'drain_timeout', 3.0, 'on Ctrl-C/SIGTERM: wall '
-                                         'seconds at most to write what has already arrived'))
+        self.drain_timeout = float(param(self, 'drain_timeout', 10.0, 'on Ctrl-C/SIGTERM: wall '
+                                         'seconds at most to write what was already sent'))
         self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
@@ -71,6 +87,9 @@ class RecorderNode(Node):
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
         self.failed = None
+        #: per-sample topic → (last stamp, the step between its last two stamps) in ns
+        self.tails = {}
+        self._last_tail_at = time.monotonic()
         self._pending = {}
         for topic in topics:
             type_name = DEFAULT_TOPICS.get(topic)
@@ -114,6 +133,11 @@ class RecorderNode(Node):
             return
         now = time.time_ns()
         pub = stamp_ns_of_cdr(data) if stamped else None
+        if pub is not None and topic in PER_SAMPLE_TOPICS:
+            last = self.tails.get(topic)
+            self.tails[topic] = (pub, pub - last[0] if last and pub > last[0] else
+                                 (last[1] if last else 0))
+            self._last_tail_at = time.monotonic()
         try:
             self.rec.write(topic, data, now, pub if pub is not None else now)
         except RecordingError as exc:
@@ -139,14 +163,38 @@ class RecorderNode(Node):
     def total(self):
         return sum(self.counts.values())
 
+    def tails_reach(self, stamp_ns):
+        """Whether every per-sample topic recorded so far has reached ``stamp_ns`` (a topic
+        published every few samples: its next message would lie beyond it)."""
+        return all(last + step > stamp_ns if step else last >= stamp_ns
+                   for last, step in self.tails.values())
+
     def drain(self, executor):
-        """Spin until nothing new has arrived for 0.3 s (at most ``drain_timeout`` s)."""
+        """Spin until what was sent before the call is written, at most ``drain_timeout`` s.
+
+        With per-sample topics: until each has reached the newest sample any of them had at
+        the start, while the loop still runs; once nothing new arrives on them (a finished
+        run) only after :data:`REPAIR_QUIET` s of silence, so that a tail the middleware
+        holds back for a repair is in the file.  Without: until nothing arrives for
+        :data:`QUIET` s."""
         t_end = time.monotonic() + self.drain_timeout
+        target = max((last for last, _ in self.tails.values()), default=None)
         last, quiet_since = self.total, time.monotonic()
-        while time.monotonic() < t_end and time.monotonic() - quiet_since < 0.3:
+        while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
             if self.total != last:
-                last, quiet_since = self.total, time.monotonic()
+                last, quiet_since = self.total, now
+            if target is None:
+                if self.tails:
+                    target = max(t for t, _ in self.tails.values())
+                elif now - quiet_since >= QUIET:
+                    return
+                continue
+            if now - self._last_tail_at >= REPAIR_QUIET:
+                return
+            if now - self._last_tail_at < QUIET and self.tails_reach(target):
+                return
 
     def close(self):
         """Finish the file (idempotent) and say what is in it."""

@@ -1,0 +1,109 @@
+"""The recorder's drain on Ctrl-C/SIGTERM keeps what was already sent.
+
+A reliable reader delivers in order, so one sample the middleware drops on the way to a busy
+recorder holds back every later sample of that writer until the writer repairs it (Fast DDS:
+on its heartbeat, 3 s by default).  Seen in one of ten 6000-sample runs of five processes:
+/rgpc/command 5623…5999 missing while measurement and /clock were complete.  Here a peer
+plays that tail: it is sent late, after the drain has begun, and must be in the file.
+"""
+
+import time
+
+import pytest
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from rgpc_ros.core.recording import read_messages
+from rgpc_ros.interface import CLOCK, COMMAND, MEASUREMENT, sample_of_ns, set_stamp
+from rgpc_ros.nodes.qos import qos_for
+from rgpc_ros.nodes.recorder import REPAIR_QUIET, RecorderNode
+
+from ros_helpers import executor_for, new_context, wait_for
+
+pytestmark = pytest.mark.timeout(60)
+
+TE = 0.01
+
+
+class Source:
+    """Publishes measurement, command and /clock stamped with sample k, like the loop."""
+
+    def __init__(self, ctx):
+        self.node = Node('tail_source', context=ctx)
+        self.pub = {t: self.node.create_publisher(JointState if t != CLOCK else Clock, t,
+                                                  qos_for(t)) for t in (MEASUREMENT, COMMAND,
+                                                                        CLOCK)}
+
+    def send(self, topic, k):
+        if topic == CLOCK:
+            msg = Clock()
+            set_stamp(msg.clock, k, TE)
+        else:
+            msg = JointState(name=['x'], position=[float(k)])
+            set_stamp(msg.header.stamp, k, TE)
+        self.pub[topic].publish(msg)
+
+
+def _rig(tmp_path):
+    ctx = new_context()
+    rec = RecorderNode(path=str(tmp_path / 'run.mcap'), topics=[MEASUREMENT, COMMAND, CLOCK],
+                       context=ctx)
+    src = Source(ctx)
+    ex = executor_for(ctx, [rec, src.node])
+    assert wait_for(ex, lambda: all(p.get_subscription_count() >= 1
+                                    for p in src.pub.values()), 10)
+    return ctx, rec, src, ex
+
+
+def _samples(path, topic):
+    res = read_messages(str(path))
+    assert res.complete
+    return [sample_of_ns(m[3], TE) for m in res.messages if m[0] == topic]
+
+
+def test_a_tail_held_back_past_the_quiet_time_is_recorded(tmp_path):
+    ctx, rec, src, ex = _rig(tmp_path)
+    try:
+        for k in range(100):
+            src.send(MEASUREMENT, k)
+            src.send(CLOCK, k)
+            if k < 60:
+                src.send(COMMAND, k)
+        assert wait_for(ex, lambda: rec.counts.get(COMMAND) == 60 and
+                        rec.counts.get(MEASUREMENT) == 100, 10)
+        # the held-back commands 60…99 arrive 2 s into the drain (a repair on a heartbeat)
+        late = src.node.create_timer(2.0, lambda: [src.send(COMMAND, k) for k in range(60, 100)]
+                                     and late.cancel())
+        t0 = time.monotonic()
+        rec.drain(ex)
+        took = time.monotonic() - t0
+        rec.close()
+    finally:
+        ctx.try_shutdown()
+    assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(100))
+    assert 2.0 <= took <= 2.0 + REPAIR_QUIET + 1.0, took
+
+
+def test_a_running_loop_is_cut_soon_after_every_tail_reached_the_start(tmp_path):
+    ctx, rec, src, ex = _rig(tmp_path)
+    k = [0]
+
+    def tick():                      # the loop keeps running at 100 Hz during the drain
+        for t in (MEASUREMENT, CLOCK, COMMAND):
+            src.send(t, k[0])
+        k[0] += 1
+    try:
+        src.node.create_timer(TE, tick)
+        assert wait_for(ex, lambda: rec.counts.get(COMMAND, 0) >= 50, 10)
+        k_start = max(sample_of_ns(last, TE) for last, _ in rec.tails.values())
+        t0 = time.monotonic()
+        rec.drain(ex)
+        took = time.monotonic() - t0
+        rec.close()
+    finally:
+        ctx.try_shutdown()
+    assert took < 2.0, took                   # not the drain_timeout, not the repair quiet
+    for topic in (MEASUREMENT, COMMAND, CLOCK):
+        ks = _samples(tmp_path / 'run.mcap', topic)
+        assert ks == list(range(len(ks))) and ks[-1] >= k_start, (topic, ks[-5:], k_start)
