@@ -56,6 +56,18 @@ def _rig(tmp_path):
     return ctx, rec, src, ex
 
 
+def _timed_drain(ctx, rec, ex):
+    """Drain, close, shut the context down; the seconds the drain took."""
+    try:
+        t0 = time.monotonic()
+        rec.drain(ex)
+        took = time.monotonic() - t0
+        rec.close()
+    finally:
+        ctx.try_shutdown()
+    return took
+
+
 def _samples(path, topic):
     res = read_messages(str(path))
     assert res.complete
@@ -64,23 +76,17 @@ def _samples(path, topic):
 
 def test_a_tail_held_back_past_the_quiet_time_is_recorded(tmp_path):
     ctx, rec, src, ex = _rig(tmp_path)
-    try:
-        for k in range(100):
-            src.send(MEASUREMENT, k)
-            src.send(CLOCK, k)
-            if k < 60:
-                src.send(COMMAND, k)
-        assert wait_for(ex, lambda: rec.counts.get(COMMAND) == 60 and
-                        rec.counts.get(MEASUREMENT) == 100, 10)
-        # the held-back commands 60…99 arrive 2 s into the drain (a repair on a heartbeat)
-        late = src.node.create_timer(2.0, lambda: [src.send(COMMAND, k) for k in range(60, 100)]
-                                     and late.cancel())
-        t0 = time.monotonic()
-        rec.drain(ex)
-        took = time.monotonic() - t0
-        rec.close()
-    finally:
-        ctx.try_shutdown()
+    for k in range(100):
+        src.send(MEASUREMENT, k)
+        src.send(CLOCK, k)
+        if k < 60:
+            src.send(COMMAND, k)
+    assert wait_for(ex, lambda: rec.counts.get(COMMAND) == 60 and
+                    rec.counts.get(MEASUREMENT) == 100, 10)
+    # the held-back commands 60…99 arrive 2 s into the drain (a repair on a heartbeat)
+    late = src.node.create_timer(2.0, lambda: [src.send(COMMAND, k) for k in range(60, 100)]
+                                 and late.cancel())
+    took = _timed_drain(ctx, rec, ex)
     assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(100))
     assert 2.0 <= took <= 2.0 + REPAIR_QUIET + 1.0, took
 
@@ -93,16 +99,10 @@ def test_a_running_loop_is_cut_soon_after_every_tail_reached_the_start(tmp_path)
         for t in (MEASUREMENT, CLOCK, COMMAND):
             src.send(t, k[0])
         k[0] += 1
-    try:
-        src.node.create_timer(TE, tick)
-        assert wait_for(ex, lambda: rec.counts.get(COMMAND, 0) >= 50, 10)
-        k_start = max(sample_of_ns(last, TE) for last, _ in rec.tails.values())
-        t0 = time.monotonic()
-        rec.drain(ex)
-        took = time.monotonic() - t0
-        rec.close()
-    finally:
-        ctx.try_shutdown()
+    src.node.create_timer(TE, tick)
+    assert wait_for(ex, lambda: rec.counts.get(COMMAND, 0) >= 50, 10)
+    k_start = max(sample_of_ns(last, TE) for last, _ in rec.tails.values())
+    took = _timed_drain(ctx, rec, ex)
     assert took < 2.0, took                   # not the drain_timeout, not the repair quiet
     for topic in (MEASUREMENT, COMMAND, CLOCK):
         ks = _samples(tmp_path / 'run.mcap', topic)
