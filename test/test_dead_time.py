@@ -6,6 +6,7 @@ the served runtime specs (test/law_checks.py).  Over ROS the loop runs as a user
 and is compared with ``simulate`` of the same design sample for sample.
 """
 
+import os
 import warnings
 
 import numpy as np
@@ -24,7 +25,7 @@ from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 
 from law_checks import independent_check, true_plant_z
-from process_helpers import NodeProcess
+from process_helpers import LoopProcesses
 
 PAPER = ([9000.0], [1.0, 30.0, 700.0, 1000.0])
 BIPROPER = ([2.0, 30.0], [1.0, 10.0])                     # (2s + 30)/(s + 10)
@@ -147,23 +148,16 @@ def test_nodes_as_processes_run_the_dead_time_given_on_the_command_line(tmp_path
     dead time given with -p to every node: the recording equals simulate of that design."""
     path = tmp_path / 'run.mcap'
     params = [f'{k}:={v}' for k, v in DELAYED.items()] + ['scenario.duration:=3.0']
-    cfg = (config_path('default.yaml'),)
-    prefix = f'dead{id(path) % 100000}'
-    procs = {'recorder': NodeProcess('recorder', tmp_path / 'recorder.log',
-                                     params + [f'path:={path}'], cfg, prefix)}
-    for name, extra in (('design_server', []), ('controller', ['law:=robustified_integral']),
-                        ('disturbance', [])):
-        procs[name] = NodeProcess(name, tmp_path / f'{name}.log', params + extra, cfg, prefix)
-    procs['plant'] = NodeProcess('plant', tmp_path / 'plant.log',
-                                 params + ['wait_for_nodes:=[recorder]', 'start_timeout:=60.0'],
-                                 cfg, prefix)
-    try:
-        done = procs['plant'].wait_log('run complete: 301 samples', timeout=120)
-        assert procs['recorder'].stop() == 0
-        assert done, '\n'.join(f'--- {n}\n{p.log[-1500:]}' for n, p in procs.items())
-    finally:
-        for p in procs.values():
-            p.stop()
+    with LoopProcesses(tmp_path, params, (config_path('default.yaml'),),
+                       prefix=f'dead{os.getpid()}') as nodes:
+        nodes.start('recorder', f'path:={path}')
+        nodes.start('design_server')
+        nodes.start('controller', 'law:=robustified_integral')
+        nodes.start('disturbance')
+        plant = nodes.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0')
+        done = plant.wait_log('run complete: 301 samples', timeout=120)
+        assert nodes.stop('recorder') == 0, nodes['recorder'].log[-1500:]
+        assert done, '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
     assert read_messages(str(path)).complete
     sig = load_run(str(path)).signals
     p = validate(_flat(**DELAYED, **{'scenario.duration': 3.0}))
