@@ -115,7 +115,8 @@ def test_controller_waits_for_design_server_then_runs_exactly(rig):
     ctrl = rig.add(ControllerNode, law='hinf', retry_max=0.2)
     plant = rig.add(PlantNode)
     rig.spin(lambda: False, 1.5)
-    assert ctrl.rt is None and plant.k == 0 and plant.state == 'await_command'
+    # no law yet: the controller has not joined the measurement, the plant has not started
+    assert ctrl.rt is None and plant.k == 0 and plant.state == 'starting'
     rig.add(DesignServer)
     assert rig.spin(lambda: plant.done, 60)
     p = validate(FLAT)

@@ -1,5 +1,7 @@
 """Real-time mode: the plant samples on a wall-clock timer; lateness is counted, not hidden."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -20,8 +22,10 @@ def test_real_time_run_matches_offline_until_first_late_command(loop):
     p = validate(flat)
     d = design_all(p)
     sig = simulate(d.laws['robustified'], d.plant, d.te, scenario_from(p))
-    # the first samples (before the controller has its law) go without a command by design:
-    # counted as open-loop samples, later ones as missed deadlines
+    # the plant starts only when the controller has its law and listens: the design (about
+    # 1 s, 100 samples) is not run open loop; a first command later than Te is counted apart
+    # as open-loop samples, later ones as missed deadlines
+    assert stats['open_loop_samples'] <= 5, stats['open_loop_samples']
     late = stats['late_commands'] + stats['open_loop_samples']
     diff = np.abs(log[:, 3] - sig.u[:len(log)])
     first_bad = int(np.argmax(diff > 1e-9)) if np.any(diff > 1e-9) else len(diff)
@@ -30,3 +34,27 @@ def test_real_time_run_matches_offline_until_first_late_command(loop):
         assert first_bad == len(diff)           # every command on time: exact equality
     else:
         assert late < 0.05 * len(log)
+
+
+@pytest.mark.timeout(120)
+def test_real_time_run_waits_for_a_late_design_server_instead_of_running_open_loop(tmp_path):
+    """As a user may start them: controller, disturbance and plant in real time first, the
+    design server 3 s later.  The controller joins the loop only with its law, so the plant
+    waits: no sample runs open loop while the design is fetched (before: ~300 of them)."""
+    import re
+    import time
+    from process_helpers import LoopProcesses
+    rt = 'mode:=real_time'
+    with LoopProcesses(tmp_path, ['scenario.noise.variance:=0.0'],
+                       prefix=f'late{os.getpid()}') as nodes:
+        nodes.start('disturbance')
+        nodes.start('controller', rt, 'law:=robustified')
+        plant = nodes.start('plant', rt, 'steps:=300')
+        assert plant.wait_log('waiting for', timeout=30), plant.log[-2000:]
+        time.sleep(3.0)
+        nodes.start('design_server')
+        assert plant.wait_log('run complete: 300 samples', timeout=60), \
+            '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
+    line = plant.log.split('run complete: 300 samples;')[1].splitlines()[0]
+    counts = {k: int(v) for k, v in re.findall(r'(\w+) (\d+)', line)}
+    assert counts['open_loop_samples'] <= 5, line

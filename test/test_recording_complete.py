@@ -94,6 +94,7 @@ def design_server(tmp_path_factory):
                     prefix=PREFIX)
     yield p
     assert p.stop() == 0, p.log[-2000:]
+    assert 'Warning' not in p.log, p.log[-2000:]      # e.g. runpy's about the worker
 
 
 @pytest.mark.timeout(240)

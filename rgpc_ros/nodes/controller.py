@@ -11,6 +11,8 @@ blends the command from the old law to the new over a short window
 restart mid-run are the same transfer.  An unknown law, or one the server does not provide, is
 refused with the reason and the loop goes on with the law it had.
 
+The controller subscribes to the measurement only once its law is loaded (the plant starts
+only when it is there both ways, so no run begins open loop while the design is fetched).
 Per sample: measurement k in → u(k) = law(y(k), w(k + lead)) → command k out (JointState:
 position = reference w(k), effort = u(k)).  Reference and limits come from the shared
 parameters (``scenario.reference.*``, ``limits.*``).
@@ -167,10 +169,7 @@ class ControllerNode(Node):
         self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
-        self.create_subscription(
-            JointState, MEASUREMENT,
-            lambda data: self._on_measurement(wire.joint_state(data, wire.MEASUREMENT_LAYOUT)),
-            LOOP_QOS, raw=True)
+        self.sub_meas = None           # the measurement subscription, once a law can answer
         self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
         self._retry = RETRY_FIRST
         self._fetching = False
@@ -250,6 +249,7 @@ class ControllerNode(Node):
                                f'{", ".join(specs)}')
         if self.law_name in specs and self.switcher is None:
             self._activate(self.law_name)
+            self._join_loop()
             if self.mode == 'real_time':
                 note = runtime.prepare_real_time(self.rt_priority)
                 if note:
@@ -261,6 +261,18 @@ class ControllerNode(Node):
         if self.pending is not None and self.rt is not None:
             msg, self.pending = self.pending, None
             self._on_measurement(msg)
+
+    def _join_loop(self):
+        """Subscribe to the measurement, once: only when a law can answer it.  The plant sends
+        sample 0 (both modes) only when the controller is matched both ways, so a real-time
+        run does not begin open loop while the laws are still being fetched."""
+        if self.sub_meas is None:
+            self.sub_meas = self.create_subscription(
+                JointState, MEASUREMENT,
+                lambda data: self._on_measurement(wire.joint_state(data,
+                                                                   wire.MEASUREMENT_LAYOUT)),
+                LOOP_QOS, raw=True)
+            self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
     def _on_design(self, msg):
         try:

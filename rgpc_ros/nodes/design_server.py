@@ -312,7 +312,9 @@ def _make_worker(kind):
     if kind == 'thread':
         return ThreadPoolExecutor(max_workers=1, thread_name_prefix='design')
     ctx = multiprocessing.get_context('forkserver')
-    ctx.set_forkserver_preload(['rgpc_ros.core.design', 'rgpc_ros.nodes.design_server'])
+    # not this module: a worker re-runs the main module (``python -m …design_server``) as
+    # __mp_main__, and runpy warns when it is in sys.modules already
+    ctx.set_forkserver_preload(['rgpc_ros.core.design'])
     pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init,
                                initargs=(os.getpid(),))
     pool.submit(_warm_up)

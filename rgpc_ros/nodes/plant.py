@@ -4,8 +4,9 @@ Lock-step (default): sample k is published only when the command for sample k âˆ
 applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is deterministic and equals
 ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
 a command that has not arrived by the next sample instant is counted late (a missed
-deadline) and the last one is held; samples before the first command ever arrives (the
-controller not running yet) are counted apart, as ``open_loop_samples``.
+deadline) and the last one is held; samples before the first command ever arrives are
+counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
+they are rare).  The counts end the ``run complete`` log line.
 
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
@@ -424,7 +425,8 @@ class PlantNode(Node):
     def _finish(self):
         if self.state != 'done':
             self.state = 'done'
-            self.get_logger().info(f'run complete: {self.k} samples')
+            counts = ', '.join(f'{k} {v}' for k, v in self.stats.items() if k != 'periods')
+            self.get_logger().info(f'run complete: {self.k} samples; {counts}')
             self.finished.set_result(self.k)
 
     @property
