@@ -107,3 +107,20 @@ def test_a_running_loop_is_cut_soon_after_every_tail_reached_the_start(tmp_path)
     for topic in (MEASUREMENT, COMMAND, CLOCK):
         ks = _samples(tmp_path / 'run.mcap', topic)
         assert ks == list(range(len(ks))) and ks[-1] >= k_start, (topic, ks[-5:], k_start)
+
+
+def test_a_topic_whose_writer_is_gone_is_not_waited_for(tmp_path):
+    """The controller died long ago, the plant still runs: the drain does not wait its
+    drain_timeout for commands that will never come."""
+    ctx, rec, src, ex = _rig(tmp_path)
+    k = [0]
+
+    def tick():
+        for t in (MEASUREMENT, CLOCK) + ((COMMAND,) if k[0] < 20 else ()):
+            src.send(t, k[0])
+        k[0] += 1
+    src.node.create_timer(TE, tick)
+    assert wait_for(ex, lambda: k[0] >= 20 + int(REPAIR_QUIET / TE) + 50, 20)
+    took = _timed_drain(ctx, rec, ex)
+    assert took < 2.0, took
+    assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(20))

@@ -89,7 +89,7 @@ class RecorderNode(Node):
         self.failed = None
         #: per-sample topic → (last stamp, the step between its last two stamps) in ns
         self.tails = {}
-        self._last_tail_at = time.monotonic()
+        self._tail_at = {}           #: per-sample topic → when its last message came (monotonic)
         self._pending = {}
         for topic in topics:
             type_name = DEFAULT_TOPICS.get(topic)
@@ -137,7 +137,7 @@ class RecorderNode(Node):
             last = self.tails.get(topic)
             self.tails[topic] = (pub, pub - last[0] if last and pub > last[0] else
                                  (last[1] if last else 0))
-            self._last_tail_at = time.monotonic()
+            self._tail_at[topic] = time.monotonic()
         try:
             self.rec.write(topic, data, now, pub if pub is not None else now)
         except RecordingError as exc:
@@ -163,20 +163,23 @@ class RecorderNode(Node):
     def total(self):
         return sum(self.counts.values())
 
-    def tails_reach(self, stamp_ns):
+    def tails_reach(self, stamp_ns, now=None):
         """Whether every per-sample topic recorded so far has reached ``stamp_ns`` (a topic
-        published every few samples: its next message would lie beyond it)."""
+        published every few samples: its next message would lie beyond it), leaving out a
+        topic silent for :data:`REPAIR_QUIET` s (its writer is gone)."""
+        now = time.monotonic() if now is None else now
         return all(last + step > stamp_ns if step else last >= stamp_ns
-                   for last, step in self.tails.values())
+                   for t, (last, step) in self.tails.items()
+                   if now - self._tail_at[t] < REPAIR_QUIET)
 
     def drain(self, executor):
         """Spin until what was sent before the call is written, at most ``drain_timeout`` s.
 
         With per-sample topics: until each has reached the newest sample any of them had at
-        the start, while the loop still runs; once nothing new arrives on them (a finished
-        run) only after :data:`REPAIR_QUIET` s of silence, so that a tail the middleware
-        holds back for a repair is in the file.  Without: until nothing arrives for
-        :data:`QUIET` s."""
+        the start, while the loop still runs (a topic silent for :data:`REPAIR_QUIET` s is
+        not waited for); once nothing new arrives on them (a finished run) only after
+        :data:`REPAIR_QUIET` s of silence, so that a tail the middleware holds back for a
+        repair is in the file.  Without: until nothing arrives for :data:`QUIET` s."""
         t_end = time.monotonic() + self.drain_timeout
         target = max((last for last, _ in self.tails.values()), default=None)
         last, quiet_since = self.total, time.monotonic()
@@ -191,9 +194,10 @@ class RecorderNode(Node):
                 elif now - quiet_since >= QUIET:
                     return
                 continue
-            if now - self._last_tail_at >= REPAIR_QUIET:
+            silent = now - max(self._tail_at.values())
+            if silent >= REPAIR_QUIET:
                 return
-            if now - self._last_tail_at < QUIET and self.tails_reach(target):
+            if silent < QUIET and self.tails_reach(target, now):
                 return
 
     def close(self):
