@@ -60,6 +60,10 @@ SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b',
              'q_drive')
 #: successive refused stamps, each one sample on, before the controller follows them
 RESYNC_RUN = 2
+#: wall seconds the first command waits for every subscriber of the command (the plant, a
+#: recorder) to match its writer: a sample written before a match never reaches that reader,
+#: and on a loaded machine matching has taken more than 2 s (a recording missed 1429 commands)
+FIRST_COMMAND_MATCH_TIMEOUT = 10.0
 #: wall seconds between checks for a design to fetch and for a silent plant
 POLL_PERIOD = 0.05
 #: first wait [s] before retrying the design service (doubles up to ``retry_max``)
@@ -478,8 +482,11 @@ class ControllerNode(Node):
     def _publish_command(self, k, u, w):
         sec, nanosec = divmod(interface.stamp_ns(k, self.te), 1_000_000_000)
         if not self._cmd_matched:      # the first command: every subscriber gets it
-            wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT,
-                         listeners_of=MEASUREMENT)
+            if not wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT,
+                                listeners_of=MEASUREMENT, timeout=FIRST_COMMAND_MATCH_TIMEOUT):
+                self.get_logger().warning(
+                    f'first command sent after {FIRST_COMMAND_MATCH_TIMEOUT:g} s without every '
+                    f'subscriber of {COMMAND} matched: a late one misses the first commands')
             self._cmd_matched = True
         self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
 

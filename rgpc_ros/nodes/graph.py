@@ -3,7 +3,22 @@ must reach before its first sample (a sample written before a match is never del
 
 import time
 
-__all__ = ['wait_matched']
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+__all__ = ['wait_matched', 'can_match']
+
+
+def can_match(writer_qos, reader_qos):
+    """Whether a reader's durability and reliability can match a writer's: a transient-local
+    reader never matches a volatile writer, a reliable reader never a best-effort one (the
+    policies the loop's endpoints differ in; ``rclpy.qos.qos_check_compatible`` cannot be used
+    on graph profiles, whose unset deadline reads as a deadline).  For readers seen in the
+    graph (their profiles as the middleware reports them)."""
+    if writer_qos.durability == DurabilityPolicy.VOLATILE and \
+            reader_qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        return False
+    return not (writer_qos.reliability == ReliabilityPolicy.BEST_EFFORT and
+                reader_qos.reliability == ReliabilityPolicy.RELIABLE)
 
 
 def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeout=2.0):
@@ -13,14 +28,16 @@ def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeo
     there has matched ``publisher`` — a sample written before its writer matched a reader is
     never delivered to that reader.  Matching runs in the middleware's threads, so a short
     poll inside a callback is enough.  ``listeners_of``: every other node subscribing to that
-    topic (a recorder of the loop) must show a subscription on ``topic`` too.  Returns
+    topic (a recorder of the loop) must show a subscription on ``topic`` too.  A subscription
+    whose QoS can never match the publisher's (:func:`can_match`) is not waited for.  Returns
     whether that was reached."""
     def name(info):
         return (info.node_namespace.rstrip('/') + '/' + info.node_name)
 
     t_end = time.monotonic() + timeout
     while True:
-        subs = node.get_subscriptions_info_by_topic(topic)
+        subs = [i for i in node.get_subscriptions_info_by_topic(topic)
+                if can_match(publisher.qos_profile, i.qos_profile)]
         have = {name(i) for i in subs}
         want = {name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
             if peers_of else set()
