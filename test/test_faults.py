@@ -125,6 +125,22 @@ def test_controller_waits_for_design_server_then_runs_exactly(rig):
     assert np.max(np.abs(np.array(plant.log)[:, 3] - sig.u)) <= 1e-9
 
 
+def test_law_not_served_at_start_then_switched_to_a_served_one_runs_the_loop(rig):
+    # youla.integral_time 0.2 s misses the robust bounds: robustified_integral is refused
+    flat = dict(FLAT, **{'youla.integral_time': 0.2})
+    rig.add(DesignServer, flat)
+    rig.add(DisturbanceNode, flat)
+    ctrl = rig.add(ControllerNode, flat, law='robustified_integral')
+    plant = rig.add(PlantNode, flat)
+    assert rig.spin(lambda: ctrl.specs, 30) and 'robustified_integral' not in ctrl.specs
+    rig.spin(lambda: False, 1.0)
+    assert plant.k == 0 and plant.state == 'starting'      # no law answers: the plant waits
+    result = ctrl.set_parameters([Parameter('law', value='primary')])[0]
+    assert result.successful, result.reason
+    assert rig.spin(lambda: plant.done, 60)
+    assert len(plant.log) == 501 and ctrl.law_name == 'primary'
+
+
 def test_controller_restarted_mid_run_reseeds_without_a_kick(rig):
     rig.add(DesignServer)
     rig.add(DisturbanceNode)

@@ -253,7 +253,6 @@ class ControllerNode(Node):
                                f'{", ".join(specs)}')
         if self.law_name in specs and self.switcher is None:
             self._activate(self.law_name)
-            self._join_loop()
             if self.mode == 'real_time':
                 note = runtime.prepare_real_time(self.rt_priority)
                 if note:
@@ -267,7 +266,8 @@ class ControllerNode(Node):
             self._on_measurement(msg)
 
     def _join_loop(self):
-        """Subscribe to the measurement, once: only when a law can answer it.  The plant sends
+        """Subscribe to the measurement, once: when a law first runs (the one asked for at
+        start, or, when the server did not serve it, the first one switched to).  The plant sends
         sample 0 (both modes) only when the controller is matched both ways, so a real-time
         run does not begin open loop while the laws are still being fetched."""
         if self.sub_meas is None:
@@ -319,6 +319,7 @@ class ControllerNode(Node):
             self.switcher.switch(name)
         self.rt = self.switcher.law
         self.law_name = name
+        self._join_loop()
 
     def _reload(self, old_specs):
         """New specs from the design server: the laws whose spec changed are rebuilt and
