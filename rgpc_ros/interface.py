@@ -28,7 +28,7 @@ topic                     type                     fields
 __all__ = ['MEASUREMENT', 'COMMAND', 'DISTURBANCE', 'TICK', 'CLOCK', 'DIAGNOSTICS', 'DESIGN',
            'GET_LAW', 'REDESIGN', 'PARAMETER_EVENTS', 'Y_MEASURED', 'Y_TRUE', 'ACTUATOR',
            'D_NAME', 'ETA_NAME', 'TOPIC_TYPES', 'LATCHED_TOPICS', 'STAMPED_TYPES',
-           'stamp_ns', 'sample_of_ns', 'stamp_of', 'set_stamp', 'sample_of']
+           'stamp_ns', 'stamp_parts', 'sample_of_ns', 'stamp_of', 'set_stamp', 'sample_of']
 
 # -- topics and services -----------------------------------------------------------------------
 MEASUREMENT = '/rgpc/measurement'     #: plant → controller
@@ -77,17 +77,22 @@ def sample_of_ns(ns, te):
     return int(round(ns / (te * _NS)))
 
 
+def stamp_parts(k, te):
+    """(sec, nanosec) of the stamp of sample ``k``."""
+    return divmod(stamp_ns(k, te), _NS)
+
+
 def stamp_of(k, te):
     """builtin_interfaces/Time of sample ``k`` (exact in nanoseconds)."""
     from builtin_interfaces.msg import Time
-    sec, nanosec = divmod(stamp_ns(k, te), _NS)
+    sec, nanosec = stamp_parts(k, te)
     return Time(sec=sec, nanosec=nanosec)
 
 
 def set_stamp(stamp, k, te):
     """Write the stamp of sample ``k`` into an existing builtin_interfaces/Time (the nodes'
     per-sample path: no message built)."""
-    stamp.sec, stamp.nanosec = divmod(stamp_ns(k, te), _NS)
+    stamp.sec, stamp.nanosec = stamp_parts(k, te)
 
 
 def sample_of(stamp, te):

@@ -155,7 +155,6 @@ class ControllerNode(Node):
         self.design_id = ''            # identity of the loaded design (survives restarts)
         self.rt = None                 # active RuntimeLaw
         self.switcher = None           # every served law, one driving (LawSwitcher)
-        self.pending = None            # measurement that arrived before a law was loaded
         self._cmd_matched = False
         self.counts = {'samples': 0, 'bad_measurements': 0, 'missed_measurements': 0,
                        'applied_corrections': 0,
@@ -261,9 +260,6 @@ class ControllerNode(Node):
             if self.law_name in specs and specs[self.law_name] != old:
                 self.counts['reloads'] += 1
             self._reload(old_specs)
-        if self.pending is not None and self.rt is not None:
-            msg, self.pending = self.pending, None
-            self._on_measurement(msg)
 
     def _join_loop(self):
         """Subscribe to the measurement, once: when a law first runs (the one asked for at
@@ -426,9 +422,6 @@ class ControllerNode(Node):
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
-        if self.rt is None:
-            self.pending = msg
-            return
         self.gate.answered(k)
         # the held command u(k−1) the plant reports (a refused message's is not trusted)
         u_held = float(msg.effort[0]) if refusal is None and len(msg.effort) else math.nan
@@ -481,7 +474,7 @@ class ControllerNode(Node):
             self.publish_diagnostics()
 
     def _publish_command(self, k, u, w):
-        sec, nanosec = divmod(interface.stamp_ns(k, self.te), 1_000_000_000)
+        sec, nanosec = interface.stamp_parts(k, self.te)
         if not self._cmd_matched:      # the first command: every subscriber gets it
             if not wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT,
                                 listeners_of=MEASUREMENT, timeout=FIRST_COMMAND_MATCH_TIMEOUT):

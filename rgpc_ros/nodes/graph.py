@@ -5,7 +5,12 @@ import time
 
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-__all__ = ['wait_matched', 'can_match']
+__all__ = ['wait_matched', 'can_match', 'full_name']
+
+
+def full_name(info):
+    """'/ns/node' of a graph endpoint (``TopicEndpointInfo``)."""
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
 
 
 def can_match(writer_qos, reader_qos):
@@ -31,19 +36,16 @@ def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeo
     topic (a recorder of the loop) must show a subscription on ``topic`` too.  A subscription
     whose QoS can never match the publisher's (:func:`can_match`) is not waited for.  Returns
     whether that was reached."""
-    def name(info):
-        return (info.node_namespace.rstrip('/') + '/' + info.node_name)
-
     t_end = time.monotonic() + timeout
     while True:
         subs = [i for i in node.get_subscriptions_info_by_topic(topic)
                 if can_match(publisher.qos_profile, i.qos_profile)]
-        have = {name(i) for i in subs}
-        want = {name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
+        have = {full_name(i) for i in subs}
+        want = {full_name(i) for i in node.get_publishers_info_by_topic(peers_of)} \
             if peers_of else set()
         if listeners_of:
-            me = node.get_namespace().rstrip('/') + '/' + node.get_name()
-            want |= {name(i) for i in node.get_subscriptions_info_by_topic(listeners_of)} - {me}
+            want |= {full_name(i) for i in node.get_subscriptions_info_by_topic(listeners_of)} \
+                - {node.get_fully_qualified_name()}
         if (want <= have and publisher.get_subscription_count() >= len(subs)) \
                 or time.monotonic() > t_end:
             return want <= have and publisher.get_subscription_count() >= len(subs)

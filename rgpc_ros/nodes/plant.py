@@ -41,6 +41,7 @@ from ..core.plant import ContinuousPlant, ZOHSimulator
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
+from .graph import full_name
 from .qos import LOOP_QOS, WINDOW_QOS
 
 __all__ = ['PlantNode', 'main']
@@ -60,13 +61,9 @@ START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
 _SHARED = parameters.fields_with_prefix('plant.', 'limits.') + ['scenario.duration']
 
 
-def _full_name(info):
-    return info.node_namespace.rstrip('/') + '/' + info.node_name
-
-
 def _is_node(info, name):
     """Whether a graph endpoint belongs to node ``name`` ('recorder' or '/ns/recorder')."""
-    return name in (info.node_name, _full_name(info))
+    return name in (info.node_name, full_name(info))
 
 
 class PlantNode(Node):
@@ -173,7 +170,7 @@ class PlantNode(Node):
         peers = [(COMMAND, MEASUREMENT)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
         for answer, ask in peers:
             subs = self.get_subscriptions_info_by_topic(ask)
-            pubs = [_full_name(p) for p in self.get_publishers_info_by_topic(answer)]
+            pubs = [full_name(p) for p in self.get_publishers_info_by_topic(answer)]
             if pubs and not any(_is_node(i, name) for name in pubs for i in subs):
                 missing.append(f'{" or ".join(pubs)} (subscription on {ask})')
         own = {MEASUREMENT: self.pub_meas, CLOCK: self.pub_clock, TICK: self.pub_tick}
@@ -251,7 +248,7 @@ class PlantNode(Node):
         y = self.sim.output() + d
         ym = math.nan if self.k in self.nan_samples else y + eta
         self._pending_y = (ym, y)
-        sec, nanosec = divmod(interface.stamp_ns(self.k, self.te), 1_000_000_000)
+        sec, nanosec = interface.stamp_parts(self.k, self.te)
         # effort: the command the actuator holds, u(k − 1)
         self.pub_meas.publish(wire.MEASUREMENT_LAYOUT.pack(sec, nanosec, position=(ym, y),
                                                      effort=(self.u, self.u)))

@@ -180,8 +180,11 @@ class RecorderNode(Node):
         not waited for); once nothing new arrives on them (a finished run) only after
         :data:`REPAIR_QUIET` s of silence, so that a tail the middleware holds back for a
         repair is in the file.  Without: until nothing arrives for :data:`QUIET` s."""
+        def newest():
+            return max((stamp for stamp, _ in self.tails.values()), default=None)
+
         t_end = time.monotonic() + self.drain_timeout
-        target = max((last for last, _ in self.tails.values()), default=None)
+        target = newest()
         last, quiet_since = self.total, time.monotonic()
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.05)
@@ -189,9 +192,8 @@ class RecorderNode(Node):
             if self.total != last:
                 last, quiet_since = self.total, now
             if target is None:
-                if self.tails:
-                    target = max(t for t, _ in self.tails.values())
-                elif now - quiet_since >= QUIET:
+                target = newest()
+                if target is None and now - quiet_since >= QUIET:
                     return
                 continue
             silent = now - max(self._tail_at.values())
@@ -218,7 +220,7 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    """recorder_node: the first Ctrl-C/SIGTERM drains what has arrived, then closes."""
+    """recorder_node: the first Ctrl-C/SIGTERM drains what was already sent, then closes."""
     runtime.run([RecorderNode], args)
 
 if __name__ == '__main__':

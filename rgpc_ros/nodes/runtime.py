@@ -102,7 +102,6 @@ def stop_on_signals():
     return stop
 
 
-
 def run(node_factories, args=None, executor='events', until=None):
     """A node process: local discovery, rclpy without its own signal handler, the nodes, spin
     until Ctrl-C/SIGTERM (or ``until(nodes)``), let every node that has ``drain(executor)``
