@@ -177,7 +177,8 @@ def main(argv=None):
     t_start = time.monotonic()
     # DDS discovery on this machine, on a domain of this run's own unless the user chose one
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
+    if 'ROS_DOMAIN_ID' not in os.environ:      # (claimed only when it is used)
+        os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id())
     try:
         from .cli import flat_params
         flat, _ = flat_params(args)
