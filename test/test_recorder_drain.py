@@ -124,3 +124,20 @@ def test_a_topic_whose_writer_is_gone_is_not_waited_for(tmp_path):
     took = _timed_drain(ctx, rec, ex)
     assert took < 2.0, took
     assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(20))
+
+
+def test_a_topic_held_back_from_its_first_sample_is_waited_for(tmp_path):
+    """Seen in a fresh-clone run: the recorder had no command at all when the run ended (the
+    first one held back, and with it every later one); the drain stopped as soon as the
+    other topics were complete.  A matched publisher that has delivered nothing is waited
+    for (its repair comes on the heartbeat)."""
+    ctx, rec, src, ex = _rig(tmp_path)
+    for k in range(100):
+        src.send(MEASUREMENT, k)
+        src.send(CLOCK, k)
+    assert wait_for(ex, lambda: rec.counts.get(MEASUREMENT) == 100, 10)
+    late = src.node.create_timer(2.0, lambda: [src.send(COMMAND, k) for k in range(100)]
+                                 and late.cancel())
+    took = _timed_drain(ctx, rec, ex)
+    assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(100))
+    assert 2.0 <= took <= 2.0 + REPAIR_QUIET + 1.0, took

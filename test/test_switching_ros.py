@@ -53,7 +53,10 @@ def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_la
             procs.start(name)
         # the plant goes last, once the recorder listens (nothing of the run is missed)
         assert wait_for(ex, lambda: node.count_subscribers('/rgpc/measurement') >= 2, 60)
-        procs.start('plant')
+        # and it starts only when this node's tick reader is there too (seen: a plant that
+        # had not discovered it yet ran all 3001 samples before one tick reached it)
+        procs.start('plant', 'wait_for_nodes:=[recorder,switch_test]',
+                    'wait_for_topics:=[/rgpc/tick]', 'start_timeout:=60.0')
         assert wait_for(ex, lambda: ticks and ticks[-1] >= 300, 60)    # noise from k = 250
         cli = AsyncParameterClient(node, 'controller')
         assert wait_for(ex, cli.services_are_ready, 10)

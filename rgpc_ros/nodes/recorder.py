@@ -91,6 +91,7 @@ class RecorderNode(Node):
         self.tails = {}
         self._tail_at = {}           #: per-sample topic → when its last message came (monotonic)
         self._pending = {}
+        self._subs = {}              #: topic → its subscription
         for topic in topics:
             type_name = DEFAULT_TOPICS.get(topic)
             if type_name is None:
@@ -111,9 +112,9 @@ class RecorderNode(Node):
         self.lost.setdefault(topic, 0)
         events = SubscriptionEventCallbacks(
             message_lost=lambda info, t=topic: self._on_lost(t, info))
-        self.create_subscription(msg_class(type_name), topic,
-                                 lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
-                                 qos, raw=True, event_callbacks=events)
+        self._subs[topic] = self.create_subscription(
+            msg_class(type_name), topic, lambda data, t=topic, s=stamped: self._on_msg(t, s, data),
+            qos, raw=True, event_callbacks=events)
 
     def _on_lost(self, topic, info):
         n = int(info.total_count_change)
@@ -166,8 +167,13 @@ class RecorderNode(Node):
     def tails_reach(self, stamp_ns, now=None):
         """Whether every per-sample topic recorded so far has reached ``stamp_ns`` (a topic
         published every few samples: its next message would lie beyond it), leaving out a
-        topic silent for :data:`REPAIR_QUIET` s (its writer is gone)."""
+        topic silent for :data:`REPAIR_QUIET` s (its writer is gone), and no per-sample topic
+        with a matched publisher has delivered nothing yet (its first sample may be the one
+        held back: then the whole stream is)."""
         now = time.monotonic() if now is None else now
+        if any(t not in self.tails and sub.get_publisher_count() > 0
+               for t, sub in self._subs.items() if t in PER_SAMPLE_TOPICS):
+            return False
         return all(last + step > stamp_ns if step else last >= stamp_ns
                    for t, (last, step) in self.tails.items()
                    if now - self._tail_at[t] < REPAIR_QUIET)
