@@ -12,7 +12,7 @@ import pytest
 from rgpc_ros import validation as v
 from rgpc_ros.core.rst import RuntimeLaw
 from rgpc_ros.interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
-from rgpc_ros.nodes.controller import CONDITION_PER_SAMPLE, Conditioning
+from rgpc_ros.core.controller import CONDITION_PER_SAMPLE, Conditioning
 
 MEAS = [Y_MEASURED, Y_TRUE]
 VALUES = [0.0, 1.5, -1e6, 1e6 + 1, 1e300, math.nan, math.inf, -math.inf]

@@ -16,10 +16,15 @@ import numpy as np
 from .polynomials import DELTA, common_roots, deflate_roots, evaluate, pmul, roots, strip
 from .rst import RuntimeLaw
 
-__all__ = ['Law', 'LAW_NAMES', 'minimal_form']
+__all__ = ['Law', 'LAW_NAMES', 'SPEC_KEYS', 'minimal_form', 'spec_values', 'spec_names',
+           'specs_from_values']
 
 #: Names of the laws a design produces, in presentation order.
 LAW_NAMES = ('primary', 'robustified', 'robustified_integral', 'hinf')
+#: Keys of a runtime spec (:meth:`Law.runtime_spec`); the design service serves each law's
+#: spec as the values ``<law>.<key>`` (:func:`spec_values` / :func:`specs_from_values`).
+SPEC_KEYS = ('kind', 'lead', 'te', 'S', 'R', 'T', 'A', 'B', 'q_n', 'q_a', 'q_b', 'q_c', 'q_d',
+             'q_drive')
 
 
 def minimal_form(S_u, R, T, tol=1e-6):
@@ -148,3 +153,28 @@ def _cplx(r):
     if r is None:
         return []
     return [[float(np.real(v)), float(np.imag(v))] for v in np.asarray(r)]
+
+
+# -- the runtime spec as served values (one encode / decode pair) -------------------------------
+def spec_values(name, spec):
+    """Law ``name``'s runtime spec as served values: ``{'<name>.<key>': value}``."""
+    unknown = set(spec) - set(SPEC_KEYS)
+    if unknown:
+        raise KeyError(f'not runtime spec keys: {sorted(unknown)}')
+    return {f'{name}.{key}': v for key, v in spec.items()}
+
+
+def spec_names(laws=LAW_NAMES):
+    """Every served value name a runtime spec of ``laws`` may have (what a client asks for)."""
+    return [f'{law}.{key}' for law in laws for key in SPEC_KEYS]
+
+
+def specs_from_values(values, laws=LAW_NAMES):
+    """Law → runtime spec from served values (``{'<law>.<key>': value}``, absent or None
+    for an unset name): a law is there when its ``kind`` is a string."""
+    specs = {}
+    for law in laws:
+        spec = {key: values.get(f'{law}.{key}') for key in SPEC_KEYS}
+        if isinstance(spec['kind'], str):
+            specs[law] = {key: v for key, v in spec.items() if v is not None}
+    return specs

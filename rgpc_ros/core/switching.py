@@ -94,10 +94,6 @@ class LawSwitcher:
         """The RuntimeLaw driving the actuator (after a transfer, alone)."""
         return self.laws[self.active]
 
-    @property
-    def transferring(self):
-        return self._source is not None
-
     def switch(self, name, law=None):
         """Start a transfer to ``name`` (``law``: a new RuntimeLaw for it, e.g. a reloaded
         design, conditioned already); the old law blends out over ``blend`` samples."""
@@ -161,6 +157,27 @@ class LawSwitcher:
         """The actuator got ``u`` at the last sample (a safe output): tell every law."""
         for rt in self.laws.values():
             rt.applied(u)
+
+    def resume(self, u):
+        """The actuator held ``u`` (a safe output, or what the plant reports it held after a
+        silence): every law is conditioned on it and the command blends away from it."""
+        self.applied(u)
+        self.transfer_from(u)
+
+    def advance_through_gap(self, u_held, gap):
+        """Before a measurement that follows ``gap`` lost samples (real time): the plant
+        reports it held ``u_held`` (a late command is not applied), so every law learns that
+        command when the driving law had sent another, then advances through the ``gap``
+        missing samples with it — their memory and time base stay the plant's.  Returns
+        (1 if the applied command was corrected else 0, samples advanced)."""
+        corrected = 0
+        if u_held != self.law.last_u:
+            self.applied(u_held)
+            corrected = 1
+        gap = max(0, int(gap))
+        for _ in range(gap):
+            self.hold(u_held)
+        return corrected, gap
 
 
 @dataclass

@@ -16,9 +16,9 @@
   a restarted server (its version counter starts again at 1) announces a new identity, and
   the controller loads whatever design has an identity other than its own.
 * ``/rgpc/get_law`` (rcl_interfaces/srv/GetParameters) serves the laws as typed values:
-  names ``version``, ``design_id``, ``laws`` and ``<law>.<key>`` with keys from
-  :meth:`rgpc_ros.core.laws.Law.runtime_spec` (``kind``, ``lead``, ``te``, ``S``, ``R``,
-  ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
+  names ``version``, ``design_id``, ``laws`` and ``<law>.<key>`` with the keys
+  :data:`rgpc_ros.core.laws.SPEC_KEYS` of :meth:`~rgpc_ros.core.laws.Law.runtime_spec`
+  (``kind``, ``lead``, ``te``, ``S``, ``R``, ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
   ``<law>.gamma``; the exact export ``<law>.state_space.{n,te,lead,inputs,output,A,B,C,D}``
   (inputs [w(t+lead), y(t)], output u(t); matrices row-major), ``<law>.sos.{w,y}`` and
   ``<law>.accuracy.{paper,implemented,state_space,sos}``.  Unknown names come back as
@@ -52,6 +52,7 @@ from std_srvs.srv import Trigger
 from ..core.config import validate
 from ..core.design import design_all
 from ..core.errors import RgpcError
+from ..core.laws import spec_values
 from ..interface import DESIGN, GET_LAW, REDESIGN
 from . import parameters, runtime
 from .qos import LATCHED_QOS
@@ -341,9 +342,7 @@ def served_design(flat):
     exports = d.exports()              # the exact export too, here and not on the executor
     values = {}
     for name, law in d.laws.items():
-        spec = law.runtime_spec()
-        for key, v in spec.items():
-            values[f'{name}.{key}'] = v
+        values.update(spec_values(name, law.runtime_spec()))
         values[f'{name}.paper.R'] = [float(x) for x in law.R]
         values[f'{name}.paper.S'] = [float(x) for x in law.S]
         values[f'{name}.paper.T'] = [float(x) for x in law.T]

@@ -1,0 +1,96 @@
+"""core.controller.Controller without ROS: the controller node's logic, sample by sample.
+
+References: ``simulate(..., method='exact')`` (one RuntimeLaw on the exact ZOH plant) and the
+lock-step property that a lost sample is one the laws are advanced through with the command
+the plant held.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rgpc_ros.core.controller import Controller
+from rgpc_ros.core.design import limits_from, scenario_from
+from rgpc_ros.core.plant import ZOHSimulator
+from rgpc_ros.core.simulate import simulate
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture(scope='module')
+def setup(paper_params, paper_design):
+    specs = {n: law.runtime_spec() for n, law in paper_design.laws.items()}
+    return specs, scenario_from(paper_params), limits_from(paper_params), paper_design
+
+
+def _run(ctl, d, sc, n, lose=(), nan_at=()):
+    """Close the loop on the exact ZOH plant for n samples; ``lose``: samples whose
+    measurement never reaches the controller (the plant holds its command)."""
+    sim = ZOHSimulator(d.plant, d.te)
+    t = np.arange(n) * d.te
+    dist, eta = sc.disturbance(t), sc.noise(d.te, n)
+    u_held, us = 0.0, []
+    for k in range(n):
+        y = sim.output() + dist[k] + eta[k]
+        if k not in lose:
+            u_held = ctl.answer(k, math.nan if k in nan_at else y, u_held)
+        us.append(u_held)
+        sim.advance(u_held)
+    return np.array(us)
+
+
+@pytest.mark.parametrize('law', ['primary', 'robustified_integral', 'hinf'])
+def test_answers_equal_the_exact_simulation_bit_for_bit(law, setup):
+    specs, sc, limits, d = setup
+    ctl = Controller(sc, d.te, limits)
+    assert ctl.load(specs, law) and ctl.running and ctl.law_name == law
+    n = sc.n_samples(d.te)
+    u = _run(ctl, d, sc, n)
+    ex = simulate(d.laws[law], d.plant, d.te, sc, method='exact')
+    np.testing.assert_array_equal(u, ex.u)
+    assert ctl.counts == {'bad_measurements': 0, 'missed_measurements': 0,
+                          'applied_corrections': 0, 'restarts': 0}
+
+
+def test_lost_samples_are_advanced_through_with_the_held_command(setup):
+    specs, sc, limits, d = setup
+    lose = set(range(300, 310))
+    n = sc.n_samples(d.te)
+    ctl = Controller(sc, d.te, limits)
+    ctl.load(specs, 'hinf')
+    u = _run(ctl, d, sc, n, lose=lose)
+    assert ctl.counts['missed_measurements'] == len(lose)
+    ref = simulate(d.laws['hinf'], d.plant, d.te, sc, method='exact').u
+    assert np.max(np.abs(u[:300] - ref[:300])) == 0.0
+    # the loop stays stable after it and the gap's effect decays (measured: 0.93 at 1 s
+    # after, 0.62 at the end, against |u| up to 10.6 in the noise)
+    late = np.abs(u[410:] - ref[410:])
+    assert late[-20:].max() < 0.8 * late[:20].max() < 0.1 * np.max(np.abs(ref[300:320]))
+
+
+def test_a_bad_sample_holds_the_last_command(setup):
+    specs, sc, limits, d = setup
+    ctl = Controller(sc, d.te, limits)
+    ctl.load(specs, 'primary')
+    u = _run(ctl, d, sc, 300, nan_at={200})
+    assert u[200] == u[199] and ctl.counts['bad_measurements'] == 1
+
+
+def test_a_controller_started_mid_run_starts_at_the_operating_point(setup):
+    specs, sc, limits, d = setup
+    ctl = Controller(sc, d.te, limits)
+    ctl.load(specs, 'robustified_integral')
+    # the first measurement is sample 1000 of a loop at rest at y = 1 holding u = 0.12
+    u0 = ctl.answer(1000, 1.0, 0.12)
+    assert ctl.counts['restarts'] == 1
+    assert u0 == pytest.approx(0.12)          # the blend starts from the held command
+
+
+def test_a_law_not_served_waits_and_a_switch_starts_it(setup):
+    specs, sc, limits, d = setup
+    ctl = Controller(sc, d.te, limits)
+    served = {n: s for n, s in specs.items() if n != 'hinf'}
+    assert not ctl.load(served, 'hinf') and not ctl.running
+    ctl.switch('primary')
+    assert ctl.running and ctl.law_name == 'primary'
