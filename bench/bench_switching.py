@@ -12,19 +12,56 @@ import time
 import warnings
 
 import common  # noqa: F401
+from rgpc_ros.core.switching import HistorySeeding, LawSwitcher, ObserverBlend
 
 warnings.filterwarnings('ignore')
+
+
+class OperatingPoint(HistorySeeding):
+    """The new law seeded at the operating point (last u and y_m repeated)."""
+
+    def take_over(self, ctl, old, new, k, past):
+        u_old, ym_old, sig = past
+        rt = self.laws[new].runtime()
+        h = rt.history_needed
+        rt.seed([u_old[k - 1]] * h, [ym_old[k - 1]] * h, sig.w_lead(rt.lead)[max(0, k - h):k])
+        return rt
+
+
+class Blend(OperatingPoint):
+    """The new law from the operating point, the old one continued and blended out."""
+
+    def __init__(self, laws, blend):
+        super().__init__(laws)
+        self.blend = blend
+
+    def take_over(self, ctl, old, new, k, past):
+        u_old, ym_old, sig = past
+        rt = super().take_over(ctl, old, new, k, past)
+        old_rt = self.laws[old].runtime()
+        old_rt.seed(u_old[:k], ym_old[:k], sig.w_lead(old_rt.lead)[:k])
+        sw = LawSwitcher({old: old_rt, new: rt}, old, blend=self.blend, radius=0.0)
+        sw.switch(new)
+        return sw
+
+
+def methods(laws, blend, radius):
+    """The transfer methods compared, by name ('observer_blend' is what runs)."""
+    return {'observer_blend': ObserverBlend(blend, radius),
+            'observer': ObserverBlend(0, radius),
+            'history': HistorySeeding(laws), 'operating_point': OperatingPoint(laws),
+            'blend': Blend(laws, blend)}
 
 
 def main():
     from rgpc_ros.core.config import load_yaml, validate
     from rgpc_ros.core.design import design_all, scenario_from
-    from rgpc_ros.core.switching import (BLEND_SAMPLES, METHODS, OBSERVER_RADIUS, run_alone,
+    from rgpc_ros.core.switching import (BLEND_SAMPLES, OBSERVER_RADIUS, run_alone,
                                          simulate_switches, switch_ratios)
     from rgpc_ros.paths import config_path
     ap = argparse.ArgumentParser()
     ap.add_argument('--every', type=int, default=5)
-    ap.add_argument('--methods', nargs='*', default=list(METHODS))
+    ap.add_argument('--methods', nargs='*', default=list(methods({}, 0, 0)))
     ap.add_argument('--radius', type=float, default=OBSERVER_RADIUS)
     ap.add_argument('--blend', type=int, default=BLEND_SAMPLES)
     a = ap.parse_args()
@@ -36,12 +73,13 @@ def main():
     alone = run_alone(d.laws, d.plant, d.te, sc, n)
     print(f'{len(ks)} switch instants x 12 ordered pairs; ratios: output ≤ 2, Δu at the '
           f'switch ≤ 1, Δu over {BLEND_SAMPLES} samples (vs the unswitched runs)')
+    compared = methods(d.laws, a.blend, a.radius)
     for method in a.methods:
         t0 = time.perf_counter()
         worst = {}
         for old in d.laws:
-            runs = simulate_switches(d.laws, d.plant, d.te, sc, old, ks, window, method=method,
-                                     n=n, radius=a.radius, blend=a.blend)
+            runs = simulate_switches(d.laws, d.plant, d.te, sc, old, ks, window, n=n,
+                                     method=compared[method])
             for (new, k), run in runs.items():
                 r = switch_ratios(run, alone, old, new, k, window, transfer=BLEND_SAMPLES)
                 w = worst.setdefault((old, new), dict.fromkeys(r, 0.0))

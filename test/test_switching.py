@@ -16,7 +16,8 @@ from rgpc_ros.core.design import design_all, scenario_from
 from rgpc_ros.core.plant import ZOHSimulator
 from rgpc_ros.core.rst import RuntimeLaw
 from rgpc_ros.core.simulate import seed_at_rest
-from rgpc_ros.core.switching import (BLEND_SAMPLES, LawSwitcher, run_alone, simulate_switches,
+from rgpc_ros.core.switching import (BLEND_SAMPLES, HistorySeeding, LawSwitcher, run_alone,
+                                     simulate_switches,
                                      switch_ratios)
 from rgpc_ros.paths import config_path
 
@@ -68,8 +69,8 @@ def test_the_classical_history_seeding_fails_the_same_bound(paper):
     d, sc = paper
     n = sc.n_samples(d.te)
     alone = run_alone(d.laws, d.plant, d.te, sc, n)
-    runs = simulate_switches(d.laws, d.plant, d.te, sc, 'primary', [290, 320], WINDOW,
-                             method='history', n=n)
+    runs = simulate_switches(d.laws, d.plant, d.te, sc, 'primary', [290, 320], WINDOW, n=n,
+                             method=HistorySeeding(d.laws))
     worst = max(switch_ratios(runs[('hinf', k)], alone, 'primary', 'hinf', k, WINDOW)['output']
                 for k in (290, 320))
     assert worst > 10

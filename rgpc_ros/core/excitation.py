@@ -25,6 +25,8 @@ import numpy as np
 from scipy import signal
 
 from .config import parameter_record, record_from
+from .plant import ZOHSimulator
+from .simulate import ScenarioSignals, Signals, run_closed_loop
 
 __all__ = ['Excitation', 'excitation_from', 'simulate_open_loop', 'SHAPES', 'TARGETS']
 
@@ -122,18 +124,11 @@ def excitation_from(p):
 def simulate_open_loop(plant, te, scenario, limits=None):
     """The open-loop experiment as excitation_node and plant_node run it (exact ZOH): u(k) =
     excitation at k clipped to the limits, y = plant output + d, y_m = y + η.  Signals."""
-    from .plant import ZOHSimulator
-    from .simulate import Signals
     limits = limits or {}
     lo, hi = limits.get('u_min', -np.inf), limits.get('u_max', np.inf)
-    n = scenario.n_samples(te)
-    t = np.arange(n) * te
-    u = np.clip(scenario.excitation.at(np.arange(n)), lo, hi)
-    d = scenario.disturbance(t)
-    eta = scenario.noise(te)
-    sim = ZOHSimulator(plant, te)
-    y = np.empty(n)
-    for k in range(n):
-        y[k] = sim.output() + d[k]
-        sim.advance(u[k])
-    return Signals(t=t, w=np.zeros(n), y=y, ym=y + eta, u=u, d=d, eta=eta)
+    sig = ScenarioSignals(scenario, te)
+    n = sig.n
+    u_exc = np.clip(scenario.excitation.at(np.arange(n)), lo, hi)
+    u, y = np.empty(n), np.empty(n)
+    run_closed_loop(sig, ZOHSimulator(plant, te), lambda k, ym: u_exc[k], 0, n, u, y)
+    return Signals(t=sig.t, w=np.zeros(n), y=y, ym=y + sig.eta, u=u, d=sig.d, eta=sig.eta)

@@ -8,12 +8,14 @@ computes u(k) from y_m(k) and w(k + lead), and u(k) is held over [kTe, (k+1)Te).
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 from .config import parameter_record
-from .plant import ZOHSimulator
+from .plant import ZOHSimulator, discretize
+from .polynomials import DELTA, padd, pmul, pshift
 
-__all__ = ['Scenario', 'Signals', 'NoiseStream', 'simulate', 'seed_at_rest',
-           'table1_metrics']
+__all__ = ['Scenario', 'Signals', 'NoiseStream', 'ScenarioSignals', 'run_closed_loop',
+           'simulate', 'seed_at_rest', 'table1_metrics']
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,42 @@ class NoiseStream:
         return np.where(t >= self.scenario.noise_start - 1e-12, eta, 0.0)
 
 
+class ScenarioSignals:
+    """The scenario's signals over samples 0 … n − 1 at Te (default n: the whole run): times
+    ``t`` [s], reference ``w``, load disturbance ``d``, noise ``eta``, and the reference a law
+    with preview ``lead`` sees, :meth:`w_lead` (computed once per lead)."""
+
+    def __init__(self, scenario, te, n=None):
+        self.scenario, self.te = scenario, te
+        self.n = scenario.n_samples(te) if n is None else int(n)
+        self.t = np.arange(self.n) * te
+        self.w = scenario.reference(self.t)
+        self.d = scenario.disturbance(self.t)
+        self.eta = scenario.noise(te, self.n)
+        self._leads = {}
+
+    def w_lead(self, lead):
+        """w(k + lead) for k = 0 … n − 1."""
+        if lead not in self._leads:
+            self._leads[lead] = self.scenario.reference_preview(np.arange(self.n), self.te,
+                                                                lead)
+        return self._leads[lead]
+
+
+def run_closed_loop(signals, sim, law_step, k0, k1, u, y, before=None):
+    """Samples k0 … k1 − 1 of the loop (module docstring): y(k) = plant output + d(k), the law
+    sees y_m = y + η, ``u(k) = law_step(k, y_m)`` is held by ``sim`` (a ZOHSimulator).
+    Writes ``u[k]``, ``y[k]``; ``before(k)`` is called before each sample (e.g. snapshots)."""
+    d, eta = signals.d, signals.eta
+    for k in range(k0, k1):
+        if before is not None:
+            before(k)
+        yk = sim.output() + d[k]
+        uk = law_step(k, yk + eta[k])
+        sim.advance(uk)
+        u[k], y[k] = uk, yk
+
+
 @dataclass
 class Signals:
     """Sampled signals of a run (arrays of equal length)."""
@@ -144,22 +182,14 @@ def simulate(law, plant, te, scenario, limits=None, method='auto'):
             raise ValueError("method 'linear' cannot apply actuator limits")
         return _simulate_linear(law, plant, te, scenario)
     rt = law.runtime(**limits)
-    sim = ZOHSimulator(plant, te)
-    n = scenario.n_samples(te)
-    t = np.arange(n) * te
-    w = scenario.reference(t)
-    w_lead = scenario.reference_preview(np.arange(n), te, law.lead)
-    d = scenario.disturbance(t)
-    eta = scenario.noise(te)
+    sig = ScenarioSignals(scenario, te)
+    w_lead = sig.w_lead(law.lead)
     # memory at rest: past references as the law would have seen them
     seed_at_rest(rt, scenario, te, law.lead)
-    y = np.empty(n)
-    u = np.empty(n)
-    for k in range(n):
-        y[k] = sim.output() + d[k]
-        u[k] = rt.step(y[k] + eta[k], w_lead[k])
-        sim.advance(u[k])
-    return Signals(t=t, w=w, y=y, ym=y + eta, u=u, d=d, eta=eta)
+    y, u = np.empty(sig.n), np.empty(sig.n)
+    run_closed_loop(sig, ZOHSimulator(plant, te), lambda k, ym: rt.step(ym, w_lead[k]),
+                    0, sig.n, u, y)
+    return Signals(t=sig.t, w=sig.w, y=y, ym=y + sig.eta, u=u, d=sig.d, eta=sig.eta)
 
 
 def _simulate_linear(law, plant, te, scenario):
@@ -170,15 +200,10 @@ def _simulate_linear(law, plant, te, scenario):
     Pc u = A T w⁺ − A R (d + η) − A v and y = q⁻¹B/A · u + d, Pc = A S + q⁻¹B R (u-form S).
     The reference enters with its past as the law sees it at rest (w⁺ before t = 0).
     """
-    from scipy import signal
-    from .polynomials import DELTA, padd, pmul, pshift
-    from .plant import discretize
-    n = scenario.n_samples(te)
-    t = np.arange(n) * te
+    sig = ScenarioSignals(scenario, te)
+    n, t, d, eta = sig.n, sig.t, sig.d, sig.eta
     m = discretize(plant, te)
     A, qB = m.A, m.qB
-    d = scenario.disturbance(t)
-    eta = scenario.noise(te, n)
     if law.kind == 'youla':
         R, S0, T = law.base
         S = pmul(S0, DELTA)
@@ -196,13 +221,12 @@ def _simulate_linear(law, plant, te, scenario):
     rhs = tw - signal.lfilter(R, [1.0], d + eta) - v
     u = signal.lfilter(A, pc, rhs)
     y = signal.lfilter(qB, A, u) + d
-    return Signals(t=t, w=scenario.reference(t), y=y, ym=y + eta, u=u, d=d, eta=eta)
+    return Signals(t=t, w=sig.w, y=y, ym=y + eta, u=u, d=d, eta=eta)
 
 
 def _modal_filter(ss, x):
     """y = C(zI − A)⁻¹B x + D x, zero initial state, as a sum of first-order complex
     recursions (one lfilter each) on the eigenvectors of A."""
-    from scipy import signal
     a, b, c, d = ss
     lam, vec = np.linalg.eig(a)
     cv = (c @ vec).ravel()

@@ -18,7 +18,8 @@ The mechanism (:class:`LawSwitcher`, what the controller node runs):
 
 Offline (:func:`simulate_switches`): the runtime law objects on the exact ZOH plant with the
 scenario's d and η, a switch at sample k meaning samples k, k+1, … are the new law's (the
-controller node's convention).  The methods compared in the README are ``METHODS``.
+controller node's convention).  The transfer methods the README compares with this one live
+in bench/bench_switching.py.
 """
 
 import copy
@@ -29,14 +30,12 @@ import numpy as np
 
 from .plant import ZOHSimulator
 from .polynomials import roots
-from .simulate import seed_at_rest
+from .simulate import ScenarioSignals, run_closed_loop, seed_at_rest
 
-__all__ = ['METHODS', 'BLEND_SAMPLES', 'OBSERVER_RADIUS', 'observer_polynomial',
-           'blend_weight', 'LawSwitcher', 'SwitchRun', 'run_alone', 'simulate_switches',
+__all__ = ['BLEND_SAMPLES', 'OBSERVER_RADIUS', 'observer_polynomial', 'blend_weight',
+           'LawSwitcher', 'SwitchRun', 'ObserverBlend', 'HistorySeeding', 'run_alone',
+           'simulate_switches',
            'switch_ratios']
-
-#: 'observer_blend' is what runs; the others are kept to compare (README, bench_switching).
-METHODS = ('observer_blend', 'observer', 'history', 'operating_point', 'blend')
 
 #: Roots of a law's S further out than this are pulled in to it in its observer polynomial.
 OBSERVER_RADIUS = 0.8
@@ -190,38 +189,13 @@ class SwitchRun:
     w: np.ndarray     #: reference
 
 
-class _Scenario:
-    def __init__(self, te, scenario, n):
-        self.te, self.scenario, self.n = te, scenario, n
-        t = np.arange(n) * te
-        self.w = scenario.reference(t)
-        self.d = scenario.disturbance(t)
-        self.eta = scenario.noise(te, n)
-        self._leads = {}
-
-    def w_lead(self, lead):
-        if lead not in self._leads:
-            self._leads[lead] = self.scenario.reference_preview(np.arange(self.n), self.te,
-                                                                lead)
-        return self._leads[lead]
-
-
-def _run(sc, ctl, sim, k0, k1, u, y, snap=()):
-    """Samples k0 … k1−1; ``ctl`` is a LawSwitcher or a RuntimeLaw.  Snapshots (plant,
-    controller) at the samples of ``snap``, taken before the sample is run."""
-    snaps = {}
-    for k in range(k0, k1):
-        if k in snap:
-            snaps[k] = (copy.deepcopy(sim), copy.deepcopy(ctl))
-        yk = sim.output() + sc.d[k]
-        ym = yk + sc.eta[k]
-        if isinstance(ctl, LawSwitcher):
-            uk = ctl.step(ym, lambda lead: sc.w_lead(lead)[k])
-        else:
-            uk = ctl.step(ym, sc.w_lead(ctl.lead)[k])
-        sim.advance(uk)
-        u[k], y[k] = uk, yk
-    return snaps
+def _law_step(ctl, sig):
+    """The per-sample call of :func:`~rgpc_ros.core.simulate.run_closed_loop` for a
+    LawSwitcher or a single RuntimeLaw."""
+    if isinstance(ctl, LawSwitcher):
+        return lambda k, ym: ctl.step(ym, lambda lead: sig.w_lead(lead)[k])
+    w_lead = sig.w_lead(ctl.lead)
+    return lambda k, ym: ctl.step(ym, w_lead[k])
 
 
 def _at_rest(law, scenario, te):
@@ -232,73 +206,95 @@ def _at_rest(law, scenario, te):
 
 def run_alone(laws, plant, te, scenario, n=None):
     """Each law alone over the scenario: {name: SwitchRun} (the runtime law as it runs)."""
-    n = n or scenario.n_samples(te)
-    sc = _Scenario(te, scenario, n)
+    sig = ScenarioSignals(scenario, te, n)
     out = {}
     for name, law in laws.items():
-        u, y = np.empty(n), np.empty(n)
-        _run(sc, _at_rest(law, scenario, te), ZOHSimulator(plant, te), 0, n, u, y)
-        out[name] = SwitchRun(0, y, u, sc.w.copy())
+        u, y = np.empty(sig.n), np.empty(sig.n)
+        rt = _at_rest(law, scenario, te)
+        run_closed_loop(sig, ZOHSimulator(plant, te), _law_step(rt, sig), 0, sig.n, u, y)
+        out[name] = SwitchRun(0, y, u, sig.w.copy())
     return out
 
 
-def simulate_switches(laws, plant, te, scenario, old, switch_at, window,
-                      method='observer_blend', n=None, radius=OBSERVER_RADIUS,
-                      blend=BLEND_SAMPLES):
-    """Switch from ``old`` to every other law at each sample of ``switch_at``.
+class ObserverBlend:
+    """The transfer that runs (:class:`LawSwitcher`): every law in observer form from the
+    start, a blend of ``blend`` samples at the switch.  A transfer method for
+    :func:`simulate_switches` has these two calls (others are compared in
+    bench/bench_switching.py)."""
+
+    def __init__(self, blend=BLEND_SAMPLES, radius=OBSERVER_RADIUS):
+        self.blend, self.radius = blend, radius
+
+    def lead_in(self, runtime_laws, old):
+        """The controller that runs up to the switch (``runtime_laws``: name → at rest)."""
+        return LawSwitcher(runtime_laws, old, blend=self.blend, radius=self.radius)
+
+    def take_over(self, ctl, old, new, k, past):
+        """The controller from the switch sample ``k`` on: ``ctl`` a copy of the lead-in
+        controller at k, ``past`` = (u, y_m, signals) of the run before k."""
+        # the other latent laws do not change the command: leave them out
+        ctl.laws = {m: ctl.laws[m] for m in (old, new)}
+        ctl.switch(new)
+        return ctl
+
+
+class HistorySeeding:
+    """The classical RST bumpless start, kept as the counter-example: the old law alone up
+    to the switch, then the new law seeded with its history (u applied, y measured, w as the
+    new law sees it) — exact at the switch sample, and far outside the bound under noise."""
+
+    def __init__(self, laws):
+        self.laws = laws            #: name → Law
+
+    def lead_in(self, runtime_laws, old):
+        return runtime_laws[old]
+
+    def take_over(self, ctl, old, new, k, past):
+        u_old, ym_old, sig = past
+        rt = self.laws[new].runtime()
+        rt.seed(u_old[:k], ym_old[:k], sig.w_lead(rt.lead)[:k])
+        return rt
+
+
+def simulate_switches(laws, plant, te, scenario, old, switch_at, window, n=None,
+                      method=None):
+    """Switch from ``old`` to every other law at each sample of ``switch_at``, with the
+    transfer ``method`` (default :class:`ObserverBlend`, what the controller runs).
 
     Returns {(new, k): SwitchRun over k−1 … k+window−1} (the sample before the switch
     included, for Δu at the switch).  The old law's run up to the switches is computed once
     and the loop continued from snapshots.
     """
-    if method not in METHODS:
-        raise ValueError(f'method {method!r}: choose one of {", ".join(METHODS)}')
-    n = n or scenario.n_samples(te)
+    method = method or ObserverBlend()
+    sig = ScenarioSignals(scenario, te, n)
+    n = sig.n
     ks = sorted(int(k) for k in switch_at)
     if ks[0] < 1 or ks[-1] + window > n:
         raise ValueError(f'switch samples must lie in 1 … {n - window}')
-    sc = _Scenario(te, scenario, n)
-    rts = {name: _at_rest(law, scenario, te) for name, law in laws.items()}
-    if method.startswith('observer'):
-        ctl = LawSwitcher(rts, old, blend=blend if method == 'observer_blend' else 0,
-                          radius=radius)
-    else:
-        ctl = rts[old]
+    ctl = method.lead_in({name: _at_rest(law, scenario, te) for name, law in laws.items()},
+                         old)
+    sim = ZOHSimulator(plant, te)
+    snaps = {}
+
+    def snapshot(k):
+        if k in ks:
+            snaps[k] = (copy.deepcopy(sim), copy.deepcopy(ctl))
     u_old, y_old = np.empty(n), np.empty(n)
-    snaps = _run(sc, ctl, ZOHSimulator(plant, te), 0, ks[-1] + 1, u_old, y_old, set(ks))
-    ym_old = y_old + sc.eta
+    run_closed_loop(sig, sim, _law_step(ctl, sig), 0, ks[-1] + 1, u_old, y_old, snapshot)
+    past = (u_old, y_old + sig.eta, sig)
     out = {}
     for k in ks:
         sim0, ctl0 = snaps[k]
         for name in laws:
             if name == old:
                 continue
-            sim = copy.deepcopy(sim0)
-            if method.startswith('observer'):
-                new = copy.deepcopy(ctl0)
-                # the other latent laws do not change the command: leave them out
-                new.laws = {m: new.laws[m] for m in (old, name)}
-                new.switch(name)
-            else:
-                rt = laws[name].runtime()
-                wl = sc.w_lead(rt.lead)
-                if method == 'history':
-                    rt.seed(u_old[:k], ym_old[:k], wl[:k])
-                else:
-                    h = rt.history_needed
-                    rt.seed([u_old[k - 1]] * h, [ym_old[k - 1]] * h, wl[max(0, k - h):k])
-                new = rt
-                if method == 'blend':
-                    # the old law continues from its own run and is blended out
-                    old_rt = laws[old].runtime()
-                    old_rt.seed(u_old[:k], ym_old[:k], sc.w_lead(old_rt.lead)[:k])
-                    new = LawSwitcher({old: old_rt, name: rt}, old, blend=blend, radius=0.0)
-                    new.switch(name)
+            new = method.take_over(copy.deepcopy(ctl0), old, name, k, past)
             u, y = np.empty(n), np.empty(n)
             u[k - 1], y[k - 1] = u_old[k - 1], y_old[k - 1]
-            _run(sc, new, sim, k, k + window, u, y)
+            run_closed_loop(sig, copy.deepcopy(sim0), _law_step(new, sig), k, k + window,
+                            u, y)
             sl = slice(k - 1, k + window)
-            out[(name, k)] = SwitchRun(k - 1, y[sl], u[sl], sc.w[sl])
+            out[(name, k)] = SwitchRun(k - 1, y[sl], u[sl], sig.w[sl])
     return out
 
 
