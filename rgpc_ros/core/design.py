@@ -11,6 +11,7 @@ Two plants are kept apart (design notes §1):
 """
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,8 +135,47 @@ def design_all(p):
     >>> round(float(d.laws['primary'].R[0]), 2)      # the paper's R0 = 155.85 − …
     155.85
     """
-    t0 = time.perf_counter()
-    secs = {}
+    clock = _StageClock()
+    plant, model, dmodel, weights = _plants_and_weights(p)
+    with clock('gpc'):
+        g, primary = _primary_stage(p, model, dmodel, weights)
+    # Every other law is verified as served (core/verify.py); a law that fails is refused
+    # with its reason and the others are still served.
+    laws, failures = {'primary': primary}, {}
+    with clock('hinf'):
+        h = _hinf_stage(p, plant, model, weights, laws, failures)
+    with clock('youla_inversion'):
+        _inversion_stage(g, h, model, weights, laws, failures)
+    with clock('youla_stable_q'):
+        rep = _stable_q_stage(p, g, model, weights, laws, failures)
+    laws = {k: laws[k] for k in LAW_NAMES if k in laws}
+    failures = _slip_hint(weights, laws, failures)
+    return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
+                  laws=laws, hinf=h, q_report=rep, seconds=clock.seconds(), failures=failures)
+
+
+class _StageClock:
+    """Wall seconds per named design stage (``with clock('gpc'): …``) and in total."""
+
+    def __init__(self):
+        self._t0 = time.perf_counter()
+        self._secs = {}
+
+    @contextmanager
+    def __call__(self, stage):
+        t1 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._secs[stage] = time.perf_counter() - t1
+
+    def seconds(self):
+        return dict(self._secs, total=time.perf_counter() - self._t0)
+
+
+def _plants_and_weights(p):
+    """The true plant, the analysis plant (exact ZOH, dead time included), the GPC's design
+    model and the H∞ weights of ``p``."""
     te = p['plant.te']
     plant = ContinuousPlant.from_params(p)
     model = discretize(plant, te, 'zoh', 0, field='plant')
@@ -147,99 +187,153 @@ def design_all(p):
     shift = p['hinf.weight_pole_shift']
     weights = Weights(w1=_weight(p, 'w1', shift), w3=_weight(p, 'w3', shift),
                       w2=_weight(p, 'w2', shift))
+    return plant, model, dmodel, weights
 
+
+def _primary_stage(p, model, dmodel, weights):
+    """The primary GPC on the design model, refused (DesignError) unless its loop on the
+    analysis plant is stable and not near-marginal: (GPC design, Law)."""
     tuning = GPCTuning(p['gpc.n1'], p['gpc.n2'], p['gpc.nu'], p['gpc.lambda'],
                        tuple(p['gpc.t_filter']))
     g = design_gpc(dmodel.A, dmodel.B, tuning)
-    laws = {'primary': Law('primary', te, g.R, g.S, g.T, g.lead,
-                           info={'gains': g.gains.tolist()})}
-    dead = dmodel.delay - 1        # samples of dead time the GPC's model has beyond q⁻¹
-    _require_stable(laws['primary'], model, 'primary GPC',
-                    hint=f"; the model's dead time is {dead} samples: let the horizon reach "
-                         f"past it, e.g. gpc.n2 = {p['gpc.n2'] + dead}" if dead else '')
-    _require_not_marginal(laws['primary'], model, dmodel, p)
-    _verdict(laws['primary'], model, weights, None)
-    secs['gpc'] = time.perf_counter() - t0
+    law = Law('primary', model.te, g.R, g.S, g.T, g.lead, info={'gains': g.gains.tolist()})
+    _require_stable(law, model, 'primary GPC', hint=lambda: _dead_time_hint(p, model, dmodel))
+    _require_not_marginal(law, model, dmodel, p)
+    _verdict(law, model, weights, None)
+    return g, law
 
-    # Every other law is verified as served (core/verify.py); a law that fails is refused
-    # with its reason and the others are still served.
-    failures, rep = {}, {}
-    t1 = time.perf_counter()
-    base = (g.R, g.S, g.T)
-    h = None
+
+def _dead_time_hint(p, model, dmodel):
+    """What to change when the primary GPC's loop is unstable on a model with dead time
+    (samples beyond the one-sample delay of every sampled plant): the first of a few
+    candidate changes that gives a stable loop on the analysis plant, checked here (so a
+    hint never asks for a change that does not work), and where the dead time comes from
+    (an inherited ``model.extra_delay`` is a delay the true plant does not have)."""
+    dead = dmodel.delay - 1
+    if not dead:
+        return ''
+    extra, n1, n2, lam = (p['model.extra_delay'], p['gpc.n1'], p['gpc.n2'], p['gpc.lambda'])
+    hint = f"; the model's dead time is {dead} samples"
+    if extra:
+        hint += (f' ({extra} of them from model.extra_delay = {extra}, the paper\'s design '
+                 f'model: a delay the true plant does not have)')
+    candidates = ([{'model.extra_delay': 0}] if extra else []) + [
+        {'gpc.n2': n2 + dead}, {'gpc.n1': n1 + dead, 'gpc.n2': n2 + dead},
+        {'gpc.lambda': 10 * lam}, {'gpc.lambda': 100 * lam}]
+    for change in candidates:
+        radius = _primary_pole_radius(dict(p, **change), model)
+        if radius < 1.0:
+            said = ', '.join(f'{k} = {v:g}' for k, v in change.items())
+            return hint + f'; checked: {said} gives a stable loop (pole radius {radius:.4f})'
+    return hint + ('; none of model.extra_delay = 0, a longer horizon or a 10–100× gpc.lambda '
+                   'stabilizes it: the plant may need a slower design (gpc.nu, gpc.t_filter)')
+
+
+def _primary_pole_radius(p, model):
+    """Closed-loop pole radius of the primary GPC of ``p`` on the analysis plant."""
+    dplant = ContinuousPlant.from_params(p) if not p['model.num'] else \
+        ContinuousPlant.from_lists(p['model.num'], p['model.den'], 'model')
+    dmodel = discretize(dplant, p['plant.te'], p['model.discretization'],
+                        p['model.extra_delay'], field='model')
+    g = design_gpc(dmodel.A, dmodel.B, GPCTuning(p['gpc.n1'], p['gpc.n2'], p['gpc.nu'],
+                                                 p['gpc.lambda'], tuple(p['gpc.t_filter'])))
+    poles = closed_loop_poles(Law('primary', model.te, g.R, g.S, g.T, g.lead), model)
+    return float(np.max(np.abs(poles))) if poles.size else 0.0
+
+
+def _hinf_stage(p, plant, model, weights, laws, failures):
+    """The H∞ law (``laws['hinf']``) or its reason in ``failures`` (and robustified's, which
+    needs it); the HinfResult or None.  A continuous problem the user asked for that cannot
+    be solved raises."""
+    te = model.te
 
     def hinf_law(kd):
         return _hinf_law(*ss_to_qpoly(*kd), te)
 
-    accept = hinf_acceptor(model, weights, hinf_law)
     try:
         h = design_hinf(plant, model, weights, domain=p['hinf.domain'],
                         regularize=p['hinf.regularize'], time_budget=p['hinf.time_budget'],
-                        accept=accept, axis_shift=p['hinf.axis_pole_shift'])
-        hinf_info = {'gamma': h.gamma, 'gamma_opt': h.gamma_opt, 'domain': h.domain,
-                     'route': h.route, 'routes_refused': [list(t) for t in h.tried],
-                     'continuous_gamma': h.continuous_gamma,
-                     'continuous_note': h.continuous_note, 'regularization': h.regularization,
-                     'removed_modes': [[z.real, z.imag] for z in h.removed_modes],
-                     'K': {'num': h.num.tolist(), 'den': h.den.tolist()}}
-        if h.shifted_poles:
-            hinf_info['axis_pole_shift'] = {
-                'shift': h.axis_shift, 'poles': [[z.real, z.imag] for z in h.shifted_poles],
-                'note': f'plant poles on the imaginary axis moved to Re = −{h.axis_shift:g} '
-                        'inside the H∞ problem only; the law is verified on the true plant'}
-        law = _hinf_law(h.num, h.den, te, info=hinf_info)
+                        accept=hinf_acceptor(model, weights, hinf_law),
+                        axis_shift=p['hinf.axis_pole_shift'])
+        law = _hinf_law(h.num, h.den, te, info=_hinf_info(h))
         _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
                  refuse_label='H∞')
         laws['hinf'] = law
+        return h
     except DesignError as exc:
         if p['hinf.domain'] == 'continuous':
             raise                      # the problem the user asked for cannot be solved
         failures['hinf'] = str(exc)
         failures['robustified'] = f'needs the H∞ law, which is not served ({exc})'
-    secs['hinf'] = time.perf_counter() - t1
+        return None
 
-    t1 = time.perf_counter()
-    if 'hinf' in laws:
-        try:
-            q = q_from_controller(g.R, g.S, model.A, model.B, h.num, h.den, te)
-            law = _youla_law('robustified', te, base, g.lead, model, q,
-                             {'q_route': 'inversion of the H∞ law (Q has a pole at z = 1)',
-                              'gamma': h.gamma})
-            _require_stable(law, model, 'robustified')
-            _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
-                     refuse_label='robustified')
-            laws['robustified'] = law
-        except DesignError as exc:
-            failures['robustified'] = str(exc)
-    secs['youla_inversion'] = time.perf_counter() - t1
 
-    # The stable-Q law is an addition to the paper: when its problem cannot be solved the
-    # other laws are still served and the reason is reported (a controller asking for it is
-    # refused with that reason).  Nothing is stored before every check has passed.
-    t1 = time.perf_counter()
+def _hinf_info(h):
+    """What the H∞ law's info carries of its design (γ, route, remedies applied, K)."""
+    info = {'gamma': h.gamma, 'gamma_opt': h.gamma_opt, 'domain': h.domain,
+            'route': h.route, 'routes_refused': [list(t) for t in h.tried],
+            'continuous_gamma': h.continuous_gamma,
+            'continuous_note': h.continuous_note, 'regularization': h.regularization,
+            'removed_modes': [[z.real, z.imag] for z in h.removed_modes],
+            'K': {'num': h.num.tolist(), 'den': h.den.tolist()}}
+    if h.shifted_poles:
+        info['axis_pole_shift'] = {
+            'shift': h.axis_shift, 'poles': [[z.real, z.imag] for z in h.shifted_poles],
+            'note': f'plant poles on the imaginary axis moved to Re = −{h.axis_shift:g} '
+                    'inside the H∞ problem only; the law is verified on the true plant'}
+    return info
+
+
+def _inversion_stage(g, h, model, weights, laws, failures):
+    """robustified: Q from the inversion of the served H∞ law (the paper's route)."""
+    if 'hinf' not in laws:
+        return
+    te = model.te
+    try:
+        q = q_from_controller(g.R, g.S, model.A, model.B, h.num, h.den, te)
+        law = _youla_law('robustified', te, (g.R, g.S, g.T), g.lead, model, q,
+                         {'q_route': 'inversion of the H∞ law (Q has a pole at z = 1)',
+                          'gamma': h.gamma})
+        _require_stable(law, model, 'robustified')
+        _verdict(law, model, weights, h.gamma if h.domain == 'sampled' else None,
+                 refuse_label='robustified')
+        laws['robustified'] = law
+    except DesignError as exc:
+        failures['robustified'] = str(exc)
+
+
+def _stable_q_stage(p, g, model, weights, laws, failures):
+    """robustified_integral: Eq. (22) over stable Q; its report ({} when refused).
+
+    The stable-Q law is an addition to the paper: when its problem cannot be solved the
+    other laws are still served and the reason is reported (a controller asking for it is
+    refused with that reason).  Nothing is stored before every check has passed."""
+    te = model.te
     rho, rho_source = youla_rho(p)
     try:
         # Δ′ = 1 − ρq⁻¹ stands for Δ inside the Eq. (22) problem only (ρ from the integral
         # time the user chose); the law that runs keeps the exact Δ and is verified as served
-        law2, rep = _stable_q_law(g, base, model, weights, te, p, rho)
-        source = {'rho_source': rho_source, 'integral_time': -te / np.log(rho)}
-        rep.update(source)
-        law2.info['q_reduction'].update(source)
-        laws['robustified_integral'] = law2
+        law, rep = _stable_q_law(g, (g.R, g.S, g.T), model, weights, te, p, rho)
     except DesignError as exc:
         failures['robustified_integral'] = str(exc)
-        rep = {}                       # nothing served: no figures of it either
-    secs['youla_stable_q'] = time.perf_counter() - t1
-    secs['total'] = time.perf_counter() - t0
-    laws = {k: laws[k] for k in LAW_NAMES if k in laws}
+        return {}                      # nothing served: no figures of it either
+    source = {'rho_source': rho_source, 'integral_time': -te / np.log(rho)}
+    rep.update(source)
+    law.info['q_reduction'].update(source)
+    laws['robustified_integral'] = law
+    return rep
+
+
+def _slip_hint(weights, laws, failures):
+    """A weight that looks like a slip (:func:`weight_slip_hint`) named in every served law's
+    warnings and every refusal (a refused law may be refused for the same slip)."""
     hint = weight_slip_hint(weights)
+    if not hint:
+        return failures
     for law in laws.values():
-        if hint and law.info['verdict']['warnings']:
+        if law.info['verdict']['warnings']:
             law.info['verdict']['warnings'].append(f'hint: {hint}')
-    if hint:                           # a refused law may be refused for the same slip
-        failures = {n: f'{why}; hint: {hint}' for n, why in failures.items()}
-    return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
-                  laws=laws, hinf=h, q_report=rep, seconds=secs, failures=failures)
+    return {n: f'{why}; hint: {hint}' for n, why in failures.items()}
 
 
 def _stable_q_law(g, base, model, weights, te, p, rho):
@@ -349,5 +443,6 @@ def _require_stable(law, model, label, hint=''):
     poles = closed_loop_poles(law, model)
     rad = float(np.max(np.abs(poles))) if poles.size else 0.0
     if not rad < 1.0:
+        hint = hint() if callable(hint) else hint
         raise DesignError(f'{label}: the law does not stabilize the analysis plant '
                           f'(closed-loop pole radius {rad:.6f} ≥ 1); change the tuning{hint}')
