@@ -142,6 +142,8 @@ def _warn_polynomials(d):
 
 
 def cmd_design(args, out):
+    if args.export and not args.out:   # before the design, which takes seconds
+        raise UsageError('--export needs --out FILE')
     p, _ = _params(args)
     d = design_all(p)
     doc = d.to_dict()
@@ -191,10 +193,17 @@ def _print_verdict(ld, out):
         return
     gm = v.get('gain_margin_db')
     pm = v.get('phase_margin_deg')
-    claim = (f'peak {v["mixed_peak"]:.6g} vs γ {v["gamma"]:.6g}' if v.get('gamma') is not None
-             else f'mixed peak {v["mixed_peak"]:.6g}')
-    print(f'  verdict: {"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole '
-          f'radius {v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
+    bounds = (f'max |W1·Sd| {v["w1sd_peak"]:.4g}, max |W3·Sc| {v["w3sc_peak"]:.4g}')
+    if v.get('gamma') is None:         # the primary GPC: designed without the weights
+        head = (f'{"stable" if v["stable"] else "UNSTABLE"}, no H∞ bound claimed (mixed peak '
+                f'{v["mixed_peak"]:.6g}; {bounds})')
+    else:
+        spec = ('stable, |W1·Sd| < 1, |W3·Sc| < 1' if v.get('gamma_label')
+                else 'stable, mixed peak ≤ γ')
+        head = (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} ({spec}): peak '
+                f'{v["mixed_peak"]:.6g} vs {v.get("gamma_label") or "γ"} {v["gamma"]:.6g}; '
+                f'{bounds}')
+    print(f'  verdict: {head}; pole radius {v["closed_loop_pole_radius"]:.6f}, GM '
           f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
           f' modulus margin {v["modulus_margin"]:.3f}', file=out)
     if 'axis_pole_shift' in ld:
@@ -360,8 +369,8 @@ def build_parser():
     s.add_argument('--csv', help='write the time series to this CSV file')
     r = command('report', cmd_report, 'figures like Figs 3–7 and a markdown report')
     r.add_argument('--out', required=True, help='output directory')
-    pa = sub.add_parser('params', help='every parameter: type, default, range, meaning',
-                        formatter_class=fmt)
+    pa = sub.add_parser('params', help='every parameter: value, default, type, range, meaning',
+                        parents=[cfg], formatter_class=fmt)
     pa.add_argument('--json', action='store_true', help='machine-readable output')
     pa.set_defaults(func=cmd_params)
     from . import identify_cli, replay_cli
@@ -371,7 +380,10 @@ def build_parser():
 
 
 def cmd_params(args, out):
-    """``rgpc params``: the one table of parameters (core/config.py), as text or JSON."""
+    """``rgpc params``: the one table of parameters (core/config.py), as text or JSON: each
+    field's type, range and meaning, its default (what a field left out of a file gets) and
+    the value that runs with ``--params`` and ``--set`` (default: the shipped paper.yaml)."""
+    p, path = _params(args)
     rows = []
     for f in FIELDS:
         rng = None
@@ -379,14 +391,17 @@ def cmd_params(args, out):
             rng = list(f.choices)
         elif f.lo is not None:
             rng = [f.lo, f.hi]
-        rows.append({'name': f.name, 'type': f.kind, 'default': f.default, 'range': rng,
-                     'meaning': f.description})
+        rows.append({'name': f.name, 'type': f.kind, 'default': f.default, 'value': p[f.name],
+                     'range': rng, 'meaning': f.description})
     if args.json:
-        return {'parameters': rows}
+        return {'params': path, 'parameters': rows}
+    print(f'values from {path} (--params; a field it leaves out takes the default)', file=out)
     for r in rows:
         rng = ('' if r['range'] is None else ' one of ' + ', '.join(r['range'])
                if isinstance(r['range'][0], str) else f' in [{r["range"][0]}, {r["range"][1]}]')
-        print(f'{r["name"]:32s} {r["type"]:12s} default {r["default"]!r}{rng}\n'
+        shown = (f'{r["value"]!r}' if r['value'] == r['default']
+                 else f'{r["value"]!r} (default {r["default"]!r})')
+        print(f'{r["name"]:32s} {r["type"]:12s} {shown}{rng}\n'
               f'{"":32s} {r["meaning"]}', file=out)
     return None
 

@@ -4,6 +4,7 @@ when Te changes, one default configuration for every command."""
 
 import io
 import json
+import re
 
 import pytest
 
@@ -69,3 +70,46 @@ def test_every_command_reads_the_same_default_configuration():
     for cmd in ('design', 'analyze', 'simulate'):
         assert ap.parse_args([cmd]).params == config_path(cli.DEFAULT_PARAMS)
     assert ap.parse_args(['report', '--out', 'x']).params == config_path(cli.DEFAULT_PARAMS)
+
+
+def test_params_shows_the_value_that_runs_beside_the_default(capsys):
+    """paper.yaml (the default file) sets model.extra_delay = 1, the table default is 0:
+    `rgpc params` shows what runs without --params, and follows --params / --set."""
+    code, out, _ = run(capsys, 'params', '--json')
+    rows = {r['name']: r for r in json.loads(out)['parameters']}
+    assert rows['model.extra_delay']['default'] == 0 and rows['model.extra_delay']['value'] == 1
+    code, out, _ = run(capsys, 'params', '--json', '--params', config_path('default.yaml'),
+                       '--set', 'gpc.lambda=0.5')
+    rows = {r['name']: r for r in json.loads(out)['parameters']}
+    assert rows['model.extra_delay']['value'] == 0 and rows['gpc.lambda']['value'] == 0.5
+    code, text, _ = run(capsys, 'params')
+    line = next(ln for ln in text.splitlines() if ln.startswith('model.extra_delay'))
+    assert '1 (default 0)' in line
+
+
+def test_export_without_out_is_refused_before_designing(capsys, monkeypatch):
+    def no_design(p):
+        raise AssertionError('designed before refusing')
+    monkeypatch.setattr(cli, 'design_all', no_design)
+    code, _, err = run(capsys, 'design', '--export', 'json')
+    assert code == 2 and '--export needs --out FILE' in err
+
+
+def test_the_primary_verdict_claims_no_hinf_bound(capsys):
+    """The primary GPC is designed without W1, W3: its verdict says so and shows the bounds
+    it misses, instead of 'spec met' (paper.yaml: max |W3·Sc| = 31.7, the two-delay design
+    model on the one-delay plant)."""
+    code, text, _ = run(capsys, 'design')
+    block = text.split('[primary]')[1].split('\n[')[0]
+    verdict = next(ln for ln in block.splitlines() if 'verdict:' in ln)
+    assert 'no H∞ bound claimed' in verdict and 'spec met' not in verdict
+    assert float(re.search(r'max \|W3·Sc\| ([\d.]+)', verdict).group(1)) > 1
+    hinf = text.split('[hinf]')[1].split('\n[')[0]
+    assert 'spec met (stable, mixed peak ≤ γ)' in hinf
+
+
+def test_a_backwards_denominator_gets_a_hint(capsys):
+    code, _, err = run(capsys, 'design', '--set', 'plant.den=[1000.0, 700.0, 30.0, 1.0]')
+    assert code == 2
+    assert 'plant.den is read in descending powers of s' in err
+    assert 'write [1.0, 30.0, 700.0, 1000.0]' in err

@@ -197,7 +197,8 @@ def _primary_stage(p, model, dmodel, weights):
                        tuple(p['gpc.t_filter']))
     g = design_gpc(dmodel.A, dmodel.B, tuning)
     law = Law('primary', model.te, g.R, g.S, g.T, g.lead, info={'gains': g.gains.tolist()})
-    _require_stable(law, model, 'primary GPC', hint=lambda: _dead_time_hint(p, model, dmodel))
+    _require_stable(law, model, 'primary GPC',
+                    hint=lambda: _dead_time_hint(p, model, dmodel) + _coefficient_order_hint(p))
     _require_not_marginal(law, model, dmodel, p)
     _verdict(law, model, weights, None)
     return g, law
@@ -227,6 +228,19 @@ def _dead_time_hint(p, model, dmodel):
             return hint + f'; checked: {said} gives a stable loop (pole radius {radius:.4f})'
     return hint + ('; none of model.extra_delay = 0, a longer horizon or a 10–100× gpc.lambda '
                    'stabilizes it: the plant may need a slower design (gpc.nu, gpc.t_filter)')
+
+
+def _coefficient_order_hint(p):
+    """A note when a denominator reads like ascending powers of s (constant term first) —
+    the configuration's polynomials in s are descending (python-control's order): a monic
+    polynomial written backwards ends in 1 and starts with its constant term."""
+    for field in ('plant.den', 'model.den'):
+        den = list(p.get(field) or [])
+        if len(den) > 1 and den[-1] == 1.0 and abs(den[0]) > 1.0:
+            return (f'; hint: {field} is read in descending powers of s (highest first): '
+                    f'{den} is {den[0]:g}·s^{len(den) - 1} + … + 1 — if you meant '
+                    f'{den[-1]:g}·s^{len(den) - 1} + … + {den[0]:g}, write {den[::-1]}')
+    return ''
 
 
 def _primary_pole_radius(p, model):
