@@ -15,7 +15,7 @@ Per run and Te, interleaved (so a change of the machine's load hits both alike):
   are read here).
 
 ``--priority P`` runs the bare timer and the loop's plant and controller alike with SCHED_FIFO
-priority P (README "Real time"); by default both run at normal priority.
+priority P (doc/ros-interface.md, "Two loop modes"); by default both run at normal priority.
 
 Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback).  A
 sample whose command did not arrive before the next sample instant is a missed deadline

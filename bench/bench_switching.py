@@ -1,4 +1,4 @@
-"""Transfer methods compared on the switching bound (README, "Bumpless switching"): every
+"""Transfer methods compared on the switching bound (doc/switching.md): every
 ordered pair of the four laws, switched every ``--every`` samples from k = 1 to 400 of the
 paper's scenario (6 s, seed 0), worst ratio per method and, for the method that runs, per pair.
 

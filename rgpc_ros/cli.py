@@ -2,7 +2,7 @@
 
 Every subcommand takes ``--params FILE`` (default: the shipped ``config/paper.yaml``) and
 ``--set name=value`` overrides (YAML values, e.g. ``--set gpc.n2=8``), and prints text or,
-with ``--json``, one JSON object (schema in the README).  A user's mistake exits with code 2
+with ``--json``, one JSON object (schema in doc/cli.md).  A user's mistake exits with code 2
 and one line on stderr; no traceback.  Anything unexpected (a bug) exits with code
 :data:`EXIT_INTERNAL` and one line naming the exception.
 """

@@ -14,7 +14,7 @@ import tempfile
 __all__ = ['DEFAULT_DOMAIN_ID', 'MAX_DOMAIN_ID', 'ensure_local_discovery', 'claim_domain_id',
            'release_domain_id']
 
-#: domain of the node entry points when ROS_DOMAIN_ID is not set (README: "Domains")
+#: domain of the node entry points when ROS_DOMAIN_ID is not set (README, "Discovery stays on this machine")
 DEFAULT_DOMAIN_ID = 42
 #: highest domain ID whose DDS ports stay below Linux's ephemeral range
 MAX_DOMAIN_ID = 101
@@ -24,7 +24,7 @@ _held = {}                     # domain id → open lock file (held until releas
 
 def ensure_local_discovery():
     """Keep discovery on this machine unless the user chose otherwise (values already in the
-    environment win: that is how a multi-machine user opts out, see the README)."""
+    environment win: that is how a multi-machine user opts out, see doc/ros-interface.md)."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(DEFAULT_DOMAIN_ID))
 

@@ -3,7 +3,7 @@ joint names inside the messages, what each message carries, and sample index ↔
 
 Every message of the loop is stamped with its sample: sample k is stamped k·Te seconds of
 the loop's time (exact in integer nanoseconds), so any reader — a node, ``rgpc replay``,
-Foxglove — aligns the signals by stamp.  Message layout (README: "Topics, services,
+Foxglove — aligns the signals by stamp.  Message layout (doc/ros-interface.md: "Topics, services,
 parameters"):
 
 ========================  =======================  =========================================

@@ -126,7 +126,7 @@ class Law:
         return roots(self.implemented[0])
 
     def to_dict(self):
-        """JSON-ready description (see the README's schema)."""
+        """JSON-ready description (schema in doc/cli.md)."""
         s, r, t = self.implemented
         out = {'R': _lst(self.R), 'S': _lst(self.S), 'T': _lst(self.T), 'lead': int(self.lead),
                'implemented': {'R': _lst(r), 'S': _lst(s), 'T': _lst(t),

@@ -49,7 +49,7 @@ def balanced_realization(a, b, c, d, dico='C'):
     mixed-sensitivity problem then have reciprocal condition numbers of 1e-17 and slycot
     sb10ad reports no stabilizing controller at any γ, or a wrong γ_opt.  Square-root
     balancing (slycot ab09md, scaling first) of the stable part, with any unstable part kept
-    in Schur coordinates, makes it solvable again (see README, "Short sample times").
+    in Schur coordinates, makes it solvable again (see doc/performance.md, "Short sample times").
     ``dico`` is 'C' (stable = Re λ < 0) or 'D' (|λ| < 1).  States that are numerically
     uncontrollable or unobservable (Hankel singular value below n·eps·‖G‖_H) are dropped;
     the transfer function is kept.  On a slycot failure the realization is returned as given.

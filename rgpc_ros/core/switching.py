@@ -1,6 +1,6 @@
 """Law switching: every law runs at once, one drives the actuator, a switch is a short blend.
 
-Bumpless here is a property of the **output** (see the README, "Bumpless switching"): over
+Bumpless here is a property of the **output** (see doc/switching.md): over
 the 2 s after a switch, max |y − w| stays within 2 × the larger of the two laws' own max
 |y − w| over the same samples, and the command's rate stays that of the laws run alone.
 
@@ -18,7 +18,7 @@ The mechanism (:class:`LawSwitcher`, what the controller node runs):
 
 Offline (:func:`simulate_switches`): the runtime law objects on the exact ZOH plant with the
 scenario's d and η, a switch at sample k meaning samples k, k+1, … are the new law's (the
-controller node's convention).  The transfer methods the README compares with this one live
+controller node's convention).  The transfer methods doc/switching.md compares with this one live
 in bench/bench_switching.py.
 """
 

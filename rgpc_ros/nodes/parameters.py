@@ -95,9 +95,9 @@ def diagnostics_period(node, te):
 
 
 def realtime_priority(node):
-    """Declare ``realtime_priority`` and return it (README "Real time")."""
+    """Declare ``realtime_priority`` and return it (doc/ros-interface.md, "Two loop modes")."""
     return int(node_param(node, 'realtime_priority', 0, 'real time: SCHED_FIFO priority of '
-                          'this process\'s threads (0 = normal scheduling; README "Real time")'))
+                          'this process\'s threads (0 = normal scheduling; doc/ros-interface.md)'))
 
 
 def fields_with_prefix(*prefixes):

@@ -12,7 +12,7 @@ __all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'qos_for',
 #: sample stays in the writer until every matched reader has acknowledged it, so a lagging
 #: subscriber (the recorder under load) slows the publisher instead of losing samples; Fast
 #: DDS bounds the queue by its resource limits (5000 samples by default), beyond which a
-#: publish blocks (README: "Recording and replay").  ``depth`` is unused under keep-all.
+#: publish blocks (doc/recording.md).  ``depth`` is unused under keep-all.
 LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
 #: Disturbance samples, published ahead of the loop in windows: the same guarantee.
