@@ -4,13 +4,13 @@ without, same run.
     .venv/bin/python bench/bench_redesign.py [--seconds 30] [--runs 3] [--te 0.01]
                                              [--every 4] [--setups one_process processes]
 
-A client in a process of its own (bench/redesign_client.py, as ``ros2 param set`` would)
-changes gpc.lambda every ``--every`` s (default 4) while the loop runs in real time (robustified law), so
-every write is a full re-design (all four laws, the exact exports) on the design server's
+A client in a process of its own (bench/redesign_client.py, as ``ros2 param set`` would) changes
+gpc.lambda every ``--every`` s (default 4) while the loop runs in real time (robustified law),
+so every write is a full re-design (all four laws, the exact exports) on the design server's
 worker process, and a reload of every law in the controller (conditioned a slice per sample,
-swapped in at once).  Per run: the loop without re-designs, then with; missed deadlines of
-both (goal: none caused — the same count with as without), the re-designs served, and
-p99 jitter of both.
+swapped in at once).  Per run: the loop without re-designs, then with; missed deadlines of both
+(goal: none caused — the same count with as without), the re-designs served, and p99 jitter of
+both.
 """
 
 import argparse

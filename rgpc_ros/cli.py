@@ -24,7 +24,8 @@ from .core.laws import LAW_NAMES
 from .core.simulate import simulate, table1_metrics
 from .paths import config_path
 
-__all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER', 'EXIT_INTERNAL']
+__all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER',
+           'EXIT_INTERNAL']
 
 #: the configuration every command reads unless --params says otherwise (the paper's)
 DEFAULT_PARAMS = 'paper.yaml'

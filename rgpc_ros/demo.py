@@ -86,7 +86,8 @@ def claims(analysis, runs):
         k = len(r.signals.t) if mask is None else int(np.count_nonzero(mask(r)))
         return f'{k} of {r.expected} samples'
 
-    noisy_mask = (lambda r: r.signals.t >= r.scenario.noise_start - 1e-12)
+    def noisy_mask(r):
+        return r.signals.t >= r.scenario.noise_start - 1e-12
     if 'primary' in m:
         noisy = m['primary']['band_max'] is not None      # the run reaches the noise
         bp = m['primary']['band_max'] - m['primary']['band_min'] if noisy else None

@@ -14,7 +14,8 @@ import tempfile
 __all__ = ['DEFAULT_DOMAIN_ID', 'MAX_DOMAIN_ID', 'ensure_local_discovery', 'claim_domain_id',
            'release_domain_id']
 
-#: domain of the node entry points when ROS_DOMAIN_ID is not set (README, "Discovery stays on this machine")
+#: domain of the node entry points when ROS_DOMAIN_ID is not set (README, "Discovery stays on
+#: this machine")
 DEFAULT_DOMAIN_ID = 42
 #: highest domain ID whose DDS ports stay below Linux's ephemeral range
 MAX_DOMAIN_ID = 101

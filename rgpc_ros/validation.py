@@ -22,7 +22,7 @@ import math
 import time
 from collections import Counter
 
-from .interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
+from .interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE, sample_of_ns
 
 __all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
            'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
@@ -67,8 +67,7 @@ def k_max(te):
 
 def sample_index(sec, nanosec, te):
     """Sample index of a stamp, refused when it is negative or beyond :func:`k_max`."""
-    ns = int(sec) * 1_000_000_000 + int(nanosec)
-    k = int(round(ns / (te * 1e9)))
+    k = sample_of_ns(int(sec) * 1_000_000_000 + int(nanosec), te)
     if k < 0 or k > k_max(te):
         raise Refused('stamp_range', f'stamp {sec}.{int(nanosec):09d} s is sample {k}, '
                       f'outside 0 … {k_max(te)}')

@@ -82,7 +82,8 @@ def test_proposed_w3_covers_the_true_relative_error(case):
     cfg, target, p, data, ident = case
     w = frequency_grid(p['plant.te'], 800)
     g0, _ = true_response(p, w)
-    _, gc = continuous_error(ident.model, ident.num, ident.den, w, ident.delay)   # the design's plant
+    # the design's plant
+    _, gc = continuous_error(ident.model, ident.num, ident.den, w, ident.delay)
     true_rel = np.abs(g0 - gc) / np.abs(gc)
     assert np.all(w3_magnitude(ident.w3_num, ident.w3_den, w, p['plant.te']) >= true_rel)
 

@@ -73,7 +73,8 @@ def margins(L, w, loop=None, w_nyquist=None):
     ``gain_margin_upper`` the least one above 1 (how much the gain may grow) and
     ``gain_margin_lower`` the largest one below 1 (how much it may shrink; conditionally
     stable loops); z = −1 counts as a crossing when ``w_nyquist`` = π/Te is given and L is
-    negative there, and so does z = 1 (ω = 0) when L is finite and negative there.  The phase margin is the one of least |PM| over the |L| = 1 crossings,
+    negative there, and so does z = 1 (ω = 0) when L is finite and negative there.  The
+    phase margin is the one of least |PM| over the |L| = 1 crossings,
     PM = (∠L mod 360°) − 180°; the modulus (stability) margin is min |1 + L|.
     """
     from scipy.optimize import brentq, minimize_scalar

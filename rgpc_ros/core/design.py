@@ -234,10 +234,10 @@ def _coefficient_order_hint(p):
     """A note when a denominator reads like ascending powers of s (constant term first) —
     the configuration's polynomials in s are descending (python-control's order): a monic
     polynomial written backwards ends in 1 and starts with its constant term."""
-    for field in ('plant.den', 'model.den'):
-        den = list(p.get(field) or [])
+    for name in ('plant.den', 'model.den'):
+        den = list(p.get(name) or [])
         if len(den) > 1 and den[-1] == 1.0 and abs(den[0]) > 1.0:
-            return (f'; hint: {field} is read in descending powers of s (highest first): '
+            return (f'; hint: {name} is read in descending powers of s (highest first): '
                     f'{den} is {den[0]:g}·s^{len(den) - 1} + … + 1 — if you meant '
                     f'{den[-1]:g}·s^{len(den) - 1} + … + {den[0]:g}, write {den[::-1]}')
     return ''

@@ -251,7 +251,8 @@ def export_law(law, model, w=None):
     raw = realize_law(law)
     mini = _minimal_schur(*raw)
     cands = [('real Schur form of the minimal realization', mini)]
-    rad = lambda a: float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+    def rad(a):
+        return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
     if raw[0].shape[0] > mini[0].shape[0] and rad(raw[0]) <= rad(mini[0]) + 1e-9:
         t, u = linalg.schur(raw[0], output='real')
         cands.append(('real Schur form of the structural realization (order '

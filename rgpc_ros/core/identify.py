@@ -31,9 +31,10 @@ Why this is consistent:
   the plant and the direct PEM is again consistent; the residual whiteness test below is the
   check that the noise model is adequate.
 
-Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a
-(na_max, na_max, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion N·log V + 2p of the PEM fit
-on the estimation part (the validation fit of each candidate is reported).
+Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a (na_max,
+na_max, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion
+N·log V + 2p of the PEM fit on the estimation part (the validation fit of each candidate is
+reported).
 
 Validation, on the held-out last part of the record (the model simulated over the whole
 record, so initial conditions are exact): fit % = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); residual
@@ -217,7 +218,8 @@ def fit_arx(u, y, na, nb, nk):
     if sv.size == 0 or sv[-1] <= 1e-10 * sv[0]:
         raise IdentificationError(
             f'order the data cannot support: na={na} nb={nb} nk={nk} is not identifiable '
-            f'from this input (regression rank deficient, condition {sv[0] / max(sv[-1], 1e-300):.1e}); '
+            f'from this input (regression rank deficient, condition '
+            f'{sv[0] / max(sv[-1], 1e-300):.1e}); '
             'lower the order or excite more frequencies')
     th, *_ = np.linalg.lstsq(phi, yy, rcond=None)
     e = yy - phi @ th
@@ -308,7 +310,7 @@ def select_delay(u, y, te, nk_max=10, n_est=None, order=3):
         except IdentificationError:
             continue
     if not losses:
-        raise IdentificationError('no delay in 1 … {nk_max} gives a model of this data')
+        raise IdentificationError(f'no delay in 1 … {nk_max} gives a model of this data')
     return min(losses, key=losses.get), losses
 
 
@@ -507,7 +509,7 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
                 if best is None or aic < best[0]:
                     best = (aic, m)
         if best is None:
-            raise IdentificationError('no model order up to na = {na_max} fits this data')
+            raise IdentificationError(f'no model order up to na = {na_max} fits this data')
         model = best[1]
     else:
         na, nb, nk = (int(v) for v in order)

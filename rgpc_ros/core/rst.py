@@ -52,8 +52,8 @@ class RuntimeLaw:
     lead : int
         T acts on w(t + lead − k); the caller passes w(t + lead) to :meth:`step`.
     q_ss, q_drive, A, B : optional
-        Youla filter as a discrete state space (a, b, c, d), what drives it ('eps' or 'delta_eps'), and the
-        plant polynomials of ε = A y − B u(t−1).
+        Youla filter as a discrete state space (a, b, c, d), what drives it ('eps' or
+        'delta_eps'), and the plant polynomials of ε = A y − B u(t−1).
     u_min, u_max, du_max : float
         Actuator limits (±inf for none).
     anti_windup : bool

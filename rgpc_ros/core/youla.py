@@ -15,8 +15,8 @@ Two ways to choose Q, served as two laws:
 * :func:`q_mixed_sensitivity` — "robustified_integral": Eq. (22) solved over stable Q, which
   keeps the integral action of the primary law.
 
-Q is kept as a discrete state-space filter in (discrete) balanced coordinates (well conditioned even at
-order 30+, unlike expanded polynomials) and run that way.
+Q is kept as a discrete state-space filter in (discrete) balanced coordinates (well
+conditioned even at order 30+, unlike expanded polynomials) and run that way.
 """
 
 from dataclasses import dataclass, field
@@ -194,7 +194,8 @@ def q_mixed_sensitivity(R0, S0, A, B, weights, te, rho=0.999, order=12,
 
     With Pc = AΔS0 + q⁻¹BR0 and M = q⁻¹ABΔ/Pc, Eq. (17)/(19) give Sd1 = Sd0 − MQ and
     Sc1 = Sc0 + MQ, so Eq. (22) is min over stable Q of ‖[W1(Sd0 − MQ); W3(Sc0 + MQ)]‖∞
-    (Eq. 22 as printed: a W2 given for the H∞ law is not part of it).  Inside the design only, Δ in M is replaced by
+    (Eq. 22 as printed: a W2 given for the H∞ law is not part of it).  Inside the design
+    only, Δ in M is replaced by
     Δ′ = 1 − ρq⁻¹: Δ's zero at z = 1 lies on the unit circle, which the Riccati solution
     rejects.  The law keeps the exact Δ, and any stable Q keeps the loop stable.
 

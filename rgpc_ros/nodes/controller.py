@@ -295,8 +295,7 @@ class ControllerNode(Node):
         last = self.gate.last
         if last is None:
             return None
-        st = msg.header.stamp
-        k = interface.sample_of_ns(st.sec * 1_000_000_000 + st.nanosec, self.te)
+        k = interface.sample_of(msg.header.stamp, self.te)
         return k if last < k <= min(last + self.gate.window, self._k_max) else None
 
     def _checked(self, msg):

@@ -4,21 +4,22 @@
   parameter services (``ros2 param set /design_server gpc.n2 8``); a write that changes no
   design field (``use_sim_time``, a value equal to the current one) designs nothing.  The
   on-set callback validates the values and starts the design on a worker **process**
-  (``design_worker``: ``process``, started once with the node, 'forkserver'; ``thread`` keeps
-  it in this process), so neither the executor nor — through the GIL — a real-time loop in
-  the same process waits for it (a design may take seconds: N2 = 1000 takes ≈ 30 s); the
-  worker also builds everything served (values, content hash), the node only swaps the
-  finished result in.  It waits up to ANSWER_WAIT s for it: a design that fails by then is refused through
-  SetParametersResult with the reason.  A design that finishes later is committed and
-  announced then; if it fails, the reason is logged and announced (``error``) and the design
-  fields go back to the served design's values.  The laws already served stay either way.
+  (``design_worker``: ``process``, started once with the node, 'forkserver'; ``thread`` keeps it
+  in this process), so neither the executor nor — through the GIL — a real-time loop in the same
+  process waits for it (a design may take seconds: N2 = 1000 takes ≈ 30 s); the worker also
+  builds everything served (values, content hash), the node only swaps the finished result
+  in.  It waits up to ANSWER_WAIT s for it: a design that fails by then is refused through
+  SetParametersResult with the reason.  A design that finishes later is committed and announced
+  then; if it fails, the reason is logged and announced (``error``) and the design fields go
+  back to the served design's values.  The laws already served stay either way.
 * Each served design has an identity, ``design_id`` = ``<content hash>@<server start, ns>``:
   a restarted server (its version counter starts again at 1) announces a new identity, and
   the controller loads whatever design has an identity other than its own.
 * ``/rgpc/get_law`` (rcl_interfaces/srv/GetParameters) serves the laws as typed values:
   names ``version``, ``design_id``, ``laws`` and ``<law>.<key>`` with the keys
   :data:`rgpc_ros.core.laws.SPEC_KEYS` of :meth:`~rgpc_ros.core.laws.Law.runtime_spec`
-  (``kind``, ``lead``, ``te``, ``S``, ``R``, ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus ``<law>.paper.R/S/T`` (paper convention) and
+  (``kind``, ``lead``, ``te``, ``S``, ``R``, ``T``, ``A``, ``B``, ``q_n``, ``q_a`` …) plus
+  ``<law>.paper.R/S/T`` (paper convention) and
   ``<law>.gamma``; the exact export ``<law>.state_space.{n,te,lead,inputs,output,A,B,C,D}``
   (inputs [w(t+lead), y(t)], output u(t); matrices row-major), ``<law>.sos.{w,y}`` and
   ``<law>.accuracy.{paper,implemented,state_space,sos}``.  Unknown names come back as
@@ -125,7 +126,7 @@ class DesignServer(Node):
         self.pub = self.create_publisher(String, DESIGN, LATCHED_QOS)
         self.create_service(GetParameters, GET_LAW, self._on_get)
         self.create_service(Trigger, REDESIGN, self._on_redesign)
-        flat = parameters.flat_params(self, DESIGN_FIELDS)
+        flat = parameters.current_values(self, DESIGN_FIELDS)
         try:
             self._commit(flat, self._design(flat))
         except Exception as exc:  # noqa: BLE001 - reported, the node stays up
@@ -213,12 +214,12 @@ class DesignServer(Node):
             if self._served_flat is not None:
                 self.set_parameters(parameters.overrides_from_flat(
                     {k: v for k, v in self._served_flat.items()
-                     if v != parameters.flat_params(self, [k])[k]}))
+                     if v != parameters.current_values(self, [k])[k]}))
 
     def _requested(self, params):
         """The design fields after ``params`` are applied, and whether any of them differs
         from what is served or being designed."""
-        flat = parameters.flat_params(self, DESIGN_FIELDS)
+        flat = parameters.current_values(self, DESIGN_FIELDS)
         for prm in params:
             if prm.name not in DESIGN_FIELDS:
                 continue
@@ -255,7 +256,7 @@ class DesignServer(Node):
         return response
 
     def _on_redesign(self, request, response):
-        flat = parameters.flat_params(self, DESIGN_FIELDS)
+        flat = parameters.current_values(self, DESIGN_FIELDS)
         if self._job is not None:
             response.success, response.message = False, 'a design is running; try again'
             return response

@@ -4,7 +4,8 @@ this package runs a loop in-process (the demo, the tests and the benchmarks use 
 
 ``rgpc_loop --ros-args --params-file config/paper.yaml`` runs the paper's experiment in
 lock-step and exits when the plant has run ``scenario.duration``;
-``--ros-args -p mode:=real_time`` samples on the wall clock instead (doc/ros-interface.md, "Two loop modes").
+``--ros-args -p mode:=real_time`` samples on the wall clock instead (doc/ros-interface.md,
+"Two loop modes").
 The recorder joins when the environment has RGPC_LOOP_RECORD=1.
 """
 

@@ -10,7 +10,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from ..core.config import FIELD_BY_NAME, validate
 
-__all__ = ['descriptor', 'declare_fields', 'node_param', 'flat_params', 'fields_with_prefix',
+__all__ = ['descriptor', 'declare_fields', 'node_param', 'current_values', 'fields_with_prefix',
            'shared_params', 'diagnostics_period', 'realtime_priority', 'overrides_from_flat']
 
 _PARAMETER_TYPE = {'double': ParameterType.PARAMETER_DOUBLE,
@@ -63,7 +63,7 @@ def node_param(node, name, default, description, choices=None, read_only=True):
     return value
 
 
-def flat_params(node, names):
+def current_values(node, names):
     """Current values of ``names`` as a flat dict (unset arrays → [])."""
     out = {}
     for name in names:
@@ -83,7 +83,7 @@ def shared_params(node, names):
     """Declare the shared fields ``names`` read-only on ``node`` and return their values
     validated (:func:`rgpc_ros.core.config.validate`; the other fields at their defaults)."""
     declare_fields(node, names, read_only=True)
-    return validate(flat_params(node, names), strict=False)
+    return validate(current_values(node, names), strict=False)
 
 
 def diagnostics_period(node, te):

@@ -1,10 +1,10 @@
 """plant_node: the hydraulic actuator, simulated exactly under zero-order hold at Te.
 
 Lock-step (default): sample k is published only when the command for sample k − 1 has been
-applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is deterministic and equals
-``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at Te samples the plant;
-a command that has not arrived by the next sample instant is counted late (a missed
-deadline) and the last one is held; samples before the first command ever arrives are
+applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is
+deterministic and equals ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at
+Te samples the plant; a command that has not arrived by the next sample instant is counted late
+(a missed deadline) and the last one is held; samples before the first command ever arrives are
 counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
 they are rare).  The counts end the ``run complete`` log line.
 
@@ -16,11 +16,11 @@ of the loop's time), in both modes.  Disturbance samples come in windows (one me
 /rgpc/tick, every ``tick_every`` samples): per sample only the measurement goes out and the
 command comes in.
 
-Start: sample 0 goes out only when the controller (and the disturbance node) are there,
-matched both ways, every subscriber seen on the plant's own topics is matched, and every node
-named in ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of
-``wait_for_topics`` — all of it for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing;
-after ``start_timeout`` s (0 = wait for ever) the plant gives up without running.
+Start: sample 0 goes out only when the controller (and the disturbance node) are there, matched
+both ways, every subscriber seen on the plant's own topics is matched, and every node named in
+``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of ``wait_for_topics`` — all of
+it for ``start_settle`` s on end.  Until then a log line every 2 s names who is missing; after
+``start_timeout`` s (0 = wait for ever) the plant gives up without running.
 """
 
 import math
@@ -131,7 +131,8 @@ class PlantNode(Node):
         self.state = 'starting'      # starting | await_disturbance | await_command | done
         self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
-                      'bad_commands': 0, 'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
+                      'bad_commands': 0, 'missing_disturbance': 0,
+                      'periods': deque(maxlen=1_000_000)}
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()

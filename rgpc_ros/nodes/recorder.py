@@ -83,7 +83,7 @@ class RecorderNode(Node):
         self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
-        meta = run_metadata(parameters.flat_params(self, shared), law='', mode='',
+        meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
         self.failed = None
