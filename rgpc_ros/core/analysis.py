@@ -9,6 +9,7 @@ design's own criterion.  Loop: u = F w − K y, y = G u + d, G = q⁻¹B/A::
 """
 
 import numpy as np
+from scipy.optimize import brentq, minimize_scalar
 
 from .polynomials import DELTA, evaluate, padd, pmul, pshift, roots
 from .statespace import warp
@@ -77,36 +78,63 @@ def margins(L, w, loop=None, w_nyquist=None):
     phase margin is the one of least |PM| over the |L| = 1 crossings,
     PM = (∠L mod 360°) − 180°; the modulus (stability) margin is min |1 + L|.
     """
-    from scipy.optimize import brentq, minimize_scalar
     w = np.asarray(w, float)
     L = np.asarray(L, complex)
-    f = loop if loop is not None else (lambda x: np.interp(x, w, L.real) + 1j * np.interp(
-        x, w, L.imag))
+    at = _evaluator(L, w, loop)
+    w180, r180 = _phase_crossings(L, w, at, loop, w_nyquist)
+    out = _gain_margins(w180, r180)
+    pm, w_pm = _phase_margin(L, w, at)
+    mm, w_mm = _modulus_margin(L, w, loop)
+    out.update(gain_margin_db=_db(out['gain_margin']),
+               gain_margin_upper_db=_db(out['gain_margin_upper']),
+               gain_margin_lower_db=_db(out['gain_margin_lower']),
+               phase_margin_deg=pm, phase_margin_w=w_pm, modulus_margin=mm,
+               modulus_margin_w=w_mm)
+    return out
 
-    def refine(g, i):
-        try:
-            return brentq(lambda x: g(complex(f(np.array([x]))[0])), w[i], w[i + 1],
-                          xtol=1e-12 * w[i + 1])
-        except ValueError:
-            return w[i]
 
-    w180 = [refine(lambda v: v.imag, i) for i in np.flatnonzero(np.diff(np.sign(L.imag)))
+def _evaluator(L, w, loop):
+    """x [rad/s] → L at x: ``loop`` itself, or the grid values interpolated."""
+    if loop is not None:
+        return lambda x: complex(loop(np.array([x]))[0])
+    return lambda x: complex(np.interp(x, w, L.real) + 1j * np.interp(x, w, L.imag))
+
+
+def _refined(g, at, w, i):
+    """The root of g(L(x)) between grid points i and i + 1 (w[i] when it does not bracket)."""
+    try:
+        return brentq(lambda x: g(at(x)), w[i], w[i + 1], xtol=1e-12 * w[i + 1])
+    except ValueError:
+        return w[i]
+
+
+def _phase_crossings(L, w, at, loop, w_nyquist):
+    """The −180° crossings (Im L = 0, Re L ≤ 0) refined, with z = 1 and z = −1 where L is real
+    and negative there: (frequencies, L there)."""
+    w180 = [_refined(lambda v: v.imag, at, w, i)
+            for i in np.flatnonzero(np.diff(np.sign(L.imag)))
             if L.real[i] < 0 or L.real[i + 1] < 0]
-    r180 = [complex(f(np.array([x]))[0]) for x in w180]
+    r180 = [at(x) for x in w180]
     keep = [k for k, v in enumerate(r180) if v.real <= 0]
     w180, r180 = [w180[k] for k in keep], [r180[k] for k in keep]
     if loop is not None:                         # z = 1 (ω = 0): L is real there
         with np.errstate(all='ignore'):
-            l0 = complex(loop(np.array([0.0]))[0])
+            l0 = at(0.0)
         if np.isfinite(l0) and l0.real < 0:
             w180.insert(0, 0.0)
             r180.insert(0, l0)
     if loop is not None and w_nyquist:          # z = −1: L is real there
-        ln = complex(loop(np.array([w_nyquist]))[0])
+        ln = at(w_nyquist)
         if np.isfinite(ln) and ln.real < 0 and not (w180 and w_nyquist - w180[-1] < 1e-6 *
                                                     w_nyquist):
             w180.append(float(w_nyquist))
             r180.append(ln)
+    return w180, r180
+
+
+def _gain_margins(w180, r180):
+    """1/|L| at each −180° crossing: the one closest to 1, the least above 1 and the largest
+    below 1, with their frequencies (inf / 0 and None where there is none)."""
     gms = np.array([1 / abs(v) if abs(v) > 0 else np.inf for v in r180])
     out = {'phase_crossings': [[float(x), float(g)] for x, g in zip(w180, gms)],
            'gain_margin': np.inf, 'gain_margin_w': None, 'gain_margin_upper': np.inf,
@@ -120,14 +148,26 @@ def margins(L, w, loop=None, w_nyquist=None):
             out['gain_margin_upper'], out['gain_margin_upper_w'] = map(float, min(up))
         if lo:
             out['gain_margin_lower'], out['gain_margin_lower_w'] = map(float, max(lo))
+    out['gain_margin'] = float(out['gain_margin'])
+    out['gain_margin_upper'] = float(out['gain_margin_upper'])
+    return out
+
+
+def _phase_margin(L, w, at):
+    """(PM [deg], ω) of least |PM| over the |L| = 1 crossings, PM = (∠L mod 360°) − 180°;
+    (None, None) without a crossing."""
     mag = np.abs(L)
-    wc = [refine(lambda v: abs(v) - 1, i) for i in np.flatnonzero(np.diff(np.sign(mag - 1)))]
-    pms = [np.remainder(np.degrees(np.angle(complex(f(np.array([x]))[0]))), 360) - 180
-           for x in wc]
-    pm, w_pm = None, None
-    if pms:
-        k = int(np.argmin(np.abs(pms)))
-        pm, w_pm = float(pms[k]), float(wc[k])
+    wc = [_refined(lambda v: abs(v) - 1, at, w, i)
+          for i in np.flatnonzero(np.diff(np.sign(mag - 1)))]
+    pms = [np.remainder(np.degrees(np.angle(at(x))), 360) - 180 for x in wc]
+    if not pms:
+        return None, None
+    k = int(np.argmin(np.abs(pms)))
+    return float(pms[k]), float(wc[k])
+
+
+def _modulus_margin(L, w, loop):
+    """(min |1 + L|, ω), refined between grid points when ``loop`` is given."""
     d = np.abs(1 + L)
     i = int(np.argmin(d))
     mm, w_mm = float(d[i]), float(w[i])
@@ -137,18 +177,11 @@ def margins(L, w, loop=None, w_nyquist=None):
                             options={'xatol': 1e-10 * w[i + 1]})
         if r.fun < mm:
             mm, w_mm = float(r.fun), float(r.x)
+    return mm, w_mm
 
-    def db(g):
-        return float(20 * np.log10(g)) if 0 < g < np.inf else None
 
-    out.update(gain_margin_db=db(out['gain_margin']),
-               gain_margin_upper_db=db(out['gain_margin_upper']),
-               gain_margin_lower_db=db(out['gain_margin_lower']),
-               phase_margin_deg=pm, phase_margin_w=w_pm, modulus_margin=mm,
-               modulus_margin_w=w_mm)
-    out['gain_margin'] = float(out['gain_margin'])
-    out['gain_margin_upper'] = float(out['gain_margin_upper'])
-    return out
+def _db(g):
+    return float(20 * np.log10(g)) if 0 < g < np.inf else None
 
 
 def _loop(law, model, w):
