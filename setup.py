@@ -13,9 +13,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
+    # live_view_node / RGPC_LOOP_LIVE / demo --live: pip install "rgpc_ros[live]"
+    extras_require={'live': ['websockets>=13']},
     zip_safe=True,
     maintainer='rgpc_ros developers',
     maintainer_email='dev@rgpc.invalid',
@@ -32,6 +34,7 @@ setup(
             'player_node = rgpc_ros.nodes.player:main',
             'rgpc_loop = rgpc_ros.nodes.loop:main',
             'excitation_node = rgpc_ros.nodes.excitation:main',
+            'live_view_node = rgpc_ros.nodes.live_view:main',
         ],
     },
 )

@@ -1,0 +1,365 @@
+"""The live view as a user has it: the loop's nodes and live_view_node as separate processes in
+real time, and viewers connecting over the Foxglove WebSocket protocol — a Python `websockets`
+client per subprotocol (foxglove.sdk.v1, foxglove.websocket.v1) and Foxglove's own
+@foxglove/ws-protocol client (npm) — getting the channels, the samples decoded as JointState,
+and steering /controller.law; and a viewer that stops reading, against the same loop without a
+viewer (late commands, p99 period jitter)."""
+
+import json
+import os
+import socket
+import struct
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from rgpc_ros.core.recording import message_definition
+from rgpc_ros.interface import TOPIC_TYPES
+
+from foxglove_helpers import HERE, LIVE_PACKAGES, node_modules
+from process_helpers import LoopProcesses, remaps
+
+pytestmark = pytest.mark.timeout(300)
+
+PROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
+#: the loop's topics a viewer must be offered (the recorder's set without /parameter_events)
+LOOP_TOPICS = [t for t in TOPIC_TYPES if t != '/parameter_events']
+TE_NS = 10_000_000                          # config/paper.yaml: Te = 0.01 s
+SECONDS = 5.0                               # collection time of a viewer
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def decode_joint_state(cdr):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    return deserialize_message(bytes(cdr), JointState)
+
+
+class Viewer:
+    """A Python viewer: `websockets`' synchronous client offering one subprotocol."""
+
+    def __init__(self, port, protocol, **kwargs):
+        from websockets.sync.client import connect
+        self.ws = connect(f'ws://127.0.0.1:{port}', subprotocols=[protocol], open_timeout=10,
+                          **kwargs)
+        self.info = None
+        self.channels = {}            # topic → advertised channel
+        self.json = []                # every other JSON message, in order
+        self.frames = []              # (subscription id, timestamp ns, payload)
+        self.times = []               # time frames' timestamps
+        self.subs = {}                # subscription id → topic
+
+    def read(self, seconds=None, until=None):
+        """Read messages for ``seconds`` s, or until ``until()`` (then True)."""
+        t_end = time.monotonic() + (seconds if seconds is not None else 10.0)
+        while time.monotonic() < t_end:
+            if until is not None and until():
+                return True
+            try:
+                m = self.ws.recv(timeout=max(0.01, t_end - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(m, str):
+                doc = json.loads(m)
+                if doc['op'] == 'serverInfo':
+                    self.info = doc
+                elif doc['op'] == 'advertise':
+                    self.channels.update({c['topic']: c for c in doc['channels']})
+                else:
+                    self.json.append(doc)
+            elif m[0] == 0x01:
+                sid, ts = struct.unpack_from('<IQ', m, 1)
+                self.frames.append((sid, ts, m[13:]))
+            elif m[0] == 0x02:
+                self.times.append(struct.unpack_from('<Q', m, 1)[0])
+        return until is not None and until()
+
+    def send(self, doc):
+        self.ws.send(json.dumps(doc))
+
+    def subscribe(self, topics):
+        subs = []
+        for i, topic in enumerate(topics, start=len(self.subs) + 1):
+            self.subs[i] = topic
+            subs.append({'id': i, 'channelId': self.channels[topic]['id']})
+        self.send({'op': 'subscribe', 'subscriptions': subs})
+
+    def reply(self, rid, seconds=10.0):
+        """The parameterValues answering request ``rid`` and the status messages before it."""
+        def answered():
+            return any(d.get('id') == rid and d['op'] == 'parameterValues' for d in self.json)
+        assert self.read(seconds, answered), f'no parameterValues for {rid}: {self.json[-5:]}'
+        values = next(d for d in self.json if d.get('id') == rid and
+                      d['op'] == 'parameterValues')
+        status = [d for d in self.json if d.get('id') == rid and d['op'] == 'status']
+        return {p['name']: p['value'] for p in values['parameters']}, status
+
+    def close(self):
+        self.ws.close()
+
+
+@pytest.fixture(scope='module')
+def live_loop(tmp_path_factory):
+    """The loop in real time (60 s of samples) with live_view_node, every node its own process,
+    the names under a prefix of this test's own; yields (nodes, port, prefix)."""
+    prefix = f'live{os.getpid()}'
+    port = free_port()
+    rt = 'mode:=real_time'
+    with LoopProcesses(tmp_path_factory.mktemp('live'), prefix=prefix) as nodes:
+        nodes.start('design_server')
+        nodes.start('disturbance')
+        nodes.start('controller', rt, 'law:=robustified')
+        view = nodes.start('live_view', f'port:={port}', f'topics:=[/{prefix}/.*]')
+        assert view.wait_log('Foxglove live view on ws://127.0.0.1:', 90), view.log
+        nodes.start('plant', rt, 'steps:=6000')
+        assert nodes['controller'].wait_log('answering /rgpc/measurement', 90), \
+            '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
+        yield nodes, port, prefix
+
+
+def loop_channel(prefix, topic):
+    return f'/{prefix}{topic}'
+
+
+def sample_coverage(viewer, topic):
+    """(samples received, samples the loop ran in the span received) of ``topic``: distinct
+    stamps decoded as JointState, each frame's timestamp checked against its stamp."""
+    ks = set()
+    for sid, ts, payload in viewer.frames:
+        if viewer.subs.get(sid) != topic:
+            continue
+        msg = decode_joint_state(payload)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        assert ts == stamp, (topic, ts, stamp)      # the frame is timestamped in loop time
+        ks.add(round(stamp / TE_NS))
+    return len(ks), (max(ks) - min(ks) + 1) if ks else 0
+
+
+@pytest.mark.parametrize('protocol', PROTOCOLS)
+def test_viewer_gets_channels_schemas_and_samples(live_loop, protocol):
+    """Each subprotocol, two viewers at once (the other one reads the same channels): server
+    info with the parameters and time capabilities, a channel per loop topic with the
+    recorder's schema text (cdr / ros2msg), nothing outside the `topics` whitelist, and ≥ 95 %
+    of the measurement and command samples of 5 s decoded as JointState."""
+    nodes, port, prefix = live_loop
+    want = {loop_channel(prefix, t): TOPIC_TYPES[t] for t in LOOP_TOPICS}
+    viewers = [Viewer(port, protocol), Viewer(port, PROTOCOLS[1 - PROTOCOLS.index(protocol)])]
+    try:
+        for v in viewers:
+            assert v.read(20, lambda v=v: set(want) <= set(v.channels)), \
+                (sorted(v.channels), nodes['live_view'].log[-2000:])
+        v = viewers[0]
+        assert v.ws.subprotocol == protocol
+        assert v.info['op'] == 'serverInfo'
+        assert {'parameters', 'time'} <= set(v.info['capabilities'])
+        for topic, type_name in want.items():
+            ch = v.channels[topic]
+            assert (ch['encoding'], ch['schemaEncoding'], ch['schemaName']) == \
+                ('cdr', 'ros2msg', type_name)
+            assert ch['schema'] == message_definition(type_name)       # the recorder's text
+        assert all(t.startswith(f'/{prefix}/') for t in v.channels), sorted(v.channels)
+        meas, cmd = (loop_channel(prefix, t) for t in ('/rgpc/measurement', '/rgpc/command'))
+        for w in viewers:
+            w.subscribe([meas, cmd])
+        threads = [threading.Thread(target=w.read, args=(SECONDS,)) for w in viewers]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for w in viewers:
+            for topic in (meas, cmd):
+                got, span = sample_coverage(w, topic)
+                assert span >= 0.8 * SECONDS / 0.01 and got >= 0.95 * span, \
+                    (w.ws.subprotocol, topic, got, span)
+            assert len(w.times) >= SECONDS * 5 and w.times == sorted(w.times), w.times[:5]
+    finally:
+        for w in viewers:
+            w.close()
+
+
+@pytest.mark.parametrize('protocol', PROTOCOLS)
+def test_viewer_steers_the_law_and_a_bogus_law_is_refused_with_the_reason(live_loop, protocol):
+    nodes, port, prefix = live_loop
+    v = Viewer(port, protocol)
+    try:
+        v.send({'op': 'getParameters', 'parameterNames': ['/controller.law',
+                                                          '/design_server.gpc.lambda'],
+                'id': 'get'})
+        values, _ = v.reply('get')
+        assert values['/design_server.gpc.lambda'] == pytest.approx(0.04)   # config/paper.yaml
+        old = values['/controller.law']
+        new = 'primary' if old != 'primary' else 'robustified'
+        v.send({'op': 'setParameters', 'parameters': [{'name': '/controller.law',
+                                                       'value': new}], 'id': 'set'})
+        values, status = v.reply('set')
+        assert values == {'/controller.law': new} and status == []
+        # the switch happens: the controller reports the new law on the diagnostics channel
+        diag = loop_channel(prefix, '/rgpc/diagnostics')
+        v.read(5, lambda: diag in v.channels)
+        v.subscribe([diag])
+
+        def controller_runs(law):
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.serialization import deserialize_message
+            for sid, _ts, payload in v.frames:
+                if v.subs.get(sid) == diag:
+                    for st in deserialize_message(bytes(payload), DiagnosticArray).status:
+                        kv = {x.key: x.value for x in st.values}
+                        if st.name == 'rgpc/controller' and kv.get('law') == law:
+                            return True
+            return False
+        assert v.read(10, lambda: controller_runs(new)), nodes['controller'].log[-1500:]
+        assert f'switched to {new}' in nodes['controller'].log
+        v.send({'op': 'setParameters', 'parameters': [{'name': '/controller.law',
+                                                       'value': 'no_such_law'}], 'id': 'bad'})
+        values, status = v.reply('bad')
+        assert values == {'/controller.law': new}
+        assert len(status) == 1 and status[0]['level'] == 1, status
+        assert "'no_such_law' is not a law; choices:" in status[0]['message'], status
+        assert status[0]['message'].startswith('/controller.law: refused by /controller')
+        # a value of the wrong type is refused before it reaches the node
+        v.send({'op': 'setParameters', 'parameters': [{'name': '/design_server.gpc.lambda',
+                                                       'value': 'big'}], 'id': 'type'})
+        values, status = v.reply('type')
+        assert values['/design_server.gpc.lambda'] == pytest.approx(0.04)
+        assert 'expects a number' in status[0]['message'], status
+    finally:
+        v.close()
+
+
+def test_foxglove_ws_protocol_client_decodes_the_samples_and_is_refused_a_bogus_law(live_loop):
+    """@foxglove/ws-protocol 0.8.0's FoxgloveClient (what Lichtblick uses) with Foxglove's own
+    ros2msg parser and CDR reader."""
+    mods = node_modules(LIVE_PACKAGES, 'foxglove-live-client')
+    nodes, port, prefix = live_loop
+    p = subprocess.run(['node', os.path.join(HERE, 'foxglove_live_client.mjs'),
+                        f'ws://127.0.0.1:{port}', str(SECONDS), '/rgpc/measurement',
+                        '/rgpc/command'], capture_output=True, text=True, timeout=120,
+                       env=dict(os.environ, RGPC_NODE_MODULES=mods))
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = json.loads(p.stdout)
+    assert out['protocol'] == 'foxglove.websocket.v1'
+    assert {'parameters', 'time'} <= set(out['serverInfo']['capabilities'])
+    topics = {c['topic'] for c in out['channels']}
+    assert {loop_channel(prefix, t) for t in LOOP_TOPICS} <= topics
+    for topic in ('/rgpc/measurement', '/rgpc/command'):
+        ks = {round(s / TE_NS) for s in out['stamps'][loop_channel(prefix, topic)]}
+        span = max(ks) - min(ks) + 1
+        assert span >= 0.8 * SECONDS / 0.01 and len(ks) >= 0.95 * span, (topic, len(ks), span)
+    assert out['times'] >= SECONDS * 5
+    assert out['law'] in ('robustified', 'primary') and out['lawAfter'] == out['law']
+    refused = [s for s in out['refused'] if s.get('id') == 'set']
+    assert refused and "'no_such_law' is not a law" in refused[0]['message'], out['refused']
+
+
+def test_a_client_offering_no_foxglove_subprotocol_is_refused(live_loop):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+    _nodes, port, _prefix = live_loop
+    with pytest.raises(InvalidStatus, match='HTTP 400'):
+        connect(f'ws://127.0.0.1:{port}', subprotocols=['json'], open_timeout=10)
+
+
+# -- a stalled viewer ---------------------------------------------------------------------------
+STALL_STEPS = 1500                         # 15 s of real time per run
+
+
+def stalled_viewer(port, prefix):
+    """A viewer that subscribes to every loop channel and then never reads again: a 4 KiB
+    receive buffer and a one-message queue, so the server's backlog for it fills."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect(('127.0.0.1', port))
+    v = Viewer(port, PROTOCOLS[1], sock=sock, max_queue=1)
+    want = [loop_channel(prefix, t) for t in LOOP_TOPICS]
+    assert v.read(20, lambda: set(want) <= set(v.channels)), sorted(v.channels)
+    v.subscribe(want)
+    return v
+
+
+def run_in_real_time(tmp_path, name, viewer):
+    """One real-time run of STALL_STEPS samples: design server, disturbance, controller (and,
+    with ``viewer``, live_view_node with a stalled viewer) as processes, the plant in this
+    process (its sampling periods are read here).  Returns (periods, late commands, the live
+    view's last diagnostics values or None)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rgpc_ros.core.config import load_yaml
+    from rgpc_ros.nodes.loop import loop_overrides
+    from rgpc_ros.nodes.plant import PlantNode
+    from rgpc_ros.nodes.qos import LOOP_QOS
+    from rgpc_ros.nodes.runtime import make_executor, spin_until
+    from rgpc_ros.paths import config_path
+    prefix = f'stall{os.getpid()}{name}'
+    rt = 'mode:=real_time'
+    port = free_port()
+    ctx = rclpy.Context()
+    ctx.init(args=['--ros-args', *remaps(prefix)], domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    stalled, diag = None, {}
+    try:
+        with LoopProcesses(tmp_path / name, prefix=prefix) as nodes:
+            nodes.start('design_server')
+            nodes.start('disturbance')
+            nodes.start('controller', rt, 'law:=robustified')
+            waits = []
+            if viewer:
+                view = nodes.start('live_view', f'port:={port}', 'backlog:=200',
+                                   f'topics:=[/{prefix}/.*]')
+                assert view.wait_log('Foxglove live view on', 90), view.log
+                waits.append('live_view')
+            flat = load_yaml(config_path('paper.yaml'))
+            ov = loop_overrides(flat, mode='real_time', plant={'steps': STALL_STEPS})['plant']
+            if waits:
+                ov.append(Parameter('wait_for_nodes', value=waits))
+            plant = PlantNode(parameter_overrides=ov, context=ctx)
+
+            def on_diag(msg):
+                for st in msg.status:
+                    if st.name == 'rgpc/live_view':
+                        diag.update({x.key: x.value for x in st.values})
+            plant.create_subscription(DiagnosticArray, '/rgpc/diagnostics', on_diag, LOOP_QOS)
+            ex = make_executor('events', ctx)
+            ex.add_node(plant)
+            if viewer:
+                while plant.k < 10 and not plant.finished.done():
+                    ex.spin_once(timeout_sec=0.05)
+                stalled = stalled_viewer(port, prefix)
+            assert spin_until(ex, plant.finished, ctx, timeout=STALL_STEPS * 0.01 * 3 + 60)
+            if viewer:         # the last diagnostics: the drops of the whole run
+                t_end = time.monotonic() + 3
+                while time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.1)
+            out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], \
+                (dict(diag) if viewer else None)
+            plant.destroy_node()
+            ex.shutdown()
+            return out
+    finally:
+        if stalled is not None:
+            stalled.ws.socket.close()
+        ctx.try_shutdown()
+
+
+def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
+    """Same test, same machine load, interleaved: the loop without a live view, then with
+    live_view_node and a viewer that has stopped reading.  The viewer's frames are dropped
+    (counted on /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter stay
+    those of the run without a viewer (ratio)."""
+    p0, late0, _ = run_in_real_time(tmp_path, 'alone', viewer=False)
+    p1, late1, diag = run_in_real_time(tmp_path, 'viewer', viewer=True)
+    j0 = float(np.percentile(np.abs(p0 - 0.01), 99))
+    j1 = float(np.percentile(np.abs(p1 - 0.01), 99))
+    print(f'stalled viewer: late commands {late1} vs {late0} alone; p99 jitter '
+          f'{j1 * 1e3:.3f} ms vs {j0 * 1e3:.3f} ms (ratio {j1 / j0:.2f}); live view {diag}')
+    assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
+    assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
+    assert j1 / j0 <= 1.5, (j1, j0)
