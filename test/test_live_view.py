@@ -49,7 +49,7 @@ class Viewer:
     def __init__(self, port, protocol, **kwargs):
         from websockets.sync.client import connect
         self.ws = connect(f'ws://127.0.0.1:{port}', subprotocols=[protocol], open_timeout=10,
-                          **kwargs)
+                          **kwargs).__enter__()
         self.info = None
         self.channels = {}            # topic → advertised channel
         self.json = []                # every other JSON message, in order
@@ -108,7 +108,7 @@ class Viewer:
 
 @pytest.fixture(scope='module')
 def live_loop(tmp_path_factory):
-    """The loop in real time (60 s of samples) with live_view_node, every node its own process,
+    """The loop in real time (up to 10 min of samples, stopped at the end) with live_view_node, every node its own process,
     the names under a prefix of this test's own; yields (nodes, port, prefix)."""
     prefix = f'live{os.getpid()}'
     port = free_port()
@@ -119,7 +119,7 @@ def live_loop(tmp_path_factory):
         nodes.start('controller', rt, 'law:=robustified')
         view = nodes.start('live_view', f'port:={port}', f'topics:=[/{prefix}/.*]')
         assert view.wait_log('Foxglove live view on ws://127.0.0.1:', 90), view.log
-        nodes.start('plant', rt, 'steps:=6000')
+        nodes.start('plant', rt, 'steps:=60000')
         assert nodes['controller'].wait_log('answering /rgpc/measurement', 90), \
             '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
         yield nodes, port, prefix
@@ -252,6 +252,7 @@ def test_foxglove_ws_protocol_client_decodes_the_samples_and_is_refused_a_bogus_
     assert {loop_channel(prefix, t) for t in LOOP_TOPICS} <= topics
     for topic in ('/rgpc/measurement', '/rgpc/command'):
         ks = {round(s / TE_NS) for s in out['stamps'][loop_channel(prefix, topic)]}
+        assert ks, out['stamps']
         span = max(ks) - min(ks) + 1
         assert span >= 0.8 * SECONDS / 0.01 and len(ks) >= 0.95 * span, (topic, len(ks), span)
     assert out['times'] >= SECONDS * 5

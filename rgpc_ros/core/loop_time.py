@@ -29,11 +29,13 @@ class LoopClock:
         return any(topic == t or topic.endswith(t) for t in self.topics)
 
     def tag(self, topic, data, drives=None):
-        """Loop time of a CDR message just received on ``topic`` (advances the clock when the
-        topic drives it); None while no loop time is known.  ``drives``: the result of
-        :meth:`drives` when the caller has it already."""
+        """Loop time of a CDR message just received on ``topic``: its own stamp when the topic
+        drives the clock (which it advances), else the clock's time; None while no loop time is
+        known.  ``drives``: the result of :meth:`drives` when the caller has it already."""
         if drives if drives is not None else self.drives(topic):
             stamp = stamp_ns_of_cdr(data)
-            if stamp is not None and (self.now is None or stamp > self.now):
-                self.now = stamp
+            if stamp is not None:
+                if self.now is None or stamp > self.now:
+                    self.now = stamp
+                return stamp
         return self.now
