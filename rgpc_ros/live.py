@@ -26,6 +26,7 @@ one line per refused parameter (sent back as a ``status`` warning with the reaso
 import asyncio
 import collections
 import json
+import socket
 import struct
 import threading
 import time
@@ -44,6 +45,10 @@ DEFAULT_BACKLOG = 1000             #: frames queued per client before its oldest
 OP_MESSAGE, OP_TIME = 0x01, 0x02   #: binary opcodes of message data and time
 #: wall seconds between two time frames (the viewer's clock needs no more than that)
 TIME_PERIOD = 0.05
+#: kernel send buffer of a connection [bytes]: without a bound Linux lets it grow to
+#: ``tcp_wmem``'s maximum (4 MiB, over a minute of the loop's data), which a stalled viewer would
+#: fill before the backlog's bound ever applied; 64 KiB still carries ~6 MB/s at a 10 ms RTT
+SEND_BUFFER = 64 * 1024
 #: wall seconds a parameter request waits for the node that holds the parameters
 PARAMETER_TIMEOUT = 5.0
 _LEVEL_WARNING, _LEVEL_ERROR = 1, 2
@@ -229,6 +234,9 @@ class LiveServer:
 
     async def _serve(self, conn):
         from websockets.exceptions import ConnectionClosed
+        sock = conn.transport.get_extra_info('socket')
+        if sock is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
         client = _Client(conn, self.backlog)
         client.queue_control(self._server_info())
         with self._lock:

@@ -273,24 +273,47 @@ def test_a_client_offering_no_foxglove_subprotocol_is_refused(live_loop):
 STALL_STEPS = 1500                         # 15 s of real time per run
 
 
-def stalled_viewer(port, prefix):
+class StalledViewer:
     """A viewer that subscribes to every loop channel and then never reads again: a 4 KiB
-    receive buffer and a one-message queue, so the server's backlog for it fills."""
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    sock.connect(('127.0.0.1', port))
-    v = Viewer(port, PROTOCOLS[1], sock=sock, max_queue=1)
-    want = [loop_channel(prefix, t) for t in LOOP_TOPICS]
-    assert v.read(20, lambda: set(want) <= set(v.channels)), sorted(v.channels)
-    v.subscribe(want)
-    return v
+    receive buffer on a plain socket, the WebSocket handshake and frames done by `websockets`'
+    sans-I/O client protocol, so nothing reads behind the test's back."""
+
+    def __init__(self, port, prefix):
+        from websockets.client import ClientProtocol
+        from websockets.frames import Opcode
+        from websockets.uri import parse_uri
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        self.sock.settimeout(10)
+        self.sock.connect(('127.0.0.1', port))
+        proto = ClientProtocol(parse_uri(f'ws://127.0.0.1:{port}'),
+                               subprotocols=[PROTOCOLS[1]])
+        proto.send_request(proto.connect())
+        want = {loop_channel(prefix, t) for t in LOOP_TOPICS}
+        channels = {}
+        t_end = time.monotonic() + 20
+        while not want <= set(channels):
+            assert time.monotonic() < t_end, sorted(channels)
+            self.sock.sendall(b''.join(proto.data_to_send()))
+            proto.receive_data(self.sock.recv(65536))
+            for ev in proto.events_received():
+                if getattr(ev, 'opcode', None) == Opcode.TEXT:
+                    doc = json.loads(ev.data)
+                    if doc['op'] == 'advertise':
+                        channels.update({c['topic']: c['id'] for c in doc['channels']})
+        proto.send_text(json.dumps({'op': 'subscribe', 'subscriptions': [
+            {'id': i, 'channelId': channels[t]} for i, t in enumerate(sorted(want))]}).encode())
+        self.sock.sendall(b''.join(proto.data_to_send()))
+
+    def close(self):
+        self.sock.close()
 
 
 def run_in_real_time(tmp_path, name, viewer):
-    """One real-time run of STALL_STEPS samples: design server, disturbance, controller (and,
-    with ``viewer``, live_view_node with a stalled viewer) as processes, the plant in this
-    process (its sampling periods are read here).  Returns (periods, late commands, the live
-    view's last diagnostics values or None)."""
+    """One real-time run of STALL_STEPS samples: design server, disturbance, controller and
+    live_view_node as processes (with ``viewer``, a stalled viewer connected to it), the plant
+    in this process (its sampling periods are read here).  Returns (periods, late commands, the
+    live view's last diagnostics values)."""
     import rclpy
     from rclpy.parameter import Parameter
     from diagnostic_msgs.msg import DiagnosticArray
@@ -306,21 +329,18 @@ def run_in_real_time(tmp_path, name, viewer):
     ctx = rclpy.Context()
     ctx.init(args=['--ros-args', *remaps(prefix)], domain_id=int(os.environ['ROS_DOMAIN_ID']))
     stalled, diag = None, {}
+    (tmp_path / name).mkdir()
     try:
         with LoopProcesses(tmp_path / name, prefix=prefix) as nodes:
             nodes.start('design_server')
             nodes.start('disturbance')
             nodes.start('controller', rt, 'law:=robustified')
-            waits = []
-            if viewer:
-                view = nodes.start('live_view', f'port:={port}', 'backlog:=200',
-                                   f'topics:=[/{prefix}/.*]')
-                assert view.wait_log('Foxglove live view on', 90), view.log
-                waits.append('live_view')
+            view = nodes.start('live_view', f'port:={port}', 'backlog:=200',
+                               f'topics:=[/{prefix}/.*]')
+            assert view.wait_log('Foxglove live view on', 90), view.log
             flat = load_yaml(config_path('paper.yaml'))
             ov = loop_overrides(flat, mode='real_time', plant={'steps': STALL_STEPS})['plant']
-            if waits:
-                ov.append(Parameter('wait_for_nodes', value=waits))
+            ov.append(Parameter('wait_for_nodes', value=['live_view']))
             plant = PlantNode(parameter_overrides=ov, context=ctx)
 
             def on_diag(msg):
@@ -333,29 +353,28 @@ def run_in_real_time(tmp_path, name, viewer):
             if viewer:
                 while plant.k < 10 and not plant.finished.done():
                     ex.spin_once(timeout_sec=0.05)
-                stalled = stalled_viewer(port, prefix)
+                stalled = StalledViewer(port, prefix)
             assert spin_until(ex, plant.finished, ctx, timeout=STALL_STEPS * 0.01 * 3 + 60)
-            if viewer:         # the last diagnostics: the drops of the whole run
-                t_end = time.monotonic() + 3
-                while time.monotonic() < t_end:
-                    ex.spin_once(timeout_sec=0.1)
-            out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], \
-                (dict(diag) if viewer else None)
+            t_end = time.monotonic() + 3    # the last diagnostics: the drops of the whole run
+            while time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.1)
+            out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], dict(diag)
             plant.destroy_node()
             ex.shutdown()
             return out
     finally:
         if stalled is not None:
-            stalled.ws.socket.close()
+            stalled.close()
         ctx.try_shutdown()
 
 
 def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
-    """Same test, same machine load, interleaved: the loop without a live view, then with
-    live_view_node and a viewer that has stopped reading.  The viewer's frames are dropped
-    (counted on /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter stay
-    those of the run without a viewer (ratio)."""
-    p0, late0, _ = run_in_real_time(tmp_path, 'alone', viewer=False)
+    """Same test, one run after the other: the loop with live_view_node and no viewer, then
+    with a viewer that has stopped reading.  The viewer's frames are dropped (counted on
+    /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter stay those of the run
+    without a viewer (ratio)."""
+    p0, late0, diag0 = run_in_real_time(tmp_path, 'alone', viewer=False)
+    assert diag0['viewers'] == '0' and diag0['frames_dropped'] == '0', diag0
     p1, late1, diag = run_in_real_time(tmp_path, 'viewer', viewer=True)
     j0 = float(np.percentile(np.abs(p0 - 0.01), 99))
     j1 = float(np.percentile(np.abs(p1 - 0.01), 99))
