@@ -34,6 +34,7 @@ from ..core.recording import stamp_ns_of_cdr
 from ..interface import CLOCK, COMMAND, LATCHED_TOPICS, MEASUREMENT, STAMPED_TYPES, TOPIC_TYPES
 from . import parameters, runtime
 from .qos import qos_for
+from .snapshot import Snapshots
 
 __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
@@ -86,6 +87,7 @@ class RecorderNode(Node):
         meta = run_metadata(parameters.flat_params(self, shared), law='', mode='',
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
+        self.snapshots = Snapshots.attach(self, meta)        # snapshot mode, or None
         self.failed = None
         #: per-sample topic → (last stamp, the step between its last two stamps) in ns
         self.tails = {}
@@ -106,8 +108,10 @@ class RecorderNode(Node):
     def _subscribe(self, topic, type_name):
         latched = topic in LATCHED_TOPICS
         qos = qos_for(topic)
-        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth,
-                                                      keep_all=not latched))
+        offered = qos_yaml(True, latched, qos.depth, keep_all=not latched)
+        self.rec.add_topic(topic, type_name, offered)
+        if self.snapshots:
+            self.snapshots.add_topic(topic, type_name, offered)
         stamped = type_name in STAMPED_TYPES
         self.lost.setdefault(topic, 0)
         events = SubscriptionEventCallbacks(
@@ -139,6 +143,8 @@ class RecorderNode(Node):
             self.tails[topic] = (pub, pub - last[0] if last and pub > last[0] else
                                  (last[1] if last else 0))
             self._tail_at[topic] = time.monotonic()
+        if self.snapshots:
+            self.snapshots.take(topic, data, now, pub if pub is not None else now)
         try:
             self.rec.write(topic, data, now, pub if pub is not None else now)
         except RecordingError as exc:
@@ -210,6 +216,8 @@ class RecorderNode(Node):
 
     def close(self):
         """Finish the file (idempotent) and say what is in it."""
+        if self.snapshots:
+            self.snapshots.close()
         if self.rec.closed:
             return
         try:

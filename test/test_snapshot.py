@@ -1,0 +1,93 @@
+"""Snapshot recording as a user has it: the loop's nodes and recorder_node as separate
+processes, a fault injected at a known sample (the plant's ``nan_samples``), and the snapshot
+file the recorder writes around it opened with rosbags and with Foxglove's own readers; and a
+snapshot asked for on ``~/snapshot``."""
+
+import glob
+import math
+import os
+
+import pytest
+
+from foxglove_helpers import foxglove_read
+from process_helpers import LoopProcesses
+
+pytestmark = pytest.mark.timeout(300)
+
+TE = 0.01                  # config/paper.yaml
+FAULT = 300                # the sample whose measured output is NaN
+BEFORE, AFTER = 1.0, 0.5   # snapshot_seconds, snapshot_after
+DIAG_PERIOD = 10           # the controller's diagnostics period [samples]
+STEPS = 700
+
+
+def rosbags_samples(bag_dir):
+    """{topic: {sample k: message}} of a bag directory, read by rosbags (metadata.yaml +
+    MCAP), the JointStates decoded by its own type store."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(bag_dir) as reader:
+        for conn, _t, raw in reader.messages():
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            stamp = getattr(msg, 'header', None)
+            if conn.msgtype == 'sensor_msgs/msg/JointState' and stamp is not None:
+                k = round((stamp.stamp.sec + stamp.stamp.nanosec * 1e-9) / TE)
+                out.setdefault(conn.topic, {})[k] = msg
+            else:
+                out.setdefault(conn.topic, {})[len(out.get(conn.topic, {}))] = msg
+    return out
+
+
+@pytest.fixture(scope='module')
+def fault_run(tmp_path_factory):
+    """A lock-step run of STEPS samples with a NaN measurement at FAULT, recorded with snapshot
+    mode on; returns (recording directory, recorder log)."""
+    d = tmp_path_factory.mktemp('snap')
+    prefix = f'snap{os.getpid()}'
+    with LoopProcesses(d, prefix=prefix) as nodes:
+        nodes.start('design_server')
+        nodes.start('disturbance')
+        nodes.start('controller', 'law:=robustified', f'diagnostics_period:={DIAG_PERIOD}')
+        rec = nodes.start('recorder', f'path:={d / "run" / "run.mcap"}',
+                          f'snapshot_seconds:={BEFORE}', f'snapshot_after:={AFTER}')
+        assert rec.wait_log('snapshot mode:', 60), rec.log
+        plant = nodes.start('plant', f'steps:={STEPS}', f'nan_samples:=[{FAULT}]',
+                            'wait_for_nodes:=[recorder]')
+        assert plant.wait_log(f'run complete: {STEPS} samples', 120), \
+            '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
+        assert nodes.stop('recorder') == 0, rec.log
+    return d / 'run', rec.log
+
+
+def test_a_fault_yields_a_snapshot_of_the_window_around_it_with_every_sample(fault_run):
+    run_dir, log = fault_run
+    files = sorted(glob.glob(str(run_dir / 'snapshots' / '*' / 'snapshot.mcap')))
+    assert len(files) == 1, (files, log[-2000:])           # one fault, one snapshot
+    assert f'snapshot written: {files[0]}' in log
+    samples = rosbags_samples(os.path.dirname(files[0]))
+    meta = foxglove_read(files[0])                            # Foxglove's readers take it too
+    trigger = int(meta['metadata']['rgpc']['snapshot_trigger_ns'])
+    assert 'rgpc/controller: bad_measurements 0 → 1' in meta['metadata']['rgpc'][
+        'snapshot_reason']
+    kt = round(trigger / 1e9 / TE)
+    # the controller reports the bad sample within one diagnostics period
+    assert FAULT <= kt < FAULT + DIAG_PERIOD, kt
+    want = set(range(kt - round(BEFORE / TE), kt + round(AFTER / TE) + 1))
+    for topic in ('/rgpc/measurement', '/rgpc/command'):
+        got = set(samples[topic])
+        assert got == want, (topic, sorted(want - got)[:10], sorted(got - want)[:10])
+        stamps = {round((s[0] + s[1] * 1e-9) / TE) for s in meta['channels'][topic]['stamps']}
+        assert stamps == want, topic
+    assert math.isnan(samples['/rgpc/measurement'][FAULT].position[0])
+    assert not any(math.isnan(m.position[0]) for k, m in samples['/rgpc/measurement'].items()
+                   if k != FAULT)
+    assert '/rgpc/design' in samples             # the law's design, latched, is in the file
+    assert meta['profile'] == 'ros2'
+
+
+def test_the_whole_run_is_still_recorded_beside_the_snapshot(fault_run):
+    run_dir, _ = fault_run
+    samples = rosbags_samples(str(run_dir))
+    assert set(samples['/rgpc/measurement']) == set(range(STEPS))
