@@ -173,13 +173,22 @@ def main(argv=None):
     ap.add_argument('--duration', type=float, help='override scenario.duration [s]')
     ap.add_argument('--real-time', action='store_true', help='wall-clock sampling at Te')
     ap.add_argument('--law', action='append', choices=LAW_NAMES, help='only these laws')
+    ap.add_argument('--live', nargs='?', type=int, const=8765, metavar='PORT',
+                    help='serve the runs to Foxglove/Lichtblick on ws://127.0.0.1:PORT '
+                         '(doc/live-view.md; best with --real-time)')
     args = ap.parse_args(argv)
     t_start = time.monotonic()
     # DDS discovery on this machine, on a domain of this run's own unless the user chose one
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if 'ROS_DOMAIN_ID' not in os.environ:      # (claimed only when it is used)
         os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id())
+    stop_live = None
     try:
+        if args.live is not None:
+            from .nodes.live_view import start_in_thread
+            stop_live = start_in_thread(args.live)
+            print(f'live view: connect Foxglove or Lichtblick to ws://127.0.0.1:{args.live} '
+                  '(layout: config/foxglove-layout.json)', flush=True)
         from .cli import flat_params
         flat, _ = flat_params(args)
         if args.duration is not None:
@@ -216,6 +225,9 @@ def main(argv=None):
     except RgpcError as exc:
         print(f'demo: error: {exc}', file=sys.stderr)
         return 2
+    finally:
+        if stop_live is not None:
+            stop_live()
     from .core.report import table1_markdown
     print()
     print(table1_markdown(metrics, params))

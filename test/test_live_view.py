@@ -383,3 +383,57 @@ def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
     assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
     assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
     assert j1 / j0 <= 1.5, (j1, j0)
+
+
+# -- the ready-made layout and the in-process live view -----------------------------------------
+def test_the_layout_plots_fields_the_loop_sends():
+    """config/foxglove-layout.json: every panel placed is configured and the other way round;
+    every message path names a loop topic and a field of its message type (the array indexes
+    within what the loop sends: rgpc_ros.interface), the diagnostics filters a status and key
+    the controller publishes."""
+    import re
+    from rgpc_ros.nodes.recorder import msg_class
+    from rgpc_ros.paths import config_path
+    with open(config_path('foxglove-layout.json')) as fh:
+        layout = json.load(fh)
+
+    def placed(node):
+        return [node] if isinstance(node, str) else placed(node['first']) + placed(node['second'])
+    assert sorted(placed(layout['layout'])) == sorted(layout['configById'])
+    sizes = {'/rgpc/measurement': {'position': 2, 'effort': 2}, '/rgpc/command':
+             {'position': 1, 'effort': 1}, '/rgpc/disturbance': {'position': 2}}
+    paths = [p['value'] for c in layout['configById'].values() for p in c.get('paths', [])]
+    assert len(paths) >= 6
+    for path in paths:
+        topic, field = re.match(r'(/[\w/]+)\.(\w+)', path).groups()
+        assert topic in TOPIC_TYPES, path
+        assert hasattr(msg_class(TOPIC_TYPES[topic])(), field), path
+        index = re.match(r'/[\w/]+\.\w+\[(\d+)\]$', path)
+        if index:
+            assert int(index.group(1)) < sizes[topic][field], path
+        if topic == '/rgpc/diagnostics':
+            assert '{name=="rgpc/controller"}' in path and '{key=="law"}' in path
+    for c in layout['configById'].values():
+        assert c.get('topicToRender', '/rgpc/diagnostics') == '/rgpc/diagnostics'
+
+
+def test_rgpc_loop_serves_the_live_view_with_RGPC_LOOP_LIVE(tmp_path):
+    """The whole loop in one process (rgpc_loop) with RGPC_LOOP_LIVE=PORT: a viewer gets the
+    loop's channels and its samples."""
+    from process_helpers import NodeProcess
+    port, prefix = free_port(), f'inproc{os.getpid()}'
+    loop = NodeProcess('loop', tmp_path / 'loop.log', ['mode:=real_time',
+                                                       'scenario.duration:=60.0'],
+                       prefix=prefix, env={'RGPC_LOOP_LIVE': str(port)})
+    try:
+        assert loop.wait_log('Foxglove live view on ws://127.0.0.1:', 90), loop.log
+        v = Viewer(port, PROTOCOLS[0])
+        meas = loop_channel(prefix, '/rgpc/measurement')
+        assert v.read(60, lambda: meas in v.channels), (sorted(v.channels), loop.log[-2000:])
+        v.subscribe([meas])
+        assert v.read(60, lambda: len(v.frames) >= 200), (len(v.frames), loop.log[-2000:])
+        got, span = sample_coverage(v, meas)
+        assert got >= 0.95 * span, (got, span)
+        v.close()
+    finally:
+        assert loop.stop() == 0, loop.log[-2000:]

@@ -27,16 +27,15 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import ParameterType, ParameterValue
 
-from ..core.errors import RgpcError
 from ..core.loop_time import LoopClock
 from ..core.recording import RecordingError, message_definition
-from ..interface import DIAGNOSTICS, LATCHED_TOPICS, stamp_parts
+from ..interface import DIAGNOSTICS, LATCHED_TOPICS
 from ..live import DEFAULT_ADDRESS, DEFAULT_BACKLOG, DEFAULT_PORT, LiveServer
 from . import parameters, runtime
 from .qos import LATCHED_QOS, LOOP_QOS
 from .recorder import msg_class
 
-__all__ = ['LiveViewNode', 'ParameterBridge', 'VIEW_QOS', 'main']
+__all__ = ['LiveViewNode', 'ParameterBridge', 'VIEW_QOS', 'start_in_thread', 'main']
 
 #: the live view's subscriptions: best effort, so a reliable loop writer never waits for it
 VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -329,6 +328,34 @@ class LiveViewNode(Node):
     def close(self):
         """Stop the server (idempotent): every viewer is disconnected."""
         self.server.stop()
+
+
+def start_in_thread(port=DEFAULT_PORT):
+    """A live view on a context and executor thread of its own (on the environment's domain),
+    for a process that runs loops one after the other (``scripts/demo --live``).  Returns a
+    function that stops it.  LiveViewError when the port cannot be had."""
+    import threading
+    import rclpy
+    ctx = rclpy.Context()
+    ctx.init()
+    try:
+        node = LiveViewNode(port=port, context=ctx)
+    except BaseException:
+        ctx.try_shutdown()
+        raise
+    ex = runtime.make_executor('events', ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    thread = threading.Thread(target=runtime.spin_while_ok, args=(ex, stop.is_set, ctx),
+                              name='live_view_spin', daemon=True)
+    thread.start()
+
+    def close():
+        stop.set()
+        thread.join(5)
+        runtime.shutdown([node], ex)
+        ctx.try_shutdown()
+    return close
 
 
 def main(args=None):

@@ -5,7 +5,8 @@ this package runs a loop in-process (the demo, the tests and the benchmarks use 
 ``rgpc_loop --ros-args --params-file config/paper.yaml`` runs the paper's experiment in
 lock-step and exits when the plant has run ``scenario.duration``;
 ``--ros-args -p mode:=real_time`` samples on the wall clock instead (README: "Loop modes").
-The recorder joins when the environment has RGPC_LOOP_RECORD=1.
+The recorder joins when the environment has RGPC_LOOP_RECORD=1, a live view
+(:mod:`rgpc_ros.nodes.live_view`, doc/live-view.md) with RGPC_LOOP_LIVE=PORT.
 """
 
 import os
@@ -224,6 +225,7 @@ def main(args=None):
     try:
         with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
+            _add_live_view(run, os.environ.get('RGPC_LOOP_LIVE'))
             run.spin(until=lambda: bool(stop))
             if run.context.ok():
                 if record:
@@ -235,6 +237,20 @@ def main(args=None):
     finally:
         rclpy.try_shutdown()
 
+
+
+def _add_live_view(run, port):
+    """RGPC_LOOP_LIVE=PORT: live_view_node in the loop's process and executor."""
+    if not port:
+        return
+    from .live_view import LiveViewNode
+    try:
+        node = LiveViewNode(port=int(port), context=run.context)
+    except (ValueError, RgpcError) as exc:
+        print(f'rgpc_loop: error: RGPC_LOOP_LIVE={port}: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    run.nodes['live_view'] = node
+    run.executor.add_node(node)
 
 
 def _open_loop():
