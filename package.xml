@@ -22,6 +22,8 @@
   <exec_depend>python-control-pip</exec_depend>
   <exec_depend>python-slycot-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- optional, for live_view_node only (doc/live-view.md): python3-websockets; every other
+       node runs without it, and the live view says in one line how to install it -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -108,8 +108,9 @@ class Viewer:
 
 @pytest.fixture(scope='module')
 def live_loop(tmp_path_factory):
-    """The loop in real time (up to 10 min of samples, stopped at the end) with live_view_node, every node its own process,
-    the names under a prefix of this test's own; yields (nodes, port, prefix)."""
+    """The loop in real time (up to 10 min of samples, stopped at the end) with live_view_node,
+    every node its own process, the names under a prefix of this test's own; yields (nodes,
+    port, prefix)."""
     prefix = f'live{os.getpid()}'
     port = free_port()
     rt = 'mode:=real_time'

@@ -57,13 +57,42 @@ def fault_run(tmp_path_factory):
                             'wait_for_nodes:=[recorder]')
         assert plant.wait_log(f'run complete: {STEPS} samples', 120), \
             '\n'.join(f'--- {n}\n{log[-1500:]}' for n, log in nodes.logs().items())
+        asked = ask_for_snapshot()
         assert nodes.stop('recorder') == 0, rec.log
-    return d / 'run', rec.log
+    return d / 'run', rec.log, asked
+
+
+def ask_for_snapshot():
+    """Call the recorder's ~/snapshot (std_srvs/Trigger) as a user does; its response."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+    ctx = rclpy.Context()
+    ctx.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    try:
+        node = rclpy.create_node('snapshot_client', context=ctx)
+        cli = node.create_client(Trigger, '/recorder/snapshot')
+        assert cli.wait_for_service(timeout_sec=30)
+        fut = cli.call_async(Trigger.Request())
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.spin_until_future_complete(fut, timeout_sec=30)
+        assert fut.done()
+        return fut.result()
+    finally:
+        ctx.try_shutdown()
+
+
+def snapshot_files(run_dir):
+    """{reason: path} of the snapshots beside a recording (reason from its rgpc metadata)."""
+    from rgpc_ros.core.recording import read_messages
+    files = glob.glob(str(run_dir / 'snapshots' / '*' / 'snapshot.mcap'))
+    return {read_messages(f).metadata['rgpc']['snapshot_reason']: f for f in files}
 
 
 def test_a_fault_yields_a_snapshot_of_the_window_around_it_with_every_sample(fault_run):
-    run_dir, log = fault_run
-    files = sorted(glob.glob(str(run_dir / 'snapshots' / '*' / 'snapshot.mcap')))
+    run_dir, log, _ = fault_run
+    files = [f for r, f in snapshot_files(run_dir).items() if r != '~/snapshot service']
     assert len(files) == 1, (files, log[-2000:])           # one fault, one snapshot
     assert f'snapshot written: {files[0]}' in log
     samples = rosbags_samples(os.path.dirname(files[0]))
@@ -87,7 +116,19 @@ def test_a_fault_yields_a_snapshot_of_the_window_around_it_with_every_sample(fau
     assert meta['profile'] == 'ros2'
 
 
+def test_a_snapshot_asked_for_on_the_service_holds_the_last_seconds(fault_run):
+    """Asked for after the run: the last BEFORE s of it, finished when the recorder stops."""
+    run_dir, log, asked = fault_run
+    assert asked.success, asked.message
+    path = snapshot_files(run_dir)['~/snapshot service']
+    assert asked.message == path and f'snapshot written: {path}' in log
+    samples = rosbags_samples(os.path.dirname(path))
+    want = set(range(STEPS - 1 - round(BEFORE / TE), STEPS))
+    assert set(samples['/rgpc/measurement']) == set(samples['/rgpc/command']) == want
+    foxglove_read(path)
+
+
 def test_the_whole_run_is_still_recorded_beside_the_snapshot(fault_run):
-    run_dir, _ = fault_run
+    run_dir, _, _ = fault_run
     samples = rosbags_samples(str(run_dir))
     assert set(samples['/rgpc/measurement']) == set(range(STEPS))
