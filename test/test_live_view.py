@@ -58,14 +58,16 @@ class Viewer:
         self.subs = {}                # subscription id → topic
 
     def read(self, seconds=None, until=None):
-        """Read messages for ``seconds`` s, or until ``until()`` (then True)."""
+        """Read messages for ``seconds`` s, or until ``until()`` (then True) or the server
+        closes the connection."""
+        from websockets.exceptions import ConnectionClosed
         t_end = time.monotonic() + (seconds if seconds is not None else 10.0)
         while time.monotonic() < t_end:
             if until is not None and until():
                 return True
             try:
                 m = self.ws.recv(timeout=max(0.01, t_end - time.monotonic()))
-            except TimeoutError:
+            except (TimeoutError, ConnectionClosed):
                 break
             if isinstance(m, str):
                 doc = json.loads(m)
@@ -438,3 +440,35 @@ def test_rgpc_loop_serves_the_live_view_with_RGPC_LOOP_LIVE(tmp_path):
         v.close()
     finally:
         assert loop.stop() == 0, loop.log[-2000:]
+
+
+def test_demo_live_serves_every_run(tmp_path):
+    """``scripts/demo --real-time --live PORT``: one live view for the demo's runs, one after
+    the other; a viewer connected from the start gets the samples of both laws' runs."""
+    import sys
+    from ros_helpers import process_env
+    port = free_port()
+    with open(tmp_path / 'demo.log', 'w') as out:
+        demo = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.demo', '--out', str(tmp_path),
+                                 '--duration', '3.0', '--real-time', '--law', 'primary',
+                                 '--law', 'hinf', '--live', str(port)], stdout=out,
+                                stderr=subprocess.STDOUT, env=process_env(PYTHONUNBUFFERED='1'))
+    try:
+        log = tmp_path / 'demo.log'
+        t_end = time.monotonic() + 120
+        while f'ws://127.0.0.1:{port}' not in log.read_text() and time.monotonic() < t_end:
+            assert demo.poll() is None, log.read_text()[-3000:]
+            time.sleep(0.2)
+        v = Viewer(port, PROTOCOLS[1])
+        assert v.read(120, lambda: '/rgpc/measurement' in v.channels), log.read_text()[-3000:]
+        v.subscribe(['/rgpc/measurement'])
+        v.read(200, lambda: demo.poll() is not None)
+        v.close()
+        assert demo.wait(60) == 0, log.read_text()[-3000:]
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    ks = [round(decode_joint_state(p).header.stamp.sec * 100
+                + decode_joint_state(p).header.stamp.nanosec / 1e7) for _s, _t, p in v.frames]
+    restarts = sum(1 for a, b in zip(ks, ks[1:]) if b < a - 100)    # a new run starts at k = 0
+    assert restarts == 1 and len(set(ks)) >= 0.95 * 300, (restarts, len(ks))
