@@ -15,7 +15,9 @@ What the process that feeds it guarantees (:class:`LiveServer`):
 * each client has a bounded backlog of ``backlog`` frames: a client that reads too slowly (or
   not at all) loses its oldest frames, counted per client (:attr:`LiveServer.stats`), and
   never delays the others or the feeder;
-* control messages (server info, advertisements, parameter values, status) are never dropped.
+* control messages (server info, advertisements, parameter values, status) are never dropped;
+* a viewer that answers no ping for 20 s is disconnected (``websockets``' keepalive), and
+  closing waits at most 1 s for a viewer's closing handshake.
 
 Parameters go through a *parameter source* given by the caller, an object with two
 coroutines: ``get(names)`` → list of ``{'name', 'value'[, 'type']}`` (all parameters when
@@ -213,7 +215,7 @@ class LiveServer:
         try:
             server = await serve(self._serve, self.address, self.port,
                                  subprotocols=list(SUBPROTOCOLS),
-                                 max_size=1 << 20, compression=None)
+                                 max_size=1 << 20, compression=None, close_timeout=1.0)
         except OSError as exc:
             failure.append(f'cannot listen on {self.address}:{self.port}: {exc.strerror or exc}')
             return

@@ -472,3 +472,22 @@ def test_demo_live_serves_every_run(tmp_path):
                 + decode_joint_state(p).header.stamp.nanosec / 1e7) for _s, _t, p in v.frames]
     restarts = sum(1 for a, b in zip(ks, ks[1:]) if b < a - 100)    # a new run starts at k = 0
     assert restarts == 1 and len(set(ks)) >= 0.95 * 300, (restarts, len(ks))
+
+
+def test_without_websockets_the_live_view_says_how_to_install_it(tmp_path):
+    """A ROS install without the optional package: live_view_node refuses in one line saying
+    how to install it, exit code 2; every other node still imports."""
+    import sys
+    from process_helpers import NodeProcess
+    stub = tmp_path / 'stub' / 'websockets'
+    stub.mkdir(parents=True)
+    (stub / '__init__.py').write_text('raise ImportError("No module named websockets")\n')
+    env = {'PYTHONPATH': str(tmp_path / 'stub')}
+    view = NodeProcess('live_view', tmp_path / 'live_view.log', env=env)
+    assert view.finish(60) == 2, view.log
+    errors = [line for line in view.log.splitlines() if 'error' in line]
+    assert len(errors) == 1 and 'pip install "websockets' in errors[0], view.log
+    p = subprocess.run([sys.executable, '-c', 'import rgpc_ros.nodes.recorder, '
+                        'rgpc_ros.nodes.controller, rgpc_ros.nodes.plant, rgpc_ros.nodes.loop'],
+                       env=dict(os.environ, **env), capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
