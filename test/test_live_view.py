@@ -6,6 +6,7 @@ and steering /controller.law; and a viewer that stops reading, against the same 
 viewer (late commands, p99 period jitter)."""
 
 import json
+import re
 import os
 import socket
 import struct
@@ -394,7 +395,6 @@ def test_the_layout_plots_fields_the_loop_sends():
     every message path names a loop topic and a field of its message type (the array indexes
     within what the loop sends: rgpc_ros.interface), the diagnostics filters a status and key
     the controller publishes."""
-    import re
     from rgpc_ros.nodes.recorder import msg_class
     from rgpc_ros.paths import config_path
     with open(config_path('foxglove-layout.json')) as fh:
@@ -491,3 +491,52 @@ def test_without_websockets_the_live_view_says_how_to_install_it(tmp_path):
                         'rgpc_ros.nodes.controller, rgpc_ros.nodes.plant, rgpc_ros.nodes.loop'],
                        env=dict(os.environ, **env), capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
+
+
+# -- JSON ↔ ROS parameter values (the viewer's edits, before the node's own validation) ------
+def _pt(name):
+    from rcl_interfaces.msg import ParameterType
+    return getattr(ParameterType, f'PARAMETER_{name}')
+
+
+@pytest.mark.parametrize('value, ptype, hint, field, want', [
+    (0.5, 'DOUBLE', None, 'double_value', 0.5),
+    (3, 'DOUBLE', None, 'double_value', 3.0),                 # a JSON integer for a double
+    (4.0, 'INTEGER', None, 'integer_value', 4),
+    ('primary', 'STRING', None, 'string_value', 'primary'),
+    (True, 'BOOL', None, 'bool_value', True),
+    ([1, 2.5], 'DOUBLE_ARRAY', None, 'double_array_value', [1.0, 2.5]),
+    (2, 'NOT_SET', 'float64', 'double_value', 2.0),           # ws-protocol's type hint
+    ('QUJD', 'BYTE_ARRAY', None, 'byte_array_value', [b'A', b'B', b'C']),
+])
+def test_a_viewer_value_becomes_the_parameter_s_type(value, ptype, hint, field, want):
+    from rgpc_ros.nodes.live_view import from_json, to_json
+    pv = from_json(value, _pt(ptype), hint)
+    assert list(getattr(pv, field)) == want if isinstance(want, list) else \
+        getattr(pv, field) == want
+    back, type_hint = to_json(pv)
+    assert type_hint == {'DOUBLE': 'float64', 'DOUBLE_ARRAY': 'float64_array',
+                         'BYTE_ARRAY': 'byte_array', 'NOT_SET': 'float64'}.get(ptype)
+
+
+@pytest.mark.parametrize('value, ptype, message', [
+    ('big', 'DOUBLE', "expects a number, got 'big'"),
+    (True, 'DOUBLE', 'expects a number, got True'),
+    (2.5, 'INTEGER', 'expects an integer, got 2.5'),
+    (1, 'STRING', 'expects a string, got 1'),
+    ([1, 'x'], 'DOUBLE_ARRAY', 'expects a list of numbers'),
+    ('not base64!', 'BYTE_ARRAY', 'expects base64 bytes'),
+])
+def test_a_viewer_value_of_the_wrong_type_is_refused_with_what_was_expected(value, ptype,
+                                                                             message):
+    from rgpc_ros.nodes.live_view import from_json
+    with pytest.raises(ValueError, match=re.escape(message)):
+        from_json(value, _pt(ptype))
+
+
+@pytest.mark.parametrize('name', ['controller.law', '/controller', '/controller.', 'law', ''])
+def test_a_parameter_name_must_be_node_dot_parameter(name):
+    from rgpc_ros.nodes.live_view import split_name
+    with pytest.raises(ValueError, match='is not /node.parameter'):
+        split_name(name)
+    assert split_name('/design_server.gpc.lambda') == ('/design_server', 'gpc.lambda')
