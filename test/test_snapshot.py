@@ -132,3 +132,51 @@ def test_the_whole_run_is_still_recorded_beside_the_snapshot(fault_run):
     run_dir, _, _ = fault_run
     samples = rosbags_samples(str(run_dir))
     assert set(samples['/rgpc/measurement']) == set(range(STEPS))
+
+
+# -- the rules, without ROS ------------------------------------------------------------------
+@pytest.mark.parametrize('reports, want', [
+    ([('rgpc/plant', 0, 'ok', {'late_commands': '0'})], [None]),
+    ([('rgpc/plant', 1, 'misses', {})], ['rgpc/plant WARN: misses']),
+    ([('rgpc/x', 2, 'broken', {})], ['rgpc/x ERROR: broken']),
+    ([('rgpc/controller', 0, 'running', {'bad_measurements': '1'})],
+     ['rgpc/controller: bad_measurements 0 → 1']),
+    ([('c', 0, '', {'bad_measurements': '2'}), ('c', 0, '', {'bad_measurements': '2'}),
+      ('c', 0, '', {'bad_measurements': '3'})], ['c: bad_measurements 0 → 2', None,
+                                                   'c: bad_measurements 2 → 3']),
+    ([('c', 0, '', {'frames_dropped': '9', 'bad_measurements': 'n/a'})], [None]),
+    ([('a', 0, '', {'late_commands': '1'}), ('b', 0, '', {'late_commands': '1'})],
+     ['a: late_commands 0 → 1', 'b: late_commands 0 → 1']),     # counted per status name
+])
+def test_which_diagnostics_report_is_a_fault(reports, want):
+    from rgpc_ros.core.snapshot import FaultWatch
+    watch = FaultWatch()
+    assert [watch.fault(*r) for r in reports] == want
+
+
+def _joint_state_cdr(k):
+    """A CDR message whose stamp is sample k (what the buffer reads the loop time from)."""
+    import struct
+    sec, nsec = divmod(k * 10_000_000, 1_000_000_000)
+    return b'\x00\x01\x00\x00' + struct.pack('<iI', sec, nsec) + b'\x00' * 8
+
+
+def test_the_buffer_keeps_its_window_and_a_second_trigger_extends_the_snapshot(tmp_path):
+    from rgpc_ros.core.recording import qos_yaml, read_messages
+    from rgpc_ros.core.snapshot import RETAIN_MARGIN, SnapshotBuffer
+    buf = SnapshotBuffer(0.5, 0.2, str(tmp_path))
+    buf.add_topic('/rgpc/measurement', 'sensor_msgs/msg/JointState', qos_yaml())
+    for k in range(300):
+        buf.take('/rgpc/measurement', _joint_state_cdr(k), k, k)
+    assert len(buf._ring) <= (0.5 + RETAIN_MARGIN) / TE + 1       # memory stays bounded
+    path = buf.trigger('test', at_ns=299 * 10_000_000)
+    for k in range(300, 330):
+        buf.take('/rgpc/measurement', _joint_state_cdr(k), k, k)
+    assert buf.trigger('again') == path                           # extends: one file
+    for k in range(330, 450):
+        done = buf.take('/rgpc/measurement', _joint_state_cdr(k), k, k)
+        if done:
+            break
+    assert done == path and buf.written == [path]
+    ks = [m[2] for m in read_messages(path).messages]
+    assert ks == list(range(249, 329 + 21))                       # 299 − 50 … 329 + 20

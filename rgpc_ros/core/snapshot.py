@@ -89,7 +89,11 @@ class SnapshotBuffer:
         end = at + int(self.after * _NS)
         if self._rec is not None:
             r, t, start, old_end = self._window
-            self._window = (r, t, start, max(old_end, end))
+            if end > old_end:          # what came after the old end is in memory still
+                self._window = (r, t, start, end)
+                for entry in self._ring:
+                    if old_end < entry[0] <= end:
+                        self._write(entry)
             return self._rec.path
         start = at - int(self.seconds * _NS)
         path = self._new_path()
