@@ -31,7 +31,8 @@ from rclpy.node import Node
 from ..core.config import FIELD_BY_NAME
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
 from ..core.recording import stamp_ns_of_cdr
-from ..interface import CLOCK, COMMAND, LATCHED_TOPICS, MEASUREMENT, STAMPED_TYPES, TOPIC_TYPES
+from ..core.loop_time import CLOCK_TOPICS
+from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
 from . import parameters, runtime
 from .qos import qos_for
 from .snapshot import Snapshots
@@ -42,7 +43,7 @@ __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logge
 DEFAULT_TOPICS = TOPIC_TYPES
 #: topics with one message per loop sample (or every few, /clock), stamped with it: a drain
 #: waits until each has reached the last sample any of them had when it began
-PER_SAMPLE_TOPICS = (MEASUREMENT, COMMAND, CLOCK)
+PER_SAMPLE_TOPICS = CLOCK_TOPICS       # measurement, command, /clock
 #: seconds without a new per-sample message after which a drain of a finished run stops: more
 #: than Fast DDS's default heartbeat period (3 s), by which a held-back tail is repaired
 REPAIR_QUIET = 3.5
