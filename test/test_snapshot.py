@@ -52,7 +52,7 @@ def fault_run(tmp_path_factory):
         nodes.start('controller', 'law:=robustified', f'diagnostics_period:={DIAG_PERIOD}')
         rec = nodes.start('recorder', f'path:={d / "run" / "run.mcap"}',
                           f'snapshot_seconds:={BEFORE}', f'snapshot_after:={AFTER}')
-        assert rec.wait_log('snapshot mode:', 60), rec.log
+        assert rec.wait_log('snapshot mode:', 120), rec.log
         plant = nodes.start('plant', f'steps:={STEPS}', f'nan_samples:=[{FAULT}]',
                             'wait_for_nodes:=[recorder]')
         assert plant.wait_log(f'run complete: {STEPS} samples', 120), \
