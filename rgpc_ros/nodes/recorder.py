@@ -31,9 +31,11 @@ from rclpy.node import Node
 from ..core.config import FIELD_BY_NAME
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
 from ..core.recording import stamp_ns_of_cdr
-from ..interface import CLOCK, COMMAND, LATCHED_TOPICS, MEASUREMENT, STAMPED_TYPES, TOPIC_TYPES
+from ..core.loop_time import CLOCK_TOPICS
+from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
 from . import parameters, runtime
 from .qos import qos_for
+from .snapshot import Snapshots
 
 __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
@@ -41,7 +43,7 @@ __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logge
 DEFAULT_TOPICS = TOPIC_TYPES
 #: topics with one message per loop sample (or every few, /clock), stamped with it: a drain
 #: waits until each has reached the last sample any of them had when it began
-PER_SAMPLE_TOPICS = (MEASUREMENT, COMMAND, CLOCK)
+PER_SAMPLE_TOPICS = CLOCK_TOPICS       # measurement, command, /clock
 #: seconds without a new per-sample message after which a drain of a finished run stops: more
 #: than Fast DDS's default heartbeat period (3 s), by which a held-back tail is repaired
 REPAIR_QUIET = 3.5
@@ -86,6 +88,7 @@ class RecorderNode(Node):
         meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
                             extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
+        self.snapshots = Snapshots.attach(self, meta)        # snapshot mode, or None
         self.failed = None
         #: per-sample topic → (last stamp, the step between its last two stamps) in ns
         self.tails = {}
@@ -106,8 +109,10 @@ class RecorderNode(Node):
     def _subscribe(self, topic, type_name):
         latched = topic in LATCHED_TOPICS
         qos = qos_for(topic)
-        self.rec.add_topic(topic, type_name, qos_yaml(True, latched, qos.depth,
-                                                      keep_all=not latched))
+        offered = qos_yaml(True, latched, qos.depth, keep_all=not latched)
+        self.rec.add_topic(topic, type_name, offered)
+        if self.snapshots:
+            self.snapshots.add_topic(topic, type_name, offered)
         stamped = type_name in STAMPED_TYPES
         self.lost.setdefault(topic, 0)
         events = SubscriptionEventCallbacks(
@@ -139,6 +144,8 @@ class RecorderNode(Node):
             self.tails[topic] = (pub, pub - last[0] if last and pub > last[0] else
                                  (last[1] if last else 0))
             self._tail_at[topic] = time.monotonic()
+        if self.snapshots:
+            self.snapshots.take(topic, data, now, pub if pub is not None else now)
         try:
             self.rec.write(topic, data, now, pub if pub is not None else now)
         except RecordingError as exc:
@@ -210,6 +217,8 @@ class RecorderNode(Node):
 
     def close(self):
         """Finish the file (idempotent) and say what is in it."""
+        if self.snapshots:
+            self.snapshots.close()
         if self.rec.closed:
             return
         try:
