@@ -9,8 +9,9 @@ sample at the plant) goes through one check here before anything is computed fro
 3. **stamp** — a sample index in ``[0, k_max(Te)]`` (the stamp's seconds fit builtin_interfaces'
    int32) that is the one expected: the node's rule (:class:`SampleGate`, or the plant's own
    window for disturbance samples) — lock-step: exactly the next sample; real time: after the
-   last one answered and at most :data:`REAL_TIME_WINDOW` samples ahead; never a sample
-   answered before (duplicates are not answered).
+   last one answered and at most :data:`REAL_TIME_WINDOW` samples ahead — plus, after a
+   silence, the samples the plant's clock has run through meanwhile; never a sample answered
+   before (duplicates are not answered).
 
 A check returns the decoded values or raises :class:`Refused` with a short ``reason`` (the
 key it is counted under) and a ``detail`` saying what was wrong.  :class:`Refusals` counts
@@ -216,8 +217,9 @@ class SampleGate:
         self.window = int(window)
         self.last = None          #: last sample index answered
 
-    def check(self, k):
-        """Raise :class:`Refused` unless ``k`` is the sample to answer now."""
+    def check(self, k, window=None):
+        """Raise :class:`Refused` unless ``k`` is the sample to answer now (``window``: how
+        far ahead this time; default :attr:`window`)."""
         last = self.last
         if last is None:
             return
@@ -225,8 +227,9 @@ class SampleGate:
             raise Refused('duplicate', f'sample {k} was answered already')
         if k < last:
             raise Refused('stale', f'sample {k} is before the last answered, {last}')
-        if k > last + self.window:
-            want = f'{last + 1}' if self.window == 1 else f'{last + 1} … {last + self.window}'
+        window = self.window if window is None else int(window)
+        if k > last + window:
+            want = f'{last + 1}' if window == 1 else f'{last + 1} … {last + window}'
             raise Refused('not_expected', f'sample {k}, expected {want}')
 
     def answered(self, k):

@@ -8,7 +8,6 @@ and controller on the other, as a user runs them (doc/multi-host.md).
 - real time with the link cut for 2 s at t = 10 s (test_partition*).
 """
 
-import os
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 
 from netns_helpers import two_hosts  # noqa: F401 - the fixture
+from realtime_checks import Timeline, plant_counts
 
 LAW = 'robustified'
 LOCK_STEP_SAMPLES = 3000
@@ -79,3 +79,67 @@ def test_lock_step_with_static_peers_across_a_router(two_hosts, tmp_path):  # no
     net = two_hosts(routed=True)
     path = run_lock_step(net, tmp_path, LOCK_STEP_SAMPLES, static_peers=True)
     check_equals_simulation(path, LOCK_STEP_SAMPLES)
+
+
+# -- real time: a partition ------------------------------------------------------------------
+RT_SECONDS = 22.0          # the run: the link cut at 10 s for 2 s, then 10 s to judge recovery
+CUT_AT, CUT_FOR = 10.0, 2.0
+
+
+def run_partition(net, d, static_peers=False, extra=()):
+    """The real-time loop split over two hosts; the link cut at CUT_AT s for CUT_FOR s.
+    Returns (Timeline, cut_ns, heal_ns, logs, plant counts)."""
+    path = d / 'run.mcap'
+    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}'] + list(extra)
+    ctl = net.loop('ctl', d, static_peers=static_peers, params=params)
+    rig = net.loop('rig', d, static_peers=static_peers, params=params)
+    with rig, ctl:
+        ctl.start('design_server')
+        ctl.start('controller', f'law:={LAW}')
+        rig.start('recorder', f'path:={path}')
+        rig.start('disturbance')
+        plant = rig.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+        assert plant.wait_log('starting:', timeout=120), _logs(rig, ctl)
+        time.sleep(CUT_AT)
+        cut_ns = time.time_ns()
+        net.cut()
+        time.sleep(CUT_FOR)
+        net.heal()
+        heal_ns = time.time_ns()
+        done = plant.wait_log('run complete:', timeout=RT_SECONDS + 30)
+        died = {**rig.ended(), **ctl.ended()}
+        rig.stop('recorder')
+        assert done, _logs(rig, ctl)
+        assert not died, (died, _logs(rig, ctl))
+    logs = {**rig.logs(), **ctl.logs()}
+    assert rig.codes['recorder'] == 0, logs['recorder'][-2000:]
+    return Timeline(path), cut_ns, heal_ns, logs, plant_counts(logs['plant'])
+
+
+def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
+    k_cut, k_heal = tl.k_at(cut_ns), tl.k_at(heal_ns)
+    before = tl.error(500, k_cut)
+    after = tl.error(tl.n - 1000, tl.n)
+    missing = [k for k in range(tl.n) if k not in tl.cmd]
+    late = [k for k in range(k_heal, tl.n - 1) if not tl.on_time(k)]
+    back = tl.back_on_time(k_heal)
+    print(f'cut at k {k_cut}, healed at k {k_heal}; max |y − w| before {before:.3f}, '
+          f'last 10 s {after:.3f}; missing commands {len(missing)} '
+          f'({missing[:1]}…{missing[-1:]}); not on time after the heal {len(late)}; '
+          f'on time from k {back} ({(back - k_heal) * 0.01:.2f} s after the heal); '
+          f'plant: {counts}')
+    # every measurement sample is in the rig's recording
+    assert sorted(tl.meas) == list(range(tl.n)), 'measurement samples missing'
+    # within 1 s after the heal the commands are on the current sample (50 in a row)
+    assert back - k_heal <= 100, (back, k_heal)
+    assert after <= before + 0.05, (before, after)
+    # the missing commands are those of the partition, and the plant counted each
+    assert missing and missing == list(range(missing[0], missing[-1] + 1)), missing
+    assert k_cut - 3 <= missing[0] and missing[-1] <= k_heal + 100, (missing, k_cut, k_heal)
+    assert counts['late_commands'] >= len(missing), counts
+
+
+@pytest.mark.timeout(300)
+def test_partition_real_time_recovers(two_hosts, tmp_path):  # noqa: F811
+    net = two_hosts()
+    check_partition_recovered(*run_partition(net, tmp_path))

@@ -23,8 +23,19 @@ next one; real_time: after the last answered and at most REAL_TIME_WINDOW ahead;
 answered before never again), are refused, counted by reason, logged (throttled) and not
 answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the expected sample
 holds the last command, is counted, and the law resumes on the next good sample.  When no
-measurement was answered for RESYNC_AFTER s, the next well-formed one is followed whatever its
-stamp (a restarted plant).
+measurement was answered for RESYNC_AFTER s, a well-formed one whose stamp went back is a new
+run (a restarted plant: every law starts anew, at rest), and stamps that advance one by one
+beyond the window are followed whatever their value.
+
+Real time answers the newest sample, never a backlog (doc/multi-host.md): the measurement is
+read best effort keep-last (:func:`rgpc_ros.nodes.qos.loop_qos`), and each callback first takes
+every measurement still waiting and answers only the newest acceptable one (the others are
+counted as ``stale_measurements``).  After a silence — a partition, a frozen controller — the
+window ahead grows by the samples the plant's clock ran through meanwhile, so the current
+sample is answered at once; the laws learn the command the plant reports it held and advance
+through the gap, or, after more than GAP_MAX samples, start anew at the operating point
+(:class:`rgpc_ros.core.controller.Controller`).  ``measurement_timeout`` defaults to
+REAL_TIME_SILENCE_PERIODS·Te in real time (off in lock-step).
 """
 
 import json
@@ -49,7 +60,7 @@ from .. import interface, validation
 from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
 from .graph import wait_matched
-from .qos import LATCHED_QOS, LOOP_QOS
+from .qos import LATCHED_QOS, LOOP_QOS, loop_qos
 
 __all__ = ['ControllerNode', 'main']
 
@@ -66,6 +77,8 @@ POLL_PERIOD = 0.05
 RETRY_FIRST = 0.1
 #: how many compute times the diagnostics summarize
 COMPUTE_WINDOW = 1000
+#: real time: default ``measurement_timeout`` in sample periods
+REAL_TIME_SILENCE_PERIODS = 20
 
 
 class ControllerNode(Node):
@@ -81,8 +94,10 @@ class ControllerNode(Node):
                          read_only=False)
         history = int(param(self, 'history_samples', HISTORY_DEFAULT,
                             'samples of u, y kept to seed a law at a switch'))
-        self.timeout = float(param(self, 'measurement_timeout', 0.0, 'wall seconds without a '
-                                   'measurement before going to safe_output (0 = off)'))
+        self.timeout = float(param(
+            self, 'measurement_timeout', -1.0, 'wall seconds without a measurement before '
+            'going to safe_output (0 = off; −1 = lock-step off, real time '
+            f'{REAL_TIME_SILENCE_PERIODS} periods)'))
         self.safe_output = float(param(self, 'safe_output', 0.0,
                                        'command sent while the plant is silent'))
         self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
@@ -93,6 +108,9 @@ class ControllerNode(Node):
                           ('lock_step', 'real_time'))
         self.rt_priority = parameters.realtime_priority(self)
         self.te = p['plant.te']
+        if self.timeout < 0:
+            self.timeout = REAL_TIME_SILENCE_PERIODS * self.te if self.mode == 'real_time' \
+                else 0.0
         self._k_max = validation.k_max(self.te)
         self.y_abs_max = p['limits.y_abs_max']
         self.gate = validation.SampleGate(1 if self.mode == 'lock_step'
@@ -100,6 +118,7 @@ class ControllerNode(Node):
         self.refusals = validation.Refusals()
         self._resync_msg = None        # a well-formed measurement refused for its stamp
         self._resync_run = 0           # how many such stamps advanced by one sample in a row
+        self._resync_back = False      # whether that stamp went back (a new run)
         self.scenario = scenario_from(p)
         self.core = Controller(self.scenario, self.te, limits_from(p), history)
         self.core.law_name = law_name
@@ -108,16 +127,18 @@ class ControllerNode(Node):
         self.design_id = ''            # identity of the loaded design (survives restarts)
         self._cmd_matched = False
         self._counts = {'samples': 0, 'switches': 0, 'reloads': 0, 'rejected_switches': 0,
-                        'plant_silent': 0}
+                        'plant_silent': 0, 'stale_measurements': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
+        self._last_poll = time.monotonic()
         self.switch_log = []           # (first sample run by the new law, old, new)
 
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
         self.cli = self.create_client(GetParameters, GET_LAW)
-        self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
+        self.pub_cmd = self.create_publisher(JointState, COMMAND,
+                                             loop_qos(self.mode, reader=False))
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.sub_meas = None           # the measurement subscription, once a law can answer
         self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
@@ -150,12 +171,11 @@ class ControllerNode(Node):
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
         now = time.monotonic()
-        if self._resync_msg is not None and self._resync_run >= RESYNC_RUN and \
-                now - self._last_meas_wall > validation.RESYNC_AFTER:
-            msg, self._resync_msg = self._resync_msg, None
-            self.get_logger().warning(f'no measurement answered for {validation.RESYNC_AFTER}'
-                                      f' s: following the plant\'s stamps again')
-            self.gate.resync()
+        # the controller itself did not run (frozen, starved): not a silence of the plant's
+        stalled = now - self._last_poll > max(self.timeout, 4 * POLL_PERIOD)
+        self._last_poll = now
+        msg = self._follow_candidate(now)
+        if msg is not None:
             self._on_measurement(msg)
         if self._wants_design() and not self._fetching and now >= self._next_fetch:
             if not self.cli.service_is_ready():
@@ -166,7 +186,7 @@ class ControllerNode(Node):
                 self._retry = min(self.retry_max, self._retry * 2)
                 return
             self._fetch()
-        if self.timeout > 0 and self.core.last_k >= 0 and \
+        if self.timeout > 0 and self.core.last_k >= 0 and not stalled and \
                 now - self._last_meas_wall > self.timeout:
             if not self.plant_silent:
                 self.plant_silent = True
@@ -230,7 +250,7 @@ class ControllerNode(Node):
                 JointState, MEASUREMENT,
                 lambda data: self._on_measurement(wire.joint_state(data,
                                                                    wire.MEASUREMENT_LAYOUT)),
-                LOOP_QOS, raw=True)
+                loop_qos(self.mode, reader=True), raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
     def _on_design(self, msg):
@@ -274,20 +294,51 @@ class ControllerNode(Node):
         validation.measurement_values(y, u_prev, self.y_abs_max)
         return y
 
+    def _window(self):
+        """How far ahead of the last answered sample a measurement may be now: the gate's
+        window, and in real time also every sample the plant's clock has run through since
+        the last answer (a partition, a frozen controller: the current sample is answered at
+        once, an absurd stamp still is not)."""
+        if self.mode != 'real_time':
+            return self.gate.window
+        return self.gate.window + int((time.monotonic() - self._last_meas_wall) / self.te)
+
     def _measurement_sample(self, msg):
         k = validation.sample_index(msg.header.stamp.sec, msg.header.stamp.nanosec, self.te)
-        self.gate.check(k)
+        self.gate.check(k, self._window())
         return k
 
-    def _note_resync_candidate(self, msg):
+    def _note_resync_candidate(self, msg, reason):
         """Keep a well-formed measurement refused for its stamp as the sample to follow after
-        RESYNC_AFTER s of silence — only while such stamps advance one sample at a time (a
-        restarted plant), never for copies of one sample (a flood of duplicates)."""
+        RESYNC_AFTER s of silence: one whose stamp went back (``stale``: a restarted plant, a
+        new run), or ones beyond the window while they advance one sample at a time — never
+        copies of one sample (a flood of duplicates)."""
         k = interface.sample_of(msg.header.stamp, self.te)
         prev = self._resync_msg
         advancing = prev is not None and k == interface.sample_of(prev.header.stamp, self.te) + 1
         self._resync_run = self._resync_run + 1 if advancing else 0
-        self._resync_msg = msg
+        self._resync_msg, self._resync_back = msg, reason == 'stale'
+
+    def _follow_candidate(self, now):
+        """The kept candidate to answer now, once RESYNC_AFTER s passed with no measurement
+        answered (None: keep waiting): the gate starts again from it, and a stamp that went
+        back starts a new run (:meth:`Controller.new_run`)."""
+        msg = self._resync_msg
+        if msg is None or now - self._last_meas_wall <= validation.RESYNC_AFTER or not (
+                self._resync_back or self._resync_run >= RESYNC_RUN):
+            return None
+        self._resync_msg = None
+        k = interface.sample_of(msg.header.stamp, self.te)
+        if self._resync_back:
+            self.get_logger().warning(
+                f'sample {k} after {validation.RESYNC_AFTER} s with no measurement answered '
+                f'(last answered {self.gate.last}): the plant restarted, a new run')
+            self.core.new_run()
+        else:
+            self.get_logger().warning(f'no measurement answered for {validation.RESYNC_AFTER}'
+                                      f' s: following the plant\'s stamps again')
+        self.gate.resync()
+        return msg
 
     def _accepted_sample(self, msg):
         """The hot path: the sample index of a measurement the gate takes now, or None (then
@@ -298,6 +349,19 @@ class ControllerNode(Node):
         st = msg.header.stamp
         k = interface.sample_of_ns(st.sec * 1_000_000_000 + st.nanosec, self.te)
         return k if last < k <= min(last + self.gate.window, self._k_max) else None
+
+    def _waiting(self):
+        """Real time: the measurements the middleware holds untaken, oldest first (taken here,
+        so the executor finds none of them; rclpy's executors take the same way)."""
+        sub = self.sub_meas
+        if self.mode != 'real_time' or sub is None:
+            return
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            yield wire.joint_state(taken[0], wire.MEASUREMENT_LAYOUT)
 
     def _checked(self, msg):
         """(k, y, u_held) of a measurement to answer, or None when it is not answered.
@@ -317,11 +381,20 @@ class ControllerNode(Node):
         if expected:
             return k, math.nan, math.nan
         if y is not None and refusal.reason in ('stale', 'not_expected'):
-            self._note_resync_candidate(msg)
+            self._note_resync_candidate(msg, refusal.reason)
+            if self._follow_candidate(time.monotonic()) is not None:
+                return self._checked(msg)
         return None
 
     def _on_measurement(self, msg):
         checked = self._checked(msg)
+        for newer in self._waiting():       # real time: only the newest is answered
+            if checked is not None:
+                self.gate.answered(checked[0])   # (a copy of it behind is refused)
+            later = self._checked(newer)
+            if later is not None:
+                self._counts['stale_measurements'] += checked is not None
+                checked = later
         if checked is None:
             return
         k, y, u_held = checked

@@ -6,7 +6,15 @@ applied, and the loop's time goes out on /clock every ``clock_every`` samples; t
 a command that has not arrived by the next sample instant is counted late (a missed
 deadline) and the last one is held; samples before the first command ever arrives are
 counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
-they are rare).  The counts end the ``run complete`` log line.
+they are rare).  When no command has been on time for ``command_timeout`` s (real-time
+default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen or dead controller) the plant says
+so once (``command_timeouts``) and ``timeout_action`` decides what the actuator holds until
+the next on-time command: ``hold_mean`` (real-time default) the mean of the commands applied
+over the last second — the operating point, where the last command of a noisy law is one
+sample of its noise (held for 2 s, one drove y from 1 to 2.2) —, ``hold`` the last command,
+``safe_output`` the ``safe_output`` parameter.  The measurement always reports the command
+held, so the controller resumes from it.  The counts
+end the ``run complete`` log line.
 
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
@@ -42,7 +50,7 @@ from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, T
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
 from .graph import full_name
-from .qos import LOOP_QOS, WINDOW_QOS
+from .qos import LOOP_QOS, WINDOW_QOS, loop_qos
 
 __all__ = ['PlantNode', 'main']
 
@@ -55,6 +63,12 @@ CLOCK_EVERY = 1
 #: wall seconds between checks whether the peers are there (start), and between the log
 #: lines that say who is missing
 START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
+#: real time: default ``command_timeout`` in sample periods
+REAL_TIME_TIMEOUT_PERIODS = 5
+#: what the actuator holds after ``command_timeout`` in real time (module docstring)
+TIMEOUT_ACTIONS = ('hold_mean', 'hold', 'safe_output')
+#: seconds of applied commands whose mean ``hold_mean`` holds
+HOLD_MEAN_SECONDS = 1.0
 
 #: the shared parameters the plant reads: the whole true plant (dead time included), the run's
 #: length and the command/measurement bounds
@@ -83,9 +97,16 @@ class PlantNode(Node):
                      'below the disturbance window); 0 = 50'))
         clock = int(param(self, 'clock_every', 0, 'lock-step: samples between /clock messages '
                           '(the loop\'s time); 0 = 1 (every sample)'))
-        self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
-                                 'wait for a command before holding the last one and going on '
-                                 '(0 = wait for ever)')
+        self.command_timeout = float(param(
+            self, 'command_timeout', -1.0, 'wall seconds without a command: lock-step, before '
+            'holding the last one and going on; real time, before timeout_action (0 = never; '
+            f'−1 = lock-step never, real time {REAL_TIME_TIMEOUT_PERIODS} periods)'))
+        self.timeout_action = param(self, 'timeout_action', 'hold_mean', 'real time, after '
+                                    'command_timeout: hold the mean command of the last '
+                                    'second, the last command, or safe_output',
+                                    TIMEOUT_ACTIONS)
+        self.safe_output = float(param(self, 'safe_output', 0.0, 'real time: the command '
+                                       'after command_timeout with timeout_action safe_output'))
         self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
         self.rt_priority = parameters.realtime_priority(self)
         self.nan_samples = {int(k) for k in param(
@@ -102,6 +123,9 @@ class PlantNode(Node):
         self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
                                         'must be there on end before sample 0'))
         self.te = p['plant.te']
+        if self.command_timeout < 0:
+            self.command_timeout = (REAL_TIME_TIMEOUT_PERIODS * self.te
+                                    if self.mode == 'real_time' else 0.0)
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
         self.y_abs_max = p['limits.y_abs_max']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
@@ -109,7 +133,8 @@ class PlantNode(Node):
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
         self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
 
-        self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
+        self.pub_meas = self.create_publisher(JointState, MEASUREMENT,
+                                              loop_qos(self.mode, reader=False))
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
@@ -118,7 +143,7 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(
             JointState, COMMAND,
             lambda data: self._on_command(wire.joint_state(data, wire.COMMAND_LAYOUT)),
-            LOOP_QOS, raw=True)
+            loop_qos(self.mode, reader=True), raw=True)
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
                                                  WINDOW_QOS)
 
@@ -131,10 +156,13 @@ class PlantNode(Node):
         self.state = 'starting'      # starting | await_disturbance | await_command | done
         self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
+                      'command_timeouts': 0,
                       'bad_commands': 0, 'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
+        self._timed_out = False      # real time: past command_timeout, until a command is on time
+        self._applied = deque(maxlen=max(1, round(HOLD_MEAN_SECONDS / self.te)))  # (real time)
         self._t_prev = None
         self._start_timer = self.create_timer(START_POLL, self._try_start)
         if self.mode == 'lock_step' and self.command_timeout > 0:
@@ -221,6 +249,7 @@ class PlantNode(Node):
             note = runtime.prepare_real_time(self.rt_priority)
             if note:
                 self.get_logger().info(note)
+            self._last_cmd_wall = time.monotonic()
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
@@ -365,10 +394,16 @@ class PlantNode(Node):
             cmd = self._latest_cmd
             if cmd is not None and cmd[0] == self.k - 1:
                 self.u = cmd[1]
+                self._applied.append(self.u)
+                self._last_cmd_wall = now
+                if self._timed_out:
+                    self._timed_out = False
+                    self.get_logger().info(f'commands back at sample {self.k - 1}: resuming')
             elif cmd is None:
                 self.stats['open_loop_samples'] += 1
             else:
                 self.stats['late_commands'] += 1
+                self._real_time_timeout(now)
             ym, y = self._pending_y
             self.log.append((self.k - 1, ym, y, self.u))
             self.sim.advance(self.u)
@@ -387,6 +422,22 @@ class PlantNode(Node):
         self._publish_measurement(d, eta)
         self._sample_done()
         self.k += 1
+
+    def _real_time_timeout(self, now):
+        """No on-time command for ``command_timeout`` s: say so once, and from then on hold
+        what ``timeout_action`` says until a command is on time again."""
+        if self.command_timeout <= 0 or now - self._last_cmd_wall <= self.command_timeout:
+            return
+        if not self._timed_out:
+            self._timed_out = True
+            self.stats['command_timeouts'] += 1
+            if self.timeout_action == 'safe_output':
+                self.u = self.safe_output
+            elif self.timeout_action == 'hold_mean' and self._applied:
+                self.u = math.fsum(self._applied) / len(self._applied)
+            self.get_logger().warning(f'no command on time for {self.command_timeout:g} s '
+                                      f'(sample {self.k - 1}): holding u = {self.u:.4g} '
+                                      f'({self.timeout_action})')
 
     # -- what goes out -------------------------------------------------------------------------
     def _tick(self):
