@@ -121,7 +121,7 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     before = tl.error(500, k_cut)
     after = tl.error(tl.n - 1000, tl.n)
     missing = [k for k in range(tl.n) if k not in tl.cmd]
-    late = [k for k in range(k_heal, tl.n - 1) if not tl.on_time(k)]
+    late = [k for k in range(k_heal + 1, tl.n - 1) if not tl.on_time(k)]
     back = tl.back_on_time(k_heal)
     print(f'cut at k {k_cut}, healed at k {k_heal}; max |y − w| before {before:.3f}, '
           f'last 10 s {after:.3f}; missing commands {len(missing)} '
@@ -133,10 +133,13 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     # within 1 s after the heal the commands are on the current sample (50 in a row)
     assert back - k_heal <= 100, (back, k_heal)
     assert after <= before + 0.05, (before, after)
-    # the missing commands are those of the partition, and the plant counted each
-    assert missing and missing == list(range(missing[0], missing[-1] + 1)), missing
-    assert k_cut - 3 <= missing[0] and missing[-1] <= k_heal + 100, (missing, k_cut, k_heal)
-    assert counts['late_commands'] >= len(missing), counts
+    # the missing commands are those of the partition, and the plant counted each sample
+    # without its command applied
+    assert k_cut - 3 <= missing[0] and missing[-1] <= k_heal + 5, (missing, k_cut, k_heal)
+    assert len(missing) >= k_heal - k_cut - 5, (len(missing), k_cut, k_heal)
+    not_applied = sum(1 for k in range(tl.n - 1) if not tl.on_time(k))
+    counted = counts['late_commands'] + counts['open_loop_samples']
+    assert abs(counted - not_applied) <= 1, (counts, not_applied)
 
 
 @pytest.mark.timeout(300)

@@ -63,3 +63,45 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     # commands back on the current sample within 0.1 s of the thaw, not a backlog answered
     assert back - k_thaw <= 10, (back, k_thaw)
     assert after <= 3 * unfrozen, (unfrozen, after)
+
+
+NEW_RUN = 300
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('mode, restart_disturbance', [
+    ('lock_step', True), ('real_time', True), ('real_time', False),
+    pytest.param('lock_step', False, marks=pytest.mark.xfail(
+        reason='the disturbance node following a restarted plant is issue 26 item 4 '
+               '(disturbance node: another branch); a lock-step plant waits for its window',
+        strict=False))])
+def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
+                                                              restart_disturbance):
+    params = [f'mode:={mode}', 'scenario.duration:=60.0']
+    with LoopProcesses(tmp_path, params, prefix=f'restart{os.getpid()}') as nodes:
+        nodes.start('design_server')
+        ctrl = nodes.start('controller', f'law:={LAW}')
+        nodes.start('disturbance')
+        plant = nodes.start('plant', 'start_timeout:=90.0')
+        assert ctrl.wait_log('answering', timeout=120), _logs(nodes)
+        time.sleep(4.0)                        # the first run is well on
+        plant.interrupt(signal.SIGKILL)
+        plant.finish(10)
+        if restart_disturbance:
+            nodes.stop('disturbance')
+            nodes.start('disturbance', name='disturbance2')
+        plant2 = nodes.start('plant', f'steps:={NEW_RUN}', 'start_timeout:=60.0',
+                             name='plant2')
+        done = plant2.wait_log(f'run complete: {NEW_RUN} samples', timeout=90)
+        died = {m: c for m, c in nodes.ended().items() if m != 'plant'}
+        assert done, _logs(nodes)
+        assert not died, (died, _logs(nodes))
+    logs = nodes.logs()
+    assert 'the plant restarted, a new run' in logs['controller'], logs['controller'][-3000:]
+    counts = plant_counts(logs['plant2'])
+    print(f'{mode}: the new run of {NEW_RUN} samples: {counts}')
+    if mode == 'real_time':
+        # followed at once (the resync it had waited RESYNC_AFTER = 1 s: 100 late samples)
+        assert counts['late_commands'] <= 20 and counts['command_timeouts'] == 0, counts
+    else:
+        assert counts['missed_commands'] == 0, counts
