@@ -8,6 +8,7 @@ and controller on the other, as a user runs them (doc/multi-host.md).
 - real time with the link cut for 2 s at t = 10 s (test_partition*).
 """
 
+import signal
 import time
 
 import numpy as np
@@ -30,19 +31,30 @@ def _logs(*loops):
     return '\n'.join(f'--- {n}\n{log[-2500:]}' for lp in loops for n, log in lp.logs().items())
 
 
+def split_loop(net, d, params, static_peers=False):
+    """The loop's nodes on two hosts (not started yet): ``rig`` runs recorder, disturbance
+    and plant, ``ctl`` design server and controller; each a LoopProcesses."""
+    return (net.loop('rig', d, static_peers=static_peers, params=params),
+            net.loop('ctl', d, static_peers=static_peers, params=params))
+
+
+def start_split_loop(rig, ctl, path):
+    """Start the five nodes (the plant waits for the recorder); returns the plant."""
+    ctl.start('design_server')
+    ctl.start('controller', f'law:={LAW}')
+    rig.start('recorder', f'path:={path}')
+    rig.start('disturbance')
+    return rig.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+
+
 def run_lock_step(net, d, steps, static_peers=False):
     """Controller + design server on ``ctl``, recorder + disturbance + plant on ``rig``;
     returns the recording's path once the plant's run is complete and the recorder stopped."""
     path = d / 'run.mcap'
     duration = [f'scenario.duration:={(steps - 1) * 0.01:.2f}']
-    ctl = net.loop('ctl', d, static_peers=static_peers, params=duration)
-    rig = net.loop('rig', d, static_peers=static_peers, params=duration)
+    rig, ctl = split_loop(net, d, duration, static_peers)
     with rig, ctl:
-        ctl.start('design_server')
-        ctl.start('controller', f'law:={LAW}')
-        rig.start('recorder', f'path:={path}')
-        rig.start('disturbance')
-        plant = rig.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+        plant = start_split_loop(rig, ctl, path)
         done = plant.wait_log(f'run complete: {steps} samples', timeout=200)
         rig.stop('recorder')
         assert done, _logs(rig, ctl)
@@ -86,28 +98,38 @@ RT_SECONDS = 22.0          # the run: the link cut at 10 s for 2 s, then 10 s to
 CUT_AT, CUT_FOR = 10.0, 2.0
 
 
-def run_partition(net, d, static_peers=False, extra=()):
-    """The real-time loop split over two hosts; the link cut at CUT_AT s for CUT_FOR s.
-    Returns (Timeline, cut_ns, heal_ns, logs, plant counts)."""
+def cut_link(net, rig, ctl):
+    """The fault of the partition tests: the link down for CUT_FOR s."""
+    net.cut()
+    time.sleep(CUT_FOR)
+    net.heal()
+
+
+def restart_controller(net, rig, ctl):
+    """The controller host vanishes (SIGKILL) and comes back 1 s later: a new controller
+    process, which loads its laws and joins the running loop."""
+    ctl['controller'].interrupt(signal.SIGKILL)
+    ctl['controller'].finish(10)
+    time.sleep(1.0)
+    ctl.start('controller', f'law:={LAW}', name='controller2')
+    assert ctl['controller2'].wait_log('answering', timeout=60), _logs(rig, ctl)
+
+
+def run_real_time(net, d, fault, static_peers=False):
+    """The real-time loop split over two hosts; ``fault(net, rig, ctl)`` at CUT_AT s.
+    Returns (Timeline, fault start ns, fault end ns, logs, plant counts)."""
     path = d / 'run.mcap'
-    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}'] + list(extra)
-    ctl = net.loop('ctl', d, static_peers=static_peers, params=params)
-    rig = net.loop('rig', d, static_peers=static_peers, params=params)
+    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}']
+    rig, ctl = split_loop(net, d, params, static_peers)
     with rig, ctl:
-        ctl.start('design_server')
-        ctl.start('controller', f'law:={LAW}')
-        rig.start('recorder', f'path:={path}')
-        rig.start('disturbance')
-        plant = rig.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+        plant = start_split_loop(rig, ctl, path)
         assert plant.wait_log('starting:', timeout=120), _logs(rig, ctl)
         time.sleep(CUT_AT)
         cut_ns = time.time_ns()
-        net.cut()
-        time.sleep(CUT_FOR)
-        net.heal()
+        fault(net, rig, ctl)
         heal_ns = time.time_ns()
         done = plant.wait_log('run complete:', timeout=RT_SECONDS + 30)
-        died = {**rig.ended(), **ctl.ended()}
+        died = {m: c for m, c in {**rig.ended(), **ctl.ended()}.items() if m != 'controller'}
         rig.stop('recorder')
         assert done, _logs(rig, ctl)
         assert not died, (died, _logs(rig, ctl))
@@ -144,5 +166,26 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
 
 @pytest.mark.timeout(300)
 def test_partition_real_time_recovers(two_hosts, tmp_path):  # noqa: F811
-    net = two_hosts()
-    check_partition_recovered(*run_partition(net, tmp_path))
+    check_partition_recovered(*run_real_time(two_hosts(), tmp_path, cut_link))
+
+
+@pytest.mark.timeout(300)
+def test_partition_real_time_recovers_with_static_peers(two_hosts, tmp_path):  # noqa: F811
+    check_partition_recovered(*run_real_time(two_hosts(routed=True), tmp_path, cut_link,
+                                             static_peers=True))
+
+
+@pytest.mark.timeout(300)
+def test_controller_host_restart_mid_run(two_hosts, tmp_path):  # noqa: F811
+    tl, gone_ns, back_ns, logs, counts = run_real_time(two_hosts(), tmp_path,
+                                                       restart_controller)
+    k_gone, k_back = tl.k_at(gone_ns), tl.k_at(back_ns)
+    before = tl.error(500, k_gone)
+    after = tl.error(tl.n - 500, tl.n)
+    back = tl.back_on_time(k_gone)
+    print(f'controller killed at k {k_gone}, the new one answering by k {k_back}; commands '
+          f'applied again from k {back}; max |y − w| before {before:.3f}, last 5 s '
+          f'{after:.3f}; plant: {counts}')
+    assert sorted(tl.meas) == list(range(tl.n))
+    assert back <= k_back + 100, (back, k_back)
+    assert after <= before + 0.05, (before, after)
