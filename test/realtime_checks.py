@@ -8,6 +8,12 @@ from rgpc_ros.cdr import decode_joint_state
 from rgpc_ros.core.recording import read_messages
 
 TE_NS = 10_000_000
+#: plant and controller of a real-time test run SCHED_FIFO (README, Performance: "a real-time
+#: loop on a shared Linux machine needs a real-time scheduling class"; at normal priority, with
+#: a load average of 18–21 on the 2 cores, unfaulted runs here missed up to 281 deadlines in
+#: 16 s and drifted off, with or without a partition); without the privilege the nodes say so
+#: and run at normal priority.  Other nodes do not declare the parameter and ignore it.
+REAL_TIME_PRIORITY = 'realtime_priority:=20'
 
 
 class Timeline:

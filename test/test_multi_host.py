@@ -21,7 +21,7 @@ from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 
 from netns_helpers import two_hosts  # noqa: F401 - the fixture
-from realtime_checks import Timeline, plant_counts
+from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
 
 LAW = 'robustified'
 LOCK_STEP_SAMPLES = 3000
@@ -119,7 +119,7 @@ def run_real_time(net, d, fault, static_peers=False):
     """The real-time loop split over two hosts; ``fault(net, rig, ctl)`` at CUT_AT s.
     Returns (Timeline, fault start ns, fault end ns, logs, plant counts)."""
     path = d / 'run.mcap'
-    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}']
+    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}', REAL_TIME_PRIORITY]
     rig, ctl = split_loop(net, d, params, static_peers)
     with rig, ctl:
         plant = start_split_loop(rig, ctl, path)

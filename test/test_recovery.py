@@ -11,7 +11,7 @@ import time
 import pytest
 
 from process_helpers import LoopProcesses
-from realtime_checks import Timeline, plant_counts
+from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
 
 LAW = 'robustified'
 FREEZE_AT, FREEZE_FOR, RT_SECONDS = 8.0, 2.0, 16.0
@@ -24,7 +24,7 @@ def _logs(loop):
 @pytest.mark.timeout(240)
 def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     path = tmp_path / 'run.mcap'
-    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}']
+    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}', REAL_TIME_PRIORITY]
     with LoopProcesses(tmp_path, params, prefix=f'freeze{os.getpid()}') as nodes:
         nodes.start('design_server')
         ctrl = nodes.start('controller', f'law:={LAW}')
@@ -77,7 +77,7 @@ NEW_RUN = 300
         strict=False))])
 def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
                                                               restart_disturbance):
-    params = [f'mode:={mode}', 'scenario.duration:=60.0']
+    params = [f'mode:={mode}', 'scenario.duration:=60.0', REAL_TIME_PRIORITY]
     with LoopProcesses(tmp_path, params, prefix=f'restart{os.getpid()}') as nodes:
         nodes.start('design_server')
         ctrl = nodes.start('controller', f'law:={LAW}')
