@@ -23,9 +23,9 @@ next one; real_time: after the last answered and at most REAL_TIME_WINDOW ahead;
 answered before never again), are refused, counted by reason, logged (throttled) and not
 answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the expected sample
 holds the last command, is counted, and the law resumes on the next good sample.  When no
-measurement was answered for RESYNC_AFTER s, a well-formed one whose stamp went back is a new
-run (a restarted plant: every law starts anew, at rest), and stamps that advance one by one
-beyond the window are followed whatever their value.
+measurement was answered for RESYNC_AFTER s, well-formed stamps that went back — k = 0, or
+advancing one by one — are a new run (a restarted plant: every law starts anew, at rest), and
+stamps that advance one by one beyond the window are followed whatever their value.
 
 Real time answers the newest sample, never a backlog (doc/multi-host.md): the measurement is
 read best effort keep-last (:func:`rgpc_ros.nodes.qos.loop_qos`), and each callback first takes
@@ -310,9 +310,9 @@ class ControllerNode(Node):
 
     def _note_resync_candidate(self, msg, reason):
         """Keep a well-formed measurement refused for its stamp as the sample to follow after
-        RESYNC_AFTER s of silence: one whose stamp went back (``stale``: a restarted plant, a
-        new run), or ones beyond the window while they advance one sample at a time — never
-        copies of one sample (a flood of duplicates)."""
+        RESYNC_AFTER s of silence: stamps that advance one sample at a time (beyond the window,
+        or gone back: a restarted plant, a new run), or k = 0 (a restarted lock-step plant
+        sends only that one) — never copies of one sample (a flood of duplicates)."""
         k = interface.sample_of(msg.header.stamp, self.te)
         prev = self._resync_msg
         advancing = prev is not None and k == interface.sample_of(prev.header.stamp, self.te) + 1
@@ -324,11 +324,12 @@ class ControllerNode(Node):
         answered (None: keep waiting): the gate starts again from it, and a stamp that went
         back starts a new run (:meth:`Controller.new_run`)."""
         msg = self._resync_msg
-        if msg is None or now - self._last_meas_wall <= validation.RESYNC_AFTER or not (
-                self._resync_back or self._resync_run >= RESYNC_RUN):
+        if msg is None or now - self._last_meas_wall <= validation.RESYNC_AFTER:
+            return None
+        k = interface.sample_of(msg.header.stamp, self.te)
+        if not (self._resync_run >= RESYNC_RUN or (self._resync_back and k == 0)):
             return None
         self._resync_msg = None
-        k = interface.sample_of(msg.header.stamp, self.te)
         if self._resync_back:
             self.get_logger().warning(
                 f'sample {k} after {validation.RESYNC_AFTER} s with no measurement answered '
