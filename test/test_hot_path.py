@@ -15,7 +15,9 @@ from rgpc_ros.interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE
 from rgpc_ros.nodes.controller import CONDITION_PER_SAMPLE, Conditioning
 
 MEAS = [Y_MEASURED, Y_TRUE]
-VALUES = [0.0, 1.5, -1e6, 1e6 + 1, 1e300, math.nan, math.inf, -math.inf]
+# every side of every bound (|y| ≤ 1e6 here): inside, at, just beyond, far beyond, non-finite
+VALUES = [0.0, 1.5, -1.5, 1e6, -1e6, 1e6 + 1, -1e6 - 1, 1e300, -1e300, math.nan, math.inf,
+          -math.inf]
 
 
 def _full(check):
@@ -37,9 +39,10 @@ def test_fast_measurement_check_accepts_what_the_full_one_accepts(names, y, u):
 
 
 @pytest.mark.parametrize('names', [[ACTUATOR], ['other'], [ACTUATOR, ACTUATOR]])
-@pytest.mark.parametrize('u', VALUES + [-3.0, 12.0])
-def test_fast_command_check_accepts_what_the_full_one_accepts(names, u):
-    bounds = (-2.0, 10.0, 1e6)
+@pytest.mark.parametrize('u', VALUES + [-3.0, -2.0, 10.0, 12.0])
+@pytest.mark.parametrize('bounds', [(-2.0, 10.0, 1e6), (-math.inf, math.inf, 1e6)],
+                         ids=['actuator_limits', 'abs_limit'])
+def test_fast_command_check_accepts_what_the_full_one_accepts(names, u, bounds):
     full = _full(lambda: v.command(names, [1.0], [u], *bounds))
     assert v.accepted_command(names, [1.0], [u], *bounds) == full
     assert v.accepted_command(names, [], [u], *bounds) is None
@@ -60,8 +63,20 @@ def test_disturbance_window_is_its_samples():
     assert reason([D_NAME, ETA_NAME, ETA_NAME, D_NAME], flat[:4]) == 'names'
     assert reason([D_NAME, ETA_NAME] * 3, flat[:5]) == 'lengths'
     for bad, why in ((math.nan, 'non_finite'), (math.inf, 'non_finite'),
-                     (2.0, 'out_of_bounds')):
+                     (2.0, 'out_of_bounds'), (-2.0, 'out_of_bounds')):
         assert reason([D_NAME, ETA_NAME] * 3, flat[:3] + [bad] + flat[4:]) == why
+
+
+@pytest.mark.parametrize('x', VALUES)
+@pytest.mark.parametrize('at', [0, 3, 5])
+def test_disturbance_window_accepts_what_the_sample_check_accepts(x, at):
+    """A window of three samples with ``x`` at one place (|d|, |η| ≤ 1e6): accepted exactly
+    when every sample alone passes :func:`validation.disturbance`, refused for its reason."""
+    flat = [0.35, 0.01, 0.35, -0.02, 0.0, 0.0]
+    flat[at] = x
+    pairs = [flat[i:i + 2] for i in (0, 2, 4)]
+    full = _full(lambda: [v.disturbance([D_NAME, ETA_NAME], p, 1e6) for p in pairs])
+    assert _full(lambda: v.disturbance_window([D_NAME, ETA_NAME] * 3, flat, 1e6)) == full
 
 
 @pytest.fixture(scope='module')

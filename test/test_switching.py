@@ -125,3 +125,80 @@ def test_observer_form_is_the_served_law_when_it_drives():
         assert a.step(y, 1.0) == b.step(y, 1.0)      # no mismatch: bit for bit
     with pytest.raises(ValueError, match='monic'):
         RuntimeLaw(S, R, T, observer=[2.0, 1.0])
+
+
+def _observer_form(law, u, y_mem, w_mem, radius=0.8):
+    """A law's own command v(t) over a run, from the observer form the README states
+    (written here from the equation, not from RuntimeLaw):
+    S0·v(t) = T·w(t + lead …) − R·y(t …) − S1…·u(t − 1 …) − S0·(Ao − 1)·(v − u)(t − 1 …),
+    Ao = S with every root beyond ``radius`` pulled in to it; u the commands applied,
+    y_mem/w_mem what the law has in memory at t (a held sample repeats the last ones).
+    Signals before t = 0: u, y at rest, v = u, w the references the law would have seen."""
+    S, R, T = (np.asarray(c, float) for c in (law.S, law.R, law.T))
+    r = np.roots(S / S[0])
+    r = np.where(np.abs(r) > radius, r / np.abs(r) * radius, r)
+    ao = np.real(np.poly(r))[1:]
+    pad = max(len(S), len(R), len(T), len(ao) + 1)
+    u, y, w = (np.concatenate([np.zeros(pad), x]) for x in (u, y_mem, w_mem[1]))
+    w[:pad] = w_mem[0][-pad:]
+    v = u.copy()
+    for t in range(pad, len(u)):
+        past = slice(t - 1, t - len(S), -1) if len(S) > 1 else slice(0, 0)
+        acc = T @ w[t:t - len(T):-1] if len(T) > 1 else T[0] * w[t]
+        acc -= R @ y[t - len(R) + 1:t + 1][::-1]
+        acc -= S[1:] @ u[past]
+        e = (v - u)[t - 1:t - 1 - len(ao):-1]
+        v[t] = acc / S[0] - ao @ e
+    return v[pad:]
+
+
+def test_a_held_sample_conditions_every_law_and_the_switch_blends_on_a_raised_cosine(paper):
+    """README: "A NaN measurement holds the last command and conditions every law on it
+    (RuntimeLaw.hold)"; the switch blends "along a raised cosine over 60 samples (weight 0
+    at the switch sample)".  The run: primary drives, two bad measurements in a row under
+    noise (held), then a switch to hinf (latent through the holds).  Every command applied
+    is checked against the observer form written in this test: primary's own v before the
+    switch, (1 − λ)·v_primary + λ·v_hinf with λ_j = (1 − cos(πj/60))/2 over the blend, v_hinf
+    after — to 1e-9.  A hold that does not advance the memory fails it, as does a linear
+    ramp for the blend."""
+    d, sc = paper
+    n, te = 500, d.te
+    held, k_sw = (300, 301), 310
+    laws = {m: law.runtime() for m, law in d.laws.items()}
+    for rt in laws.values():
+        seed_at_rest(rt, sc, te, rt.lead)
+    sw = LawSwitcher(laws, 'primary')
+    sim, eta = ZOHSimulator(d.plant, te), sc.noise(te, n)
+    dist = sc.disturbance(np.arange(n) * te)
+    y, u = np.empty(n), np.empty(n)
+    for k in range(n):
+        if k == k_sw:
+            sw.switch('hinf')
+        y[k] = sim.output() + dist[k] + eta[k]
+        if k in held:
+            u[k] = sw.hold(u[k - 1])
+        else:
+            u[k] = sw.step(y[k], lambda lead: sc.reference_preview(k, te, lead))
+        sim.advance(u[k])
+    assert all(u[k] == u[k - 1] for k in held)             # the last command, held
+    v = {}
+    for m in ('primary', 'hinf'):
+        lead, h = laws[m].lead, 32
+        w_now = sc.reference_preview(np.arange(n), te, lead)
+        y_mem, w_mem = y.copy(), w_now.copy()
+        for k in held:                              # a held sample: y and w repeated
+            y_mem[k], w_mem[k] = y_mem[k - 1], w_mem[k - 1]
+        before = sc.reference_preview(np.arange(-h, 0), te, lead)
+        v[m] = _observer_form(laws[m], u, y_mem, (before, w_mem))
+    j = np.arange(BLEND_SAMPLES)
+    lam = 0.5 - 0.5 * np.cos(np.pi * j / BLEND_SAMPLES)
+    expect = v['hinf'].copy()
+    expect[:k_sw] = v['primary'][:k_sw]
+    blend = slice(k_sw, k_sw + BLEND_SAMPLES)
+    expect[blend] = (1 - lam) * v['primary'][blend] + lam * v['hinf'][blend]
+    for k in held:
+        expect[k] = u[k - 1]
+    scale = np.max(np.abs(u))
+    err = np.abs(u - expect)
+    assert np.max(err[:k_sw]) <= 1e-9 * scale, int(np.argmax(err[:k_sw]))
+    assert np.max(err[k_sw:]) <= 1e-9 * scale, k_sw + int(np.argmax(err[k_sw:]))
