@@ -162,3 +162,17 @@ def test_dead_time_identified_as_plant_delay():
     _, gc = continuous_error(ident.model, ident.num, ident.den, w, ident.delay)
     low = w <= 30.0
     assert np.max(np.abs(gc[low] - g0[low]) / np.abs(g0[low])) < 0.05
+
+
+@pytest.mark.parametrize('plant, order', [
+    ({'plant.num': [200.0], 'plant.den': [1.0, 20.0], 'plant.delay': 2}, (1, 1, 3)),
+    ({'plant.num': [800.0], 'plant.den': [1.0, 12.0, 80.0]}, (2, 2, 1)),
+], ids=['lag-dead-time-2', 'second-order'])
+def test_automatic_order_is_the_true_plant_order(plant, order):
+    """Seeded open-loop experiments (config/identify_experiment.yaml) on plants whose ZOH
+    model has as many B as A coefficients: the automatic order is the true one, (na, nb, nk)
+    of the exact ZOH model (a lag with two samples of dead time: 1, 1, 3; a second-order
+    plant: 2, 2, 1).  A search that skips nb = na cannot find it."""
+    p, data = experiment('paper.yaml', 'command', **plant)
+    m = identify(data).model
+    assert (m.na, m.nb, m.nk) == order, m.order_str()
