@@ -109,10 +109,23 @@ def test_a_write_that_changes_nothing_designs_nothing(server):
 def test_a_slow_design_does_not_block_the_server(server):
     ds, ex, client, set_ = server
     version, lead = ds.version, ds.values['primary.lead']
-    # N2 = 60 (stable, as 100): a design of seconds on 2 cores (≫ the 0.3 s the write waits),
-    # not minutes
+    waited = []                 # the server's own time answering the write (README: ≤ 0.3 s)
+    start = ds._start
+
+    def timed_start(flat):
+        t0 = time.monotonic()
+        try:
+            return start(flat)
+        finally:
+            waited.append(time.monotonic() - t0)
+    ds._start = timed_start
+    # N2 = 60: a design of seconds on 2 cores (≫ the 0.3 s the write waits: robustified_integral
+    # is tried on every route and refused), not minutes
     res, took = set_(**{'gpc.n2': 60})
     assert res.successful, res.reason
+    # the write waits ANSWER_WAIT = 0.3 s for the design (+ 0.1 s for a thread woken on a
+    # loaded machine); the parameter client's round trip around it, < 2 s
+    assert len(waited) == 1 and waited[0] <= design_server_module.ANSWER_WAIT + 0.1, waited
     assert took < 2.0, took
     assert ds.version == version                         # not served yet
     cli = client.create_client(GetParameters, GET_LAW)
@@ -122,9 +135,10 @@ def test_a_slow_design_does_not_block_the_server(server):
     assert wait_for(ex, fut.done, 2)
     answered_in = time.monotonic() - t0
     got = [v.integer_value for v in fut.result().values]
-    print(f'\nset answered in {took:.3f} s, get_law during the design in {answered_in:.3f} s')
-    if ds._job is not None:                              # still designing: old laws served
-        assert got == [version, lead]
+    print(f'\nset answered in {took:.3f} s (server {waited[0]:.3f} s), get_law during the '
+          f'design in {answered_in:.3f} s')
+    assert ds._job is not None and ds.version == version     # still designing, and meanwhile
+    assert got == [version, lead]                            # the current laws are served
     assert wait_for(ex, lambda: ds.version == version + 1, 120)
     assert ds.values['primary.lead'] == 60
 

@@ -277,10 +277,21 @@ def test_duplicate_commands_refused(hostile):
 
 
 def test_hostile_ticks_do_not_flood(hostile):
+    """README: "a tick with an absurd stamp: the disturbance node refuses it" — counted on
+    /rgpc/diagnostics (rgpc/disturbance) by reason: 2e9 s is a sample index too far ahead
+    of what was published, −1e6 s and the int32 limit are no sample index at Te."""
     obs = hostile[0]
+
+    def refused(reason):
+        return obs.count('disturbance', f'refused.tick.{reason}')
+    before = {r: refused(r) for r in ('too_far_ahead', 'stamp_range')}
     k0 = obs.k
     for sec in (2_000_000_000, -1_000_000, INT32_MAX):
         obs.pub[TICK].publish(Header(stamp=Time(sec=sec, nanosec=0), frame_id='hostile'))
+    expect = {'too_far_ahead': before['too_far_ahead'] + 1,
+              'stamp_range': before['stamp_range'] + 2}
+    assert obs.wait(lambda: {r: refused(r) for r in expect} == expect, 10), \
+        (obs.diag.get('rgpc/disturbance'), expect)
     _recovered(obs, 'tick absurd stamps', k0)
 
 

@@ -3,9 +3,10 @@
 The GPC needs nothing special.  Inside the H∞ problems the plant's pole at s = 0 (w = 0) is
 moved to Re = −hinf.axis_pole_shift (default 0.01 rad/s) — reported in the law's info — and
 all four laws are served and verified on the true, integrating plant: stable, |W1·Sd| < 1 and
-|W3·Sc| < 1, the H∞-derived hinf/robustified within 1 % of their γ (computed by the design's own
-verification on the exact ZOH sample of the true plant), and no steady error after the load
-step (noise off) for the laws with integral action.
+|W3·Sc| < 1, the H∞-derived hinf/robustified within 1 % of their γ (the design's verdict, and
+re-checked independently from what is served on python-control's ZOH sample of the true plant,
+law_checks.py), and no steady error after the load step (noise off) for the laws with integral
+action.
 """
 
 import warnings
@@ -17,6 +18,8 @@ from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, limits_from, scenario_from
 from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
+
+from law_checks import independent_check
 
 CYLINDERS = {                       # integrator + one lag, + two lags, + a lightly damped mode
     'one lag': ([10.0], [0.05, 1.0, 0.0]),
@@ -44,11 +47,17 @@ def test_cylinder_laws_served_verified_and_without_steady_error(name):
     for n, law in d.laws.items():
         v = law.info['verdict']
         assert v['stable'] and v['closed_loop_pole_radius'] < 1
+        assert v['spec_met'], n
+        # independent of the design's verdict: the served law closed around python-control's
+        # ZOH sample of the true integrating plant (as the plant sweep checks it)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            rad, peak, w1sd, w3sc = independent_check(d, n, num, den, d.te)
+        assert rad < 1.0, (n, rad)
         if n in ('hinf', 'robustified'):
-            assert v['mixed_peak'] <= 1.01 * law.info['gamma']
+            assert peak <= 1.01 * law.info['gamma'], (n, peak)
         if n != 'primary':      # the robust bounds, on the true integrating plant
-            assert v['w1sd_below_1_everywhere'] and v['w3sc_below_1_everywhere'], n
-            assert v['spec_met'], n
+            assert w1sd < 1 and w3sc < 1, (n, w1sd, w3sc)
     p = d.params
     sc = scenario_from(p)
     with warnings.catch_warnings():
@@ -66,10 +75,8 @@ def test_cylinder_laws_served_verified_and_without_steady_error(name):
 
 
 def test_axis_poles_refused_with_a_reason_when_the_shift_is_off():
-    from rgpc_ros.core.errors import RgpcError
     num, den = CYLINDERS['one lag']
     d = _design(num, den, **{'hinf.axis_pole_shift': 0.0})
     assert 'primary' in d.laws and 'hinf' not in d.laws
     assert 'imaginary axis' in d.failures['hinf'] and '\n' not in d.failures['hinf']
     assert not set(d.laws) & set(d.failures)
-    assert isinstance(RgpcError, type)

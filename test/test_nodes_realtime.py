@@ -28,12 +28,17 @@ def test_real_time_run_matches_offline_until_first_late_command(loop):
     assert stats['open_loop_samples'] <= 5, stats['open_loop_samples']
     late = stats['late_commands'] + stats['open_loop_samples']
     diff = np.abs(log[:, 3] - sig.u[:len(log)])
-    first_bad = int(np.argmax(diff > 1e-9)) if np.any(diff > 1e-9) else len(diff)
-    assert late == 0 or first_bad < len(diff)
-    if late == 0:
-        assert first_bad == len(diff)           # every command on time: exact equality
-    else:
-        assert late < 0.05 * len(log)
+    # the first late command: the plant holds u (the logged command repeats the last one
+    # bit for bit — a computed command never does under this noise), or, when the first
+    # command was late, from sample 0 on (open loop)
+    held = np.flatnonzero(log[1:, 3] == log[:-1, 3]) + 1
+    first_late = 0 if stats['open_loop_samples'] else int(held[0]) if held.size else len(log)
+    print(f'\nlate {late} (open loop {stats["open_loop_samples"]}), first late sample '
+          f'{first_late} of {len(log)}, missing disturbance {stats["missing_disturbance"]}')
+    assert late > 0 or first_late == len(log)
+    # until the first late command the run is the offline simulation, sample for sample
+    assert np.all(diff[:first_late] <= 1e-9), int(np.argmax(diff[:first_late] > 1e-9))
+    assert late < 0.05 * len(log)
 
 
 @pytest.mark.timeout(120)

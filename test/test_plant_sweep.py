@@ -39,6 +39,12 @@ KINDS = ('paper±30%', 'servo', 'dead time', 'integrator', 'NMP', 'unstable', 'p
 HORIZON = 0.06                      # N2·Te of the paper: 6 × 10 ms
 N_CASES = 35
 H_INF_LAWS = ('hinf', 'robustified')
+ALL_LAWS = {'primary', 'robustified', 'robustified_integral', 'hinf'}      # README "The laws"
+# What the README's sweep table says is refused (everything else is served): the whole
+# design on two NMP plants whose primary GPC does not stabilize them; robustified_integral
+# on open-loop-unstable plants and where its law misses a bound — never on an integrator.
+DESIGN_REFUSED = {4, 11}
+INTEGRAL_REFUSED = {5, 9, 14, 18, 26, 29, 33, 34}
 
 
 def plant_of(seed):
@@ -102,9 +108,14 @@ def test_every_served_law_meets_its_claim(seed):
     kind, num, den, te, delay, d = case(seed)
     if isinstance(d, RgpcError):                     # the whole design refused: one line
         assert str(d) and '\n' not in str(d)
+        assert seed in DESIGN_REFUSED, f'{kind}: design refused: {d}'
         return
     assert not set(d.laws) & set(d.failures), 'a law is both served and refused'
-    assert 'primary' in d.laws
+    assert set(d.laws) | set(d.failures) == ALL_LAWS, 'a law neither served nor refused'
+    # served at least where the README's table serves it (every integrating plant: all four)
+    expected = ALL_LAWS - ({'robustified_integral'} if seed in INTEGRAL_REFUSED else set())
+    assert kind != 'integrator' or expected == ALL_LAWS
+    assert expected <= set(d.laws), f'{kind}: refused {d.failures}'
     for name, why in d.failures.items():
         assert why and '\n' not in why and '_full' not in why
     with warnings.catch_warnings():

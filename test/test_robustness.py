@@ -16,8 +16,10 @@ def test_robustified_laws_stable_for_every_plant_in_the_bound(paper_design):
     for name in ('robustified', 'robustified_integral', 'hinf'):
         res = sweep(d.laws[name], d.model, d.weights, n=2000)
         assert res['fraction_stable'] == 1.0, name     # ‖W3·Sc‖∞ < 1 ⇒ robust stability
-    res = sweep(d.laws['primary'], d.model, d.weights, n=2000)
-    assert res['fraction_stable'] < 0.99                 # ‖W3·Sc0‖∞ = 31.7: some plants lost
+    # ‖W3·Sc0‖∞ = 31.7: plants lost — README (Performance): "stable: primary 17 %" of the
+    # 10 000 plants of the seeded sweep (the pole check below says the verdicts are right)
+    res = sweep(d.laws['primary'], d.model, d.weights, n=10000)
+    assert round(100 * res['fraction_stable']) == 17, res['fraction_stable']
 
 
 def test_sweep_verdict_matches_closed_loop_poles(paper_design):

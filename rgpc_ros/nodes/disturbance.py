@@ -8,11 +8,14 @@ k + window that it has not published yet, in one message (a window: names [D_NAM
 once per sample, position [d(k0), η(k0), d(k0+1), η(k0+1), …], stamped with its first
 sample k0), so the plant seldom waits for it and a sample costs no message of its own.  A tick whose
 stamp is not a sample index, or lies more than ``DISTURBANCE_AHEAD_MAX`` samples beyond what
-was published, is refused and counted (it would make the node publish without end).
+was published, is refused and counted (it would make the node publish without end); the
+counts (``refused.tick.<reason>``) go out on /rgpc/diagnostics as status ``rgpc/disturbance``
+with the throttled log line of a refusal and at the next accepted tick.
 """
 
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -20,7 +23,7 @@ from std_msgs.msg import Header
 from ..core.design import scenario_from
 from ..core.simulate import NoiseStream
 from .. import interface, validation
-from ..interface import DISTURBANCE, TICK, D_NAME, ETA_NAME
+from ..interface import DIAGNOSTICS, DISTURBANCE, TICK, D_NAME, ETA_NAME
 from . import parameters, runtime
 from .graph import wait_matched
 from .qos import LOOP_QOS, WINDOW_QOS
@@ -65,6 +68,8 @@ class DisturbanceNode(Node):
         self.pub = self.create_publisher(JointState, DISTURBANCE, WINDOW_QOS)
         self._msg = JointState(name=[D_NAME, ETA_NAME])
         self.create_subscription(Header, TICK, self._on_tick, LOOP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
+        self._diag_sent = {}
 
     def sample(self, k, eta):
         """The one-sample message of sample ``k`` with noise ``eta``."""
@@ -98,7 +103,10 @@ class DisturbanceNode(Node):
             line = self.refusals.refuse('tick', exc)
             if line:
                 self.get_logger().warning(line)
+                self.publish_diagnostics()
             return
+        if self.refusals.as_dict() != self._diag_sent:
+            self.publish_diagnostics()
         n = k + self.window - self.next_k + 1
         if n <= 0:
             return
@@ -106,6 +114,18 @@ class DisturbanceNode(Node):
             wait_matched(self, self.pub, DISTURBANCE, peers_of=TICK)
         self.pub.publish(self.window_message(self.next_k, self.noise.take(n)))
         self.next_k += n
+
+    def publish_diagnostics(self):
+        """rgpc/disturbance: samples published and the refused ticks by reason (WARN)."""
+        counts = self.refusals.as_dict()
+        self._diag_sent = counts
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if counts else DiagnosticStatus.OK,
+                              name='rgpc/disturbance', hardware_id='actuator',
+                              message=f'{self.next_k} samples published' +
+                              ('; ticks refused' if counts else ''))
+        st.values = [KeyValue(key=k, value=str(v))
+                     for k, v in {'published': self.next_k, **counts}.items()]
+        self.pub_diag.publish(DiagnosticArray(status=[st]))
 
 
 def main(args=None):
