@@ -96,3 +96,74 @@ def test_refusals_counted_and_throttled_per_reason():
     assert log.as_dict() == {'refused.measurement.duplicate': 101,
                              'refused.measurement.names': 1}
     assert log.total == 102
+
+
+def detail(fn, *args):
+    with pytest.raises(v.Refused) as exc:
+        fn(*args)
+    assert str(exc.value) == f'{exc.value.reason}: {exc.value.detail}'
+    return exc.value.detail
+
+
+def test_every_refusal_names_what_which_field_the_value_and_what_is_allowed():
+    """The one line a user reads in the log (README: "a clear one-line error")."""
+    assert detail(v.measurement, ['gripper', Y_TRUE], [0.5, 0.4], [0.1, 0.1]) == \
+        f"measurement names ['gripper', '{Y_TRUE}'], expected ['{Y_MEASURED}', '{Y_TRUE}']"
+    assert detail(v.measurement, NAMES, [0.5], [0.1, 0.1]) == \
+        'measurement position has 1 entries, expected 2'
+    assert detail(v.measurement_values, math.nan, 0.0, 1e6) == 'measurement y = nan'
+    assert detail(v.measurement_values, -2e6, 0.0, 1e6) == \
+        'measurement y = -2e+06, |y| > 1e+06'
+    assert detail(v.measurement_values, 0.0, math.inf, 1e6) == 'measurement u(k−1) = inf'
+    assert detail(v.command, [ACTUATOR], [1.0], [1.5], -1.0, 1.0, 1e6) == \
+        'command u = 1.5 outside the actuator limits [-1, 1]'
+    assert detail(v.command, [ACTUATOR], [1.0], [math.nan], -1.0, 1.0, 1e6) == 'command u = nan'
+    assert detail(v.command, [ACTUATOR], [1.0], [-3e6], -math.inf, math.inf, 1e6) == \
+        'command u = -3e+06, |u| > 1e+06'
+    assert detail(v.command, ['x'], [1.0], [0.5], -1, 1, 1e6) == \
+        f"command names ['x'], expected ['{ACTUATOR}']"
+    assert detail(v.disturbance, [D_NAME, ETA_NAME], [0.0, math.nan], 1e6) == \
+        'disturbance η = nan'
+    assert detail(v.disturbance, [D_NAME, ETA_NAME], [-2.0, 0.0], 1.0) == \
+        'disturbance d = -2, |d| > 1'
+    assert detail(v.disturbance, [ETA_NAME, D_NAME], [0.0, 0.0], 1.0) == \
+        f"disturbance names ['{ETA_NAME}', '{D_NAME}'], expected ['{D_NAME}', '{ETA_NAME}']"
+    names = ['a', 'b', 'c', 'd', 'e', 'f']
+    assert detail(v.disturbance_window, names, [0.0] * 6, 1.0) == \
+        f"disturbance names ['a', 'b', 'c', 'd'] …, expected ['{D_NAME}', '{ETA_NAME}'] " \
+        'repeated once per sample'
+    assert detail(v.disturbance_window, [D_NAME, ETA_NAME] * 3, [0.0] * 5, 1.0) == \
+        'disturbance position has 5 entries, expected 6'
+    assert detail(v.disturbance_window, [D_NAME, ETA_NAME] * 3,
+                  [0.0, 0.0, 0.0, math.inf, 0.0, 0.0], 1.0) == 'disturbance η = inf'
+    assert detail(v.sample_index, -1, 0, 0.01) == \
+        f'stamp -1.000000000 s is sample -100, outside 0 … {v.k_max(0.01)}'
+    g = v.SampleGate(1)
+    g.answered(500)
+    assert detail(g.check, 500) == 'sample 500 was answered already'
+    assert detail(g.check, 499) == 'sample 499 is before the last answered, 500'
+    assert detail(g.check, 502) == 'sample 502, expected 501'
+    rt = v.SampleGate(50)
+    rt.answered(10)
+    assert detail(rt.check, 61) == 'sample 61, expected 11 … 60'
+
+
+@pytest.mark.parametrize('te', [0.001, 0.003, 0.01, 0.02])
+def test_stamp_range_ends_at_sample_0_and_inside_int32_seconds(te):
+    """Sample 0 is a sample; the last accepted index's stamp has int32 seconds, and the range
+    ends there (within the one second of margin the bound keeps below 2³¹ − 1 s)."""
+    assert v.sample_index(0, 0, te) == 0
+    km = v.k_max(te)
+    sec, ns = divmod(round(km * te * 1e9), 10 ** 9)
+    assert sec <= 2 ** 31 - 1 and v.sample_index(sec, ns, te) == km
+    sec, ns = divmod(round((km + 1) * te * 1e9), 10 ** 9)
+    assert reason(v.sample_index, sec, ns, te) == 'stamp_range'
+    assert (km + 1) * te > 2 ** 31 - 1 - 1.0 - te         # not more than a second short
+
+
+def test_the_measured_u_is_the_first_joints_effort_and_the_window_ends_at_its_maximum():
+    assert v.measurement(NAMES, [0.5, 0.4], [0.1, 9.0]) == (0.5, 0.1)
+    n = v.DISTURBANCE_AHEAD_MAX
+    assert len(v.disturbance_window([D_NAME, ETA_NAME] * n, [0.0] * 2 * n, 1.0)) == n
+    assert reason(v.disturbance_window, [D_NAME, ETA_NAME] * (n + 1), [0.0] * 2 * (n + 1),
+                  1.0) == 'names'
