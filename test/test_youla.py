@@ -1,5 +1,7 @@
 """The two robustified laws against the paper's claims and the design notes' figures."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -133,3 +135,36 @@ def test_linear_simulation_equals_the_runtime_law(cfg):
         assert np.max(np.abs(a.y - b.y)) <= 1e-9, name
     with pytest.raises(ValueError, match='limits'):
         simulate(law, d.plant, d.te, sc, {'u_max': 1.0}, method='linear')
+
+
+def test_table1_what_is_reproduced_and_what_is_not(paper_design, paper_params):
+    """README "Agreement with the paper's Table 1", figure by figure (seed 0).
+
+    Reproduced: the qualitative rows (tracking identical, band narrower, energy lower, a load
+    error that remains for the paper's robustified law).  Not reproduced: the absolute values.
+    References: the paper's legible Table 1 (PAPER_TABLE1); max u² 3875 (primary) and 213
+    (Youla laws' reference transient) from the design notes' independent computation; the
+    load error from DC gains alone: the robustified law's feedback is the H∞ controller K∞
+    (same Sd), so its steady error after the 0.35 load step is 0.35 / (1 + G(1)·K∞(1)),
+    G(1) = 9000/1000."""
+    from rgpc_ros.core.report import PAPER_TABLE1
+    d, sc = paper_design, scenario_from(paper_params)
+    m = {n: table1_metrics(simulate(law, d.plant, d.te, sc), sc) for n, law in d.laws.items()}
+    u2 = {n: m[n]['max_u2'] for n in m}
+    assert u2['primary'] == pytest.approx(3875, rel=1e-3)
+    assert u2['robustified'] == pytest.approx(213, rel=2e-3)
+    paper = PAPER_TABLE1['max_u2']
+    assert paper['primary'] / u2['primary'] > 1.5                    # 6335 vs 3875
+    assert u2['robustified'] / paper['robustified'] > 7               # 213 vs 29.53
+    assert u2['hinf'] / paper['hinf'] > 100                           # 1714 vs 12.74
+    # the energy ratio primary / robustified: paper 215, here 18
+    assert 15 < u2['primary'] / u2['robustified'] < 25
+    rt = d.laws['hinf'].runtime()
+    e_ss = 100 * 0.35 / (1 + 9.0 * sum(rt.R) / sum(rt.S))
+    quiet = dataclasses.replace(sc, noise_variance=0.0, duration=30.0)
+    s = simulate(d.laws['robustified'], d.plant, d.te, quiet)
+    assert 100 * abs(s.w[-1] - s.y[-1]) == pytest.approx(e_ss, rel=1e-6)
+    assert e_ss == pytest.approx(0.224, abs=5e-4)
+    # what `rgpc simulate` reports, 1 s after the load: 0.219 %; the paper's 1.04 % is not
+    assert m['robustified']['error_after_load_pct'] == pytest.approx(0.219, abs=1e-3)
+    assert PAPER_TABLE1['error_after_load_pct']['robustified'] > 4 * e_ss
