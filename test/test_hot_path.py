@@ -36,6 +36,8 @@ def test_fast_measurement_check_accepts_what_the_full_one_accepts(names, y, u):
                           v.measurement_values(y, u, 1e6))[0][0])
     assert v.accepted_measurement(names, pos, eff, 1e6) == full
     assert v.accepted_measurement(names, pos[:1], eff, 1e6) is None
+    # u(k−1) is the first joint's effort: the second one's value is not checked
+    assert v.accepted_measurement(names, pos, [u, math.nan], 1e6) == full
 
 
 @pytest.mark.parametrize('names', [[ACTUATOR], ['other'], [ACTUATOR, ACTUATOR]])

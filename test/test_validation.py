@@ -2,6 +2,7 @@
 refusal with its reason; refusals counted and their log lines throttled per reason."""
 
 import math
+from array import array
 
 import pytest
 
@@ -163,6 +164,9 @@ def test_stamp_range_ends_at_sample_0_and_inside_int32_seconds(te):
 
 def test_the_measured_u_is_the_first_joints_effort_and_the_window_ends_at_its_maximum():
     assert v.measurement(NAMES, [0.5, 0.4], [0.1, 9.0]) == (0.5, 0.1)
+    for n in (1, 2, 3):             # every window length, as rclpy gives it (array.array)
+        got = v.disturbance_window([D_NAME, ETA_NAME] * n, array('d', [0.25, -0.5] * n), 1.0)
+        assert got == [(0.25, -0.5)] * n
     n = v.DISTURBANCE_AHEAD_MAX
     assert len(v.disturbance_window([D_NAME, ETA_NAME] * n, [0.0] * 2 * n, 1.0)) == n
     assert reason(v.disturbance_window, [D_NAME, ETA_NAME] * (n + 1), [0.0] * 2 * (n + 1),
