@@ -149,7 +149,7 @@ def test_design_raises_only_documented_errors(n2, nu, lam, delay, pole, gain):
         return
     # every law is served or refused with a reason: none silently missing
     assert set(d.laws) | set(d.failures) == {'primary', 'robustified', 'robustified_integral',
-                                             'hinf'}
+                                             'hinf'}, (sorted(d.laws), d.failures)
     assert all(d.failures.values())
     for law in d.laws.values():
         assert np.all(np.isfinite(law.implemented[0]))
