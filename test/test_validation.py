@@ -89,14 +89,17 @@ def test_refusals_counted_and_throttled_per_reason():
     now = [0.0]
     log = v.Refusals(period=2.0, clock=lambda: now[0])
     lines = [log.refuse('measurement', v.Refused('duplicate', 'sample 5')) for _ in range(100)]
-    assert lines[0] and not any(lines[1:])
+    assert lines[0] == 'refused measurement: sample 5; total 1' and not any(lines[1:])
     assert log.refuse('measurement', v.Refused('names', 'x'))     # another reason: its own line
-    now[0] = 2.5
+    now[0] = 2.0                                                  # one period later: a line
     line = log.refuse('measurement', v.Refused('duplicate', 'sample 6'))
-    assert '99 more' in line and 'total 101' in line
-    assert log.as_dict() == {'refused.measurement.duplicate': 101,
+    assert line == 'refused measurement: sample 6 (and 99 more since the last report); total 101'
+    now[0] = 4.5
+    assert log.refuse('measurement', v.Refused('duplicate', 'sample 7')) == \
+        'refused measurement: sample 7; total 102'                # none since: no tail
+    assert log.as_dict() == {'refused.measurement.duplicate': 102,
                              'refused.measurement.names': 1}
-    assert log.total == 102
+    assert log.total == 103
 
 
 def detail(fn, *args):
