@@ -132,17 +132,19 @@ def test_every_refusal_names_what_which_field_the_value_and_what_is_allowed():
         'disturbance d = -2, |d| > 1'
     assert detail(v.disturbance, [ETA_NAME, D_NAME], [0.0, 0.0], 1.0) == \
         f"disturbance names ['{ETA_NAME}', '{D_NAME}'], expected ['{D_NAME}', '{ETA_NAME}']"
-    names = ['a', 'b', 'c', 'd', 'e', 'f']
-    assert detail(v.disturbance_window, names, [0.0] * 6, 1.0) == \
-        f"disturbance names ['a', 'b', 'c', 'd'] …, expected ['{D_NAME}', '{ETA_NAME}'] " \
-        'repeated once per sample'
+    pair = f"expected ['{D_NAME}', '{ETA_NAME}'] repeated once per sample"
+    for names, shown in ((list('abcdef'), "['a', 'b', 'c', 'd'] …"),
+                         (list('abcde'), "['a', 'b', 'c', 'd'] …"),
+                         (list('abcd'), "['a', 'b', 'c', 'd']"), (['a', 'b'], "['a', 'b']")):
+        assert detail(v.disturbance_window, names, [0.0] * len(names), 1.0) == \
+            f'disturbance names {shown}, {pair}'
     assert detail(v.disturbance_window, [D_NAME, ETA_NAME] * 3, [0.0] * 5, 1.0) == \
         'disturbance position has 5 entries, expected 6'
     assert detail(v.disturbance_window, [D_NAME, ETA_NAME] * 3,
                   [0.0, 0.0, 0.0, math.inf, 0.0, 0.0], 1.0) == 'disturbance η = inf'
     assert detail(v.sample_index, -1, 0, 0.01) == \
         f'stamp -1.000000000 s is sample -100, outside 0 … {v.k_max(0.01)}'
-    g = v.SampleGate(1)
+    g = v.SampleGate()                  # lock-step by default: exactly the next sample
     g.answered(500)
     assert detail(g.check, 500) == 'sample 500 was answered already'
     assert detail(g.check, 499) == 'sample 499 is before the last answered, 500'
