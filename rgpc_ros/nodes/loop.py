@@ -19,9 +19,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..core.errors import RgpcError
-from ..domains import ensure_local_discovery
+from ..domains import ensure_local_discovery, exit_if_security_unavailable
 from ..interface import COMMAND
-from .parameters import overrides_from_flat
+from .parameters import overrides_from_flat, warn_unknown_overrides
 from .runtime import SPIN_SLICE, make_executor, shutdown, spin_until, spin_while_ok, \
     stop_on_signals
 
@@ -216,6 +216,7 @@ class LoopRun:
 def main(args=None):
     """Entry point: ``rgpc_loop [--ros-args …]``."""
     from rclpy.signals import SignalHandlerOptions
+    exit_if_security_unavailable()
     ensure_local_discovery()
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -224,6 +225,7 @@ def main(args=None):
     try:
         with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
+            warn_unknown_overrides(list(run.nodes.values()), sys.argv if args is None else args)
             run.spin(until=lambda: bool(stop))
             if run.context.ok():
                 if record:
