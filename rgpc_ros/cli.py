@@ -186,6 +186,7 @@ def cmd_design(args, out):
 
 def _print_verdict(ld, out):
     """One verdict line per law (core/verify.py), then its warnings."""
+    from .core.report import disk_margin_text
     v = ld.get('verdict')
     if not v:
         return
@@ -196,7 +197,7 @@ def _print_verdict(ld, out):
     print(f'  verdict: {"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole '
           f'radius {v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
           f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
-          f' modulus margin {v["modulus_margin"]:.3f}', file=out)
+          f' modulus margin {v["modulus_margin"]:.3f}; {disk_margin_text(v)}', file=out)
     if 'axis_pole_shift' in ld:
         print(f'  note: {ld["axis_pole_shift"]["note"]}', file=out)
     for w in v.get('warnings', []):
@@ -217,7 +218,8 @@ def cmd_analyze(args, out):
             ('w1sd_peak', 'max|W1·Sd|'), ('w3sc_peak', 'max|W3·Sc|'),
             ('mixed_peak', 'mixed peak'), ('gain_margin_db', 'gain margin [dB]'),
             ('phase_margin_deg', 'phase margin [deg]'), ('modulus_margin', 'modulus margin'),
-            ('closed_loop_pole_radius', 'closed-loop pole radius'),
+            ('disk_margin', 'disk margin α'), ('disk_gain_margin_db', '  disk GM [±dB]'),
+            ('disk_phase_margin_deg', '  disk PM [±deg]'), ('closed_loop_pole_radius', 'closed-loop pole radius'),
             ('max_tracking_difference', 'max|Gc − Gc0|')]
     print(f'{"":26s}' + ''.join(f'{n:>22s}' for n in names), file=out)
     for key, label in keys:

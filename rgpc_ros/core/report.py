@@ -13,7 +13,8 @@ import numpy as np
 from .analysis import frequency_grid, loop_responses
 
 __all__ = ['PAPER_TABLE1', 'frequency_figures', 'time_figures', 'loop_figures',
-           'table1_markdown', 'frequency_markdown', 'margins_markdown', 'parameters_markdown',
+           'table1_markdown', 'frequency_markdown', 'margins_markdown', 'disk_margin_text',
+           'parameters_markdown',
            'is_paper_configuration', 'LAW_LABELS']
 
 #: Legible values of the paper's Table 1 (primary GPC, robustified GPC, H∞).
@@ -193,12 +194,30 @@ def parameters_markdown(params):
                                          width=100) + '```'
 
 
+def disk_margin_text(v):
+    """'disk margin α … (±… dB, ±…°)' of a verdict or analysis dict, or '' without one."""
+    if v.get('disk_margin') is None:
+        return ''
+    return (f'disk margin α {v["disk_margin"]:.3f} (±{v["disk_gain_margin_db"]:.2f} dB, '
+            f'±{v["disk_phase_margin_deg"]:.1f}° at once)')
+
+
+def _disk_cells(a):
+    if a.get('disk_margin') is None:
+        return '— | — | —'
+    return (f'{a["disk_margin"]:.3f} ({a["disk_margin_w"]:.4g} rad/s) | '
+            f'{a["disk_gain_margin_db"]:.2f} | {a["disk_phase_margin_deg"]:.1f}')
+
+
 def margins_markdown(analysis):
-    """Markdown table of the margins of every law (python-control's conventions)."""
+    """Markdown table of the margins of every law (python-control's conventions; the disk
+    margin is the balanced one, skew 0: the gain may change by ±GM dB and the phase by ±PM
+    degrees at the same time)."""
     def db(v):
         return '∞' if v is None else f'{v:.2f}'
     lines = ['| law | gain margin [dB] (at ω) | lower GM [dB] | upper GM [dB] | phase margin '
-             '[deg] (at ω) | modulus margin min abs(1 + L) |', '|---|---|---|---|---|---|']
+             '[deg] (at ω) | modulus margin min abs(1 + L) | disk margin α (at ω) | '
+             'disk GM [±dB] | disk PM [±deg] |', '|---|---|---|---|---|---|---|---|---|']
     for n, a in analysis.items():
         gw, pw = a.get('gain_margin_w'), a.get('phase_margin_w')
         pm = a.get('phase_margin_deg')
@@ -206,7 +225,8 @@ def margins_markdown(analysis):
             f'| {n} | {db(a.get("gain_margin_db"))}' + (f' ({gw:.4g} rad/s)' if gw else '')
             + f' | {db(a.get("gain_margin_lower_db"))} | {db(a.get("gain_margin_upper_db"))} | '
             + ('—' if pm is None else f'{pm:.1f}') + (f' ({pw:.4g} rad/s)' if pw else '')
-            + f' | {a.get("modulus_margin", float("nan")):.3f} |')
+            + f' | {a.get("modulus_margin", float("nan")):.3f} | '
+            + _disk_cells(a) + ' |')
     return '\n'.join(lines)
 
 

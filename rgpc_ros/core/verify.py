@@ -8,7 +8,8 @@ A law is served only when, on the analysis plant (the true plant sampled exactly
   it closes is within :data:`GAMMA_RTOL` of the γ the design reports.
 
 :func:`verify_law` returns the verdict (JSON-ready): ``spec_met``, the achieved peak, the
-bounds |W1·Sd| < 1 and |W3·Sc| < 1, the margins, and one-line ``warnings`` (γ ≥ 1, a bound
+bounds |W1·Sd| < 1 and |W3·Sc| < 1, the margins (classical and the balanced disk margin,
+:func:`rgpc_ros.core.analysis.disk_margins`), and one-line ``warnings`` (γ ≥ 1, a bound
 that fails, a likely ascending/descending coefficient slip, a near-marginal loop).
 """
 
@@ -31,7 +32,8 @@ VERDICT_KEYS = ('mixed_peak', 'mixed_peak_w', 'w1sd_peak', 'w3sc_peak',
                 'w1sd_below_1_everywhere', 'w3sc_below_1_everywhere', 'closed_loop_pole_radius',
                 'gain_margin', 'gain_margin_db', 'gain_margin_w', 'gain_margin_upper',
                 'gain_margin_upper_db', 'gain_margin_lower', 'gain_margin_lower_db',
-                'phase_margin_deg', 'phase_margin_w', 'modulus_margin', 'modulus_margin_w')
+                'phase_margin_deg', 'phase_margin_w', 'modulus_margin', 'modulus_margin_w',
+                'disk_margin', 'disk_margin_w', 'disk_gain_margin_db', 'disk_phase_margin_deg')
 
 
 def _grid(te):
