@@ -219,7 +219,8 @@ def cmd_analyze(args, out):
             ('mixed_peak', 'mixed peak'), ('gain_margin_db', 'gain margin [dB]'),
             ('phase_margin_deg', 'phase margin [deg]'), ('modulus_margin', 'modulus margin'),
             ('disk_margin', 'disk margin α'), ('disk_gain_margin_db', '  disk GM [±dB]'),
-            ('disk_phase_margin_deg', '  disk PM [±deg]'), ('closed_loop_pole_radius', 'closed-loop pole radius'),
+            ('disk_phase_margin_deg', '  disk PM [±deg]'),
+            ('closed_loop_pole_radius', 'closed-loop pole radius'),
             ('max_tracking_difference', 'max|Gc − Gc0|')]
     print(f'{"":26s}' + ''.join(f'{n:>22s}' for n in names), file=out)
     for key, label in keys:
