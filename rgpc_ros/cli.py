@@ -186,18 +186,11 @@ def cmd_design(args, out):
 
 def _print_verdict(ld, out):
     """One verdict line per law (core/verify.py), then its warnings."""
-    from .core.report import disk_margin_text
+    from .core.verify import verdict_text
     v = ld.get('verdict')
     if not v:
         return
-    gm = v.get('gain_margin_db')
-    pm = v.get('phase_margin_deg')
-    claim = (f'peak {v["mixed_peak"]:.6g} vs γ {v["gamma"]:.6g}' if v.get('gamma') is not None
-             else f'mixed peak {v["mixed_peak"]:.6g}')
-    print(f'  verdict: {"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole '
-          f'radius {v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
-          f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
-          f' modulus margin {v["modulus_margin"]:.3f}; {disk_margin_text(v)}', file=out)
+    print(f'  verdict: {verdict_text(v)}', file=out)
     if 'axis_pole_shift' in ld:
         print(f'  note: {ld["axis_pole_shift"]["note"]}', file=out)
     for w in v.get('warnings', []):

@@ -13,8 +13,7 @@ import numpy as np
 from .analysis import frequency_grid, loop_responses
 
 __all__ = ['PAPER_TABLE1', 'frequency_figures', 'time_figures', 'loop_figures',
-           'table1_markdown', 'frequency_markdown', 'margins_markdown', 'disk_margin_text',
-           'parameters_markdown',
+           'table1_markdown', 'frequency_markdown', 'margins_markdown', 'parameters_markdown',
            'is_paper_configuration', 'LAW_LABELS']
 
 #: Legible values of the paper's Table 1 (primary GPC, robustified GPC, H∞).
@@ -192,14 +191,6 @@ def parameters_markdown(params):
     import yaml
     return '```yaml\n' + yaml.safe_dump(dict(sorted(params.items())), sort_keys=False,
                                          width=100) + '```'
-
-
-def disk_margin_text(v):
-    """'disk margin α … (±… dB, ±…°)' of a verdict or analysis dict, or '' without one."""
-    if v.get('disk_margin') is None:
-        return ''
-    return (f'disk margin α {v["disk_margin"]:.3f} (±{v["disk_gain_margin_db"]:.2f} dB, '
-            f'±{v["disk_phase_margin_deg"]:.1f}° at once)')
 
 
 def _disk_cells(a):

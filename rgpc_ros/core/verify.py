@@ -18,7 +18,7 @@ import numpy as np
 from .analysis import analyze_law, frequency_grid
 
 __all__ = ['GAMMA_RTOL', 'verify_law', 'failure_reason', 'hinf_acceptor', 'slow_loop_check',
-           'weight_slip_hint', 'VERDICT_KEYS']
+           'weight_slip_hint', 'VERDICT_KEYS', 'verdict_text', 'disk_margin_text']
 
 #: An H∞-derived law is served when its achieved peak ≤ (1 + GAMMA_RTOL)·γ reported.
 GAMMA_RTOL = 0.01
@@ -62,6 +62,26 @@ def verify_law(law, model, weights, gamma=None, w=None, gamma_label='γ'):
                     f'{an["w1sd_peak"]:.4g}, max |W3·Sc| = {an["w3sc_peak"]:.4g})')
     v['warnings'] = warn
     return v
+
+
+def disk_margin_text(v):
+    """'disk margin α … (±… dB, ±…° at once)' of a verdict or analysis, '' without one."""
+    if v.get('disk_margin') is None:
+        return ''
+    return (f'disk margin α {v["disk_margin"]:.3f} (±{v["disk_gain_margin_db"]:.2f} dB, '
+            f'±{v["disk_phase_margin_deg"]:.1f}° at once)')
+
+
+def verdict_text(v):
+    """The verdict in one line: met or not, stability, the peak (against γ when one is
+    claimed), the classical margins and the disk margin."""
+    gm, pm = v.get('gain_margin_db'), v.get('phase_margin_deg')
+    claim = (f'peak {v["mixed_peak"]:.6g} vs γ {v["gamma"]:.6g}' if v.get('gamma') is not None
+             else f'mixed peak {v["mixed_peak"]:.6g}')
+    return (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole radius '
+            f'{v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
+            f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
+            f' modulus margin {v["modulus_margin"]:.3f}; {disk_margin_text(v)}')
 
 
 def failure_reason(verdict, label):

@@ -25,6 +25,21 @@ answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the exp
 holds the last command, is counted, and the law resumes on the next good sample.  When no
 measurement was answered for RESYNC_AFTER s, the next well-formed one is followed whatever its
 stamp (a restarted plant).
+
+**Profiles** (``interface``): ``rgpc`` (the above, the default) or ``ros2_control``: a rig's
+JointState in, Float64MultiArray command out, the reference on ``~/reference``, one sample per
+state message or on a timer at Te (:mod:`rgpc_ros.nodes.rig_io`, doc/ros2-control.md).
+
+**A managed node** (``rclpy.lifecycle``, the standard ``~/get_state``, ``~/change_state``,
+``~/get_available_transitions`` services, as ros2_control controllers are): *configure*
+fetches the laws from the design service and logs the active law's verdict and margins (disk
+margin included) when they arrive; *activate* starts commanding — after a deactivate, through
+the same blend as leaving the safe output (bumpless from the held command the state carries,
+or the last one sent); *deactivate* stops commanding at once (the laws are conditioned on the
+command held from then: the last one sent, or ``safe_output``, sent once, with
+``deactivate_safe_output``); *cleanup* forgets the laws; *shutdown* from any state.
+``autostart`` (default true) configures and activates at start: ``ros2 run`` as before;
+``autostart: false`` waits in *unconfigured*.
 """
 
 import json
@@ -34,7 +49,7 @@ from collections import deque
 
 import numpy as np
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import parameter_value_to_python
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters
@@ -44,12 +59,15 @@ from std_msgs.msg import String
 
 from ..core.controller import HISTORY_DEFAULT, Controller
 from ..core.design import limits_from, scenario_from
-from ..core.laws import LAW_NAMES, spec_names, specs_from_values
+from ..core.laws import LAW_NAMES, spec_names, specs_from_values, verdict_name
+from ..core.verify import verdict_text
+from ..rig import HeldReference
 from .. import interface, validation
 from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
 from .graph import wait_matched
 from .qos import LATCHED_QOS, LOOP_QOS
+from .rig_io import RigIO, declare_profile
 
 __all__ = ['ControllerNode', 'main']
 
@@ -68,7 +86,7 @@ RETRY_FIRST = 0.1
 COMPUTE_WINDOW = 1000
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     """See module docstring: the ROS side (parameters, validation, design fetch, topics,
     diagnostics) of :class:`rgpc_ros.core.controller.Controller`, which holds the laws.
     Constructor kwargs go to ``Node``."""
@@ -101,8 +119,25 @@ class ControllerNode(Node):
         self._resync_msg = None        # a well-formed measurement refused for its stamp
         self._resync_run = 0           # how many such stamps advanced by one sample in a row
         self.scenario = scenario_from(p)
-        self.core = Controller(self.scenario, self.te, limits_from(p), history)
+        self.profile = declare_profile(self)
+        self.autostart = bool(param(self, 'autostart', True, 'configure and activate at '
+                                    'start (false: wait in unconfigured for a lifecycle '
+                                    'transition)'))
+        self.deactivate_safe_output = bool(param(
+            self, 'deactivate_safe_output', False, 'on deactivate, send safe_output once '
+            '(else the rig keeps the last command)'))
+        self.rig = None
+        if self.profile == 'ros2_control':
+            # the reference: the scenario's until one arrives on ~/reference, then held
+            self.scenario = HeldReference(self.scenario)
+            self.rig = RigIO(self, self.te, self.y_abs_max, self.refusals, self._on_rig_sample,
+                             reference=self.scenario, stale_after=self.timeout)
+        self._limits, self._history_samples = limits_from(p), history
+        self.core = Controller(self.scenario, self.te, self._limits, history)
         self.core.law_name = law_name
+        self._configured = self._active = False
+        self.verdicts = {}             # law → verdict served with the design (JSON-decoded)
+        self._verdict_logged = None    # (design_id, law) whose verdict was logged
 
         self.version = 0
         self.design_id = ''            # identity of the loaded design (survives restarts)
@@ -126,6 +161,9 @@ class ControllerNode(Node):
         self._next_fetch = 0.0
         self._wanted_id = None         # identity last announced on /rgpc/design
         self.create_timer(POLL_PERIOD, self._poll)
+        if self.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
 
     @property
     def law_name(self):
@@ -178,11 +216,11 @@ class ControllerNode(Node):
             self._publish_command(self.core.last_k + 1, self.safe_output, math.nan)
 
     def _wants_design(self):
-        return not self.specs or (self._wanted_id is not None and
-                                  self._wanted_id != self.design_id)
+        return self._configured and (not self.specs or (self._wanted_id is not None and
+                                                        self._wanted_id != self.design_id))
 
     def _fetch(self):
-        names = ['version', 'design_id'] + spec_names()
+        names = ['version', 'design_id'] + spec_names() + [verdict_name(n) for n in LAW_NAMES]
         self._fetching = True
         fut = self.cli.call_async(GetParameters.Request(names=names))
         fut.add_done_callback(lambda f: self._on_laws(names, f))
@@ -210,6 +248,7 @@ class ControllerNode(Node):
             self._retry = RETRY_FIRST
         self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
                                f'{", ".join(specs)}')
+        self._keep_verdicts(got)
         running = self.core.running
         if running and self.law_name in specs and specs[self.law_name] != old:
             self._counts['reloads'] += 1
@@ -225,12 +264,12 @@ class ControllerNode(Node):
         start, or, when the server did not serve it, the first one switched to).  The plant sends
         sample 0 (both modes) only when the controller is matched both ways, so a real-time
         run does not begin open loop while the laws are still being fetched."""
-        if self.sub_meas is None:
+        if self.rig is not None:
+            self.rig.start()
+        elif self.sub_meas is None:
             self.sub_meas = self.create_subscription(
                 JointState, MEASUREMENT,
-                lambda data: self._on_measurement(wire.joint_state(data,
-                                                                   wire.MEASUREMENT_LAYOUT)),
-                LOOP_QOS, raw=True)
+                self._on_loop_message, LOOP_QOS, raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
     def _on_design(self, msg):
@@ -266,6 +305,7 @@ class ControllerNode(Node):
                 self.switch_log.append((self.core.last_k + 1, self.law_name, prm.value))
                 self.core.switch(prm.value)
                 self._join_loop()
+                self._log_verdict()
                 self.get_logger().info(f'switched to {prm.value}')
 
     # -- one sample -------------------------------------------------------------------------------
@@ -331,6 +371,30 @@ class ControllerNode(Node):
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
         self.gate.answered(k)
+        self._answer(k, y, u_held)
+
+    def _on_loop_message(self, data):
+        """A serialized /rgpc/measurement: answered while active; while inactive only the
+        plant's liveness is noted (no command, and no silence declared)."""
+        if not self._active:
+            self._last_meas_wall = time.monotonic()
+            return
+        self._on_measurement(wire.joint_state(data, wire.MEASUREMENT_LAYOUT))
+
+    def _on_rig_sample(self, y, step=1):
+        """One sample of the ros2_control profile (:class:`RigIO`), ``step`` samples after
+        the last (lost ones are advanced through with the held command), the held command
+        unknown (the laws take the one they sent)."""
+        self._last_meas_wall = time.monotonic()
+        if not self._active or not self.core.running:
+            return
+        if self.plant_silent:
+            self.plant_silent = False
+            self.get_logger().info('rig back: resuming')
+        self._answer(self.core.last_k + step, y, math.nan)
+
+    def _answer(self, k, y, u_held):
+        """u(k) from the laws, sent; the counters and the periodic diagnostics."""
         t0 = time.perf_counter()
         u = self.core.answer(k, y, u_held)
         self.compute.append(time.perf_counter() - t0)
@@ -342,7 +406,12 @@ class ControllerNode(Node):
         if self._counts['samples'] % self.diag_period == 0:
             self.publish_diagnostics()
 
-    def _publish_command(self, k, u, w):
+    def _publish_command(self, k, u, w, force=False):
+        if not (self._active or force):
+            return
+        if self.rig is not None:
+            self.rig.publish(u)
+            return
         sec, nanosec = interface.stamp_parts(k, self.te)
         if not self._cmd_matched:      # the first command: every subscriber gets it
             if not wait_matched(self, self.pub_cmd, COMMAND, peers_of=MEASUREMENT,
@@ -356,15 +425,21 @@ class ControllerNode(Node):
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)
         rt = self.rt
-        st = DiagnosticStatus(level=DiagnosticStatus.OK if not self.plant_silent
-                              else DiagnosticStatus.WARN,
-                              name='rgpc/controller', hardware_id='actuator',
-                              message=f'running {self.law_name}' if rt else 'no law')
+        mismatch = self.rig is not None and self.rig.period.mismatch
+        message = f'running {self.law_name}' if rt else 'no law'
+        if mismatch:
+            message += (f'; sampling period {self.rig.period.period * 1e3:.3g} ms ≠ plant.te '
+                        f'{self.te * 1e3:.3g} ms')
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if self.plant_silent or mismatch
+                              else DiagnosticStatus.OK,
+                              name='rgpc/controller', hardware_id='actuator', message=message)
         vals = {'law': self.law_name, 'design_version': self.version,
                 'design_id': self.design_id,
                 'compute_us_last': f'{c[-1]:.2f}', 'compute_us_median': f'{np.median(c):.2f}',
                 'compute_us_p99': f'{np.percentile(c, 99):.2f}',
                 'saturated': bool(rt.saturated) if rt else False,
+                'lifecycle': self._lifecycle_label(),
+                **self._verdict_values(), **(self.rig.diagnostics() if self.rig else {}),
                 **self.counts, **self.refusals.as_dict()}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])
@@ -372,8 +447,93 @@ class ControllerNode(Node):
         self.pub_diag.publish(arr)
 
 
+    # -- lifecycle ---------------------------------------------------------------------------
+    def _lifecycle_label(self):
+        return 'active' if self._active else 'inactive' if self._configured else 'unconfigured'
+
+    def on_configure(self, state):
+        """Fetch the laws (and keep fetching new designs); their verdict is logged on load."""
+        self._configured = True
+        self._next_fetch = 0.0
+        self.get_logger().info(f'configured: fetching the laws from {GET_LAW} '
+                               f'(law {self.law_name}, interface {self.profile})')
+        self._log_verdict()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """Command from the next sample on (after a deactivate: bumpless, through the blend
+        from the held command)."""
+        self._active = True
+        self.get_logger().info(f'active: commanding with {self.law_name}'
+                               if self.core.running else 'active: commanding once a law is '
+                               'loaded')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """Stop commanding at once; the laws are conditioned on the command now held."""
+        self._active = False
+        if self.core.running and self.core.last_k >= 0:
+            held = self.safe_output if self.deactivate_safe_output else self.rt.last_u
+            self.core.silent(held)
+            if self.deactivate_safe_output:
+                self._publish_command(self.core.last_k + 1, held, math.nan, force=True)
+        self.get_logger().info('inactive: no commands' + (
+            f' (safe output {self.safe_output} sent)' if self.deactivate_safe_output else ''))
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        """Back to unconfigured: the laws and the loop's history are forgotten."""
+        self._configured = False
+        self.core = Controller(self.scenario, self.te, self._limits, self._history_samples)
+        self.core.law_name = self.get_parameter('law').value
+        self.design_id, self.version, self.verdicts = '', 0, {}
+        self._verdict_logged = None
+        self.gate = validation.SampleGate(self.gate.window)
+        self.get_logger().info('cleaned up: no laws')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        if self._active:
+            self.on_deactivate(state)
+        self._configured = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def _keep_verdicts(self, got):
+        """The verdicts served with a design (JSON text per law), then the log line."""
+        self.verdicts = {}
+        for n in LAW_NAMES:
+            text = got.get(verdict_name(n))
+            if isinstance(text, str):
+                try:
+                    self.verdicts[n] = json.loads(text)
+                except ValueError:
+                    pass
+        self._log_verdict()
+
+    def _log_verdict(self):
+        """Log the running law's verdict once per design and law (what an engineer checks
+        before activating a law on a rig)."""
+        v = self.verdicts.get(self.law_name)
+        key = (self.design_id, self.law_name)
+        if v is None or not self._configured or key == self._verdict_logged:
+            return
+        self._verdict_logged = key
+        log = self.get_logger().info if v.get('spec_met') else self.get_logger().warning
+        log(f'verdict of {self.law_name}: {verdict_text(v)}')
+        for w in v.get('warnings', []):
+            self.get_logger().warning(f'verdict of {self.law_name}: {w}')
+
+    def _verdict_values(self):
+        v = self.verdicts.get(self.law_name)
+        if not v:
+            return {}
+        keys = ('spec_met', 'mixed_peak', 'gain_margin_db', 'phase_margin_deg',
+                'modulus_margin', 'disk_margin', 'disk_gain_margin_db', 'disk_phase_margin_deg')
+        return {f'verdict.{k}': v.get(k) for k in keys}
+
+
 def main(args=None):
-    runtime.run([ControllerNode], args)
+    return runtime.run([ControllerNode], args)
 
 
 if __name__ == '__main__':
