@@ -7,8 +7,9 @@ ordered as its ``joints``; the last command is held).
 
 Prints one line per event, for the test to read:
 ``state <monotonic> <y>``, ``cmd <monotonic> <u> <data…>``.
-Faults on request: ``--drop-joint A:B`` (ticks without the controlled joint), ``--nan A:B``
-(NaN position), ``--silent A:B`` (no state published).
+Faults on request, in ticks counted from the first command received: ``--drop-joint A:B``
+(ticks without the controlled joint), ``--nan A:B`` (NaN position), ``--silent A:B`` (no
+state published).
 
     python rig_node.py --ns NS --rate 100 --num 9000 --den 1 30 700 1000
 """
@@ -51,18 +52,21 @@ def main():
     node = rclpy.create_node('rig', namespace=args.ns)
     pub = node.create_publisher(JointState, 'joint_states', 10)
     u = [0.0]                      # the effort held on boom_cylinder
+    first = []                     # the tick of the first command
 
     def on_command(msg):
+        if not first:
+            first.append(tick[0])
         if len(msg.data) == len(COMMAND_JOINTS):
             u[0] = float(msg.data[COMMAND_JOINTS.index('boom_cylinder')])
         print('cmd', time.monotonic(), u[0], *msg.data, flush=True)
 
-    node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_command, 10)
     tick = [0]
+    node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_command, 10)
 
     def on_tick():
         nonlocal x
-        k = tick[0]
+        k = tick[0] - first[0] if first else -1
         tick[0] += 1
         y = float((c @ x)[0, 0] + d[0, 0] * u[0])
         x = a @ x + b * u[0]
