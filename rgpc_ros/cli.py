@@ -2,7 +2,7 @@
 
 Every subcommand takes ``--params FILE`` (default: the shipped ``config/paper.yaml``) and
 ``--set name=value`` overrides (YAML values, e.g. ``--set gpc.n2=8``), and prints text or,
-with ``--json``, one JSON object (schema in the README).  A user's mistake exits with code 2
+with ``--json``, one JSON object (schema in doc/cli.md).  A user's mistake exits with code 2
 and one line on stderr; no traceback.  Anything unexpected (a bug) exits with code
 :data:`EXIT_INTERNAL` and one line naming the exception.
 """
@@ -24,7 +24,8 @@ from .core.laws import LAW_NAMES
 from .core.simulate import simulate, table1_metrics
 from .paths import config_path
 
-__all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER', 'EXIT_INTERNAL']
+__all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER',
+           'EXIT_INTERNAL']
 
 #: the configuration every command reads unless --params says otherwise (the paper's)
 DEFAULT_PARAMS = 'paper.yaml'
@@ -142,6 +143,8 @@ def _warn_polynomials(d):
 
 
 def cmd_design(args, out):
+    if args.export and not args.out:   # before the design, which takes seconds
+        raise UsageError('--export needs --out FILE')
     p, _ = _params(args)
     d = design_all(p)
     doc = d.to_dict()
@@ -356,8 +359,8 @@ def build_parser():
     s.add_argument('--csv', help='write the time series to this CSV file')
     r = command('report', cmd_report, 'figures like Figs 3–7 and a markdown report')
     r.add_argument('--out', required=True, help='output directory')
-    pa = sub.add_parser('params', help='every parameter: type, default, range, meaning',
-                        formatter_class=fmt)
+    pa = sub.add_parser('params', help='every parameter: value, default, type, range, meaning',
+                        parents=[cfg], formatter_class=fmt)
     pa.add_argument('--json', action='store_true', help='machine-readable output')
     pa.set_defaults(func=cmd_params)
     from . import identify_cli, replay_cli
@@ -367,7 +370,10 @@ def build_parser():
 
 
 def cmd_params(args, out):
-    """``rgpc params``: the one table of parameters (core/config.py), as text or JSON."""
+    """``rgpc params``: the one table of parameters (core/config.py), as text or JSON: each
+    field's type, range and meaning, its default (what a field left out of a file gets) and
+    the value that runs with ``--params`` and ``--set`` (default: the shipped paper.yaml)."""
+    p, path = _params(args)
     rows = []
     for f in FIELDS:
         rng = None
@@ -375,14 +381,17 @@ def cmd_params(args, out):
             rng = list(f.choices)
         elif f.lo is not None:
             rng = [f.lo, f.hi]
-        rows.append({'name': f.name, 'type': f.kind, 'default': f.default, 'range': rng,
-                     'meaning': f.description})
+        rows.append({'name': f.name, 'type': f.kind, 'default': f.default, 'value': p[f.name],
+                     'range': rng, 'meaning': f.description})
     if args.json:
-        return {'parameters': rows}
+        return {'params': path, 'parameters': rows}
+    print(f'values from {path} (--params; a field it leaves out takes the default)', file=out)
     for r in rows:
         rng = ('' if r['range'] is None else ' one of ' + ', '.join(r['range'])
                if isinstance(r['range'][0], str) else f' in [{r["range"][0]}, {r["range"][1]}]')
-        print(f'{r["name"]:32s} {r["type"]:12s} default {r["default"]!r}{rng}\n'
+        shown = (f'{r["value"]!r}' if r['value'] == r['default']
+                 else f'{r["value"]!r} (default {r["default"]!r})')
+        print(f'{r["name"]:32s} {r["type"]:12s} {shown}{rng}\n'
               f'{"":32s} {r["meaning"]}', file=out)
     return None
 

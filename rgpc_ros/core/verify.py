@@ -73,13 +73,21 @@ def disk_margin_text(v):
 
 
 def verdict_text(v):
-    """The verdict in one line: met or not, stability, the peak (against γ when one is
-    claimed), the classical margins and the disk margin."""
+    """The verdict in one line: what the law claims and whether it holds (the primary GPC,
+    designed without the weights, claims no H∞ bound), the weighted peaks, the pole radius,
+    the classical margins and the balanced disk margin."""
     gm, pm = v.get('gain_margin_db'), v.get('phase_margin_deg')
-    claim = (f'peak {v["mixed_peak"]:.6g} vs γ {v["gamma"]:.6g}' if v.get('gamma') is not None
-             else f'mixed peak {v["mixed_peak"]:.6g}')
-    return (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} — stable (pole radius '
-            f'{v["closed_loop_pole_radius"]:.6f}), {claim}; GM '
+    bounds = f'max |W1·Sd| {v["w1sd_peak"]:.4g}, max |W3·Sc| {v["w3sc_peak"]:.4g}'
+    if v.get('gamma') is None:
+        head = (f'{"stable" if v["stable"] else "UNSTABLE"}, no H∞ bound claimed (mixed peak '
+                f'{v["mixed_peak"]:.6g}; {bounds})')
+    else:
+        spec = ('stable, |W1·Sd| < 1, |W3·Sc| < 1' if v.get('gamma_label')
+                else 'stable, mixed peak ≤ γ')
+        head = (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} ({spec}): peak '
+                f'{v["mixed_peak"]:.6g} vs {v.get("gamma_label") or "γ"} {v["gamma"]:.6g}; '
+                f'{bounds}')
+    return (f'{head}; pole radius {v["closed_loop_pole_radius"]:.6f}, GM '
             f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
             f' modulus margin {v["modulus_margin"]:.3f}; {disk_margin_text(v)}')
 
