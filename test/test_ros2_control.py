@@ -89,8 +89,8 @@ class Operator:
         return ok, t0, time.monotonic()
 
     def transitions(self):
-        return sorted(t.transition.label for t in
-                      self.call(self.avail, GetAvailableTransitions.Request()).available_transitions)
+        res = self.call(self.avail, GetAvailableTransitions.Request())
+        return sorted(t.transition.label for t in res.available_transitions)
 
     def reference(self, w):
         self.ref.publish(Float64MultiArray(data=[float(w)]))
