@@ -1,5 +1,6 @@
 """A stand-in ros2_control rig, written from the documented conventions only (not from this
-package): a hardware loop at ``--rate`` Hz simulating a continuous plant under ZOH (scipy),
+package): a hardware loop at ``--rate`` Hz simulating a continuous plant under ZOH (scipy) in
+wall time (a late tick finds the plant advanced by the time elapsed),
 ``joint_state_broadcaster``-style ``/joint_states`` (sensor_msgs/JointState, every joint, the
 controlled one not first, stamps in ROS time, default reliable QoS) and a
 ``forward_command_controller``-style ``~/commands`` subscription (std_msgs/Float64MultiArray
@@ -64,12 +65,20 @@ def main():
     tick = [0]
     node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_command, 10)
 
+    t0 = time.monotonic()
+    advanced = [0]                 # plant samples simulated so far
+
     def on_tick():
+        # the plant is physical: it advances by the wall time elapsed (dt per step, the held
+        # command over each), however late this tick is; the state published is the newest
         nonlocal x
         k = tick[0] - first[0] if first else -1
         tick[0] += 1
-        y = float((c @ x)[0, 0] + d[0, 0] * u[0])
-        x = a @ x + b * u[0]
+        due = max(advanced[0] + 1, int((time.monotonic() - t0) / dt))
+        while advanced[0] < due:
+            x = a @ x + b * u[0]
+            advanced[0] += 1
+        y = float((c @ x)[0, 0])
         if k in args.silent:
             return
         msg = JointState()

@@ -141,22 +141,22 @@ class RigIO:
                 return
             now = time.monotonic()
             self.newest = (now, y)
+            line = self.period.add(now)        # the rig's period, whatever the trigger
+            if line:
+                self.node.get_logger().warning(line)
             if self.trigger == 'measurement':
                 ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 step = rig.sample_step(self._last_stamp_ns, ns, self.te)
                 self._last_stamp_ns = ns
-                self._sample(now, y, step)
+                self._sample(y, step)
         except Exception as exc:  # noqa: BLE001 - nothing raises out of a callback
             self.node.get_logger().error(f'state message not handled: {exc}')
 
     def _on_timer(self):
         if self.newest is not None and not (0 < self.stale_after < self.state_age):
-            self._sample(time.monotonic(), self.newest[1], 1)
+            self._sample(self.newest[1], 1)
 
-    def _sample(self, now, y, step):
-        line = self.period.add(now)
-        if line:
-            self.node.get_logger().warning(line)
+    def _sample(self, y, step):
         self.samples += 1
         self.on_sample(y, step)
 
