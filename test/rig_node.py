@@ -1,6 +1,7 @@
 """A stand-in ros2_control rig, written from the documented conventions only (not from this
-package): a hardware loop at ``--rate`` Hz simulating a continuous plant under ZOH (scipy) in
-wall time (a late tick finds the plant advanced by the time elapsed),
+package): a hardware loop at ``--rate`` Hz simulating a continuous plant under ZOH (scipy),
+one sample of the plant per cycle of the loop (a loop delayed by load delays its plant too,
+and its stamps are the cycle's: ROS time at start + cycle · 1/rate),
 ``joint_state_broadcaster``-style ``/joint_states`` (sensor_msgs/JointState, every joint, the
 controlled one not first, stamps in ROS time, default reliable QoS) and a
 ``forward_command_controller``-style ``~/commands`` subscription (std_msgs/Float64MultiArray
@@ -65,24 +66,17 @@ def main():
     tick = [0]
     node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_command, 10)
 
-    t0 = time.monotonic()
-    advanced = [0]                 # plant samples simulated so far
-
     def on_tick():
-        # the plant is physical: it advances by the wall time elapsed (dt per step, the held
-        # command over each), however late this tick is; the state published is the newest
         nonlocal x
         k = tick[0] - first[0] if first else -1
         tick[0] += 1
-        due = max(advanced[0] + 1, int((time.monotonic() - t0) / dt))
-        while advanced[0] < due:
-            x = a @ x + b * u[0]
-            advanced[0] += 1
-        y = float((c @ x)[0, 0])
+        y = float((c @ x)[0, 0] + d[0, 0] * u[0])
+        x = a @ x + b * u[0]
         if k in args.silent:
             return
         msg = JointState()
-        msg.header.stamp = node.get_clock().now().to_msg()
+        ns = t_start + int(round((tick[0] - 1) * dt * 1e9))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.name = [n for n in JOINTS if not (k in args.drop_joint and n == 'boom_cylinder')]
         pos = {'base_joint': 0.3, 'boom_cylinder': math.nan if k in args.nan else y,
                'gripper': -0.1}
@@ -92,6 +86,7 @@ def main():
         pub.publish(msg)
         print('state', time.monotonic(), y, flush=True)
 
+    t_start = node.get_clock().now().nanoseconds
     node.create_timer(dt, on_tick)
     print('rig ready', flush=True)
     try:
