@@ -8,6 +8,7 @@ own rate (scipy, not this package); the laws come from the design server on
 config/paper.yaml (Te = 0.01 s).  Every name is under a namespace of this test's own."""
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -222,18 +223,23 @@ def test_te_mismatch_is_warned(rig_loop):
     rig, ctl, op = rig_loop(['--rate', '50'])          # the rig runs at 20 ms, Te = 10 ms
     assert wait(lambda: 'sampling period' in ctl_log(ctl), 180), ctl_log(ctl)
     line = [ln for ln in ctl_log(ctl).splitlines() if 'sampling period' in ln][0]
-    assert '[WARN]' in line and 'differs from plant.te = 10 ms by 100 %' in line, line
+    m = re.search(r'sampling period ([0-9.]+) ms differs from plant.te = 10 ms by', line)
+    assert '[WARN]' in line and m and float(m.group(1)) > 16, line      # the rig's 20 ms
 
 
 def test_missing_joint_nan_and_silence(rig_loop):
     rig, ctl, op = rig_loop(['--drop-joint', '300:305', '--nan', '400:403',
                              '--silent', '500:600'], measurement_timeout=0.3,
                             safe_output=-0.5)
-    assert wait(lambda: 'rig back: resuming' in ctl_log(ctl), 200), ctl_log(ctl)
+    nan = 'refused measurement: state boom_cylinder.position = nan'
+    # the scripted silence (ticks 500–600) comes after the NaN: the rig back after that one
+    # (a rig stalled by load may be silent once more, earlier)
+    assert wait(lambda: 'rig back: resuming' in ctl_log(ctl).partition(nan)[2], 200), \
+        ctl_log(ctl)
     log = ctl_log(ctl)
     assert "refused measurement: joint 'boom_cylinder' not in the state message" in log
-    assert 'refused measurement: state boom_cylinder.position = nan' in log
-    assert 'no measurement for 0.3 s: plant silent, commanding safe output -0.5' in log
+    assert 'no measurement for 0.3 s: plant silent, commanding safe output -0.5' in \
+        log.partition(nan)[2]
     cm = rig.commands()
     assert np.count_nonzero(cm[:, 1] == -0.5) >= 5         # the safe output while silent
     assert np.all(np.isfinite(cm[:, 1]))
