@@ -19,7 +19,7 @@ pytestmark = pytest.mark.timeout(180)
 ENTRY_POINTS = ('rgpc_ros.nodes.plant', 'rgpc_ros.nodes.controller',
                 'rgpc_ros.nodes.disturbance', 'rgpc_ros.nodes.design_server',
                 'rgpc_ros.nodes.recorder', 'rgpc_ros.nodes.player', 'rgpc_ros.nodes.loop',
-                'rgpc_ros.nodes.excitation', 'rgpc_ros.demo')
+                'rgpc_ros.nodes.excitation', 'rgpc_ros.nodes.live_view', 'rgpc_ros.demo')
 
 
 @pytest.mark.parametrize('module', ENTRY_POINTS)
