@@ -28,6 +28,7 @@ import time
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -41,6 +42,7 @@ from ..core.plant import ContinuousPlant, ZOHSimulator
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
+from .commander import CLAIM_TIMEOUT, CommandClaim
 from .graph import full_name
 from .qos import LOOP_QOS, WINDOW_QOS
 
@@ -55,6 +57,14 @@ CLOCK_EVERY = 1
 #: wall seconds between checks whether the peers are there (start), and between the log
 #: lines that say who is missing
 START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
+
+#: samples of (k, y, u) and of sampling periods kept in memory by a plant that runs for ever
+#: (``steps`` −1) when ``log_window`` is 0: 100 s at Te = 10 ms, ≈ 2 MB
+LOG_WINDOW = 10_000
+#: wall seconds between the plant's checks of a held foreign command (lock-step)
+CLAIM_POLL = 0.1
+#: wall seconds the finished plant waits for its last messages to be acknowledged
+FINAL_ACK_TIMEOUT = 2.0
 
 #: the shared parameters the plant reads: the whole true plant (dead time included), the run's
 #: length and the command/measurement bounds
@@ -101,6 +111,12 @@ class PlantNode(Node):
                                          'for the peers before giving up (0 = wait for ever)'))
         self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
                                         'must be there on end before sample 0'))
+        self.claim_timeout = float(param(
+            self, 'claim_timeout', CLAIM_TIMEOUT, 'wall seconds without a command from the '
+            'commander holding the actuator before another may take it (doc/faults.md)'))
+        log_window = int(param(self, 'log_window', 0, 'samples of (k, y, u) and sampling '
+                               f'periods kept in memory (0 = the whole run; {LOG_WINDOW} '
+                               'when steps is −1)'))
         self.te = p['plant.te']
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
         self.y_abs_max = p['limits.y_abs_max']
@@ -108,6 +124,8 @@ class PlantNode(Node):
         self.tick_every = tick if tick > 0 else TICK_EVERY
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
         self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
+        window = log_window if log_window > 0 else (
+            self.n_steps if self.n_steps >= 0 else LOG_WINDOW)
 
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
@@ -115,10 +133,13 @@ class PlantNode(Node):
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
+        self._cmd_layout = wire.COMMAND_LAYOUT    # the holder's, read fastest
         self.sub_cmd = self.create_subscription(
             JointState, COMMAND,
-            lambda data: self._on_command(wire.joint_state(data, wire.COMMAND_LAYOUT)),
+            lambda data: self._on_command(wire.joint_state(data, self._cmd_layout)),
             LOOP_QOS, raw=True)
+        self.claim = CommandClaim(self._command_publishers, self.claim_timeout)
+        self._held_foreign = None    # lock-step: a second commander's answer to the sample
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
                                                  WINDOW_QOS)
 
@@ -129,9 +150,10 @@ class PlantNode(Node):
         self.refusals = Refusals()
         self._diag_sent = {}
         self.state = 'starting'      # starting | await_disturbance | await_command | done
-        self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
+        self.log = deque(maxlen=window)    # (k, y_measured, y, u), the last ``window``
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
-                      'bad_commands': 0, 'missing_disturbance': 0, 'periods': deque(maxlen=1_000_000)}
+                      'bad_commands': 0, 'missing_disturbance': 0,
+                      'periods': deque(maxlen=window)}
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
@@ -139,6 +161,8 @@ class PlantNode(Node):
         self._start_timer = self.create_timer(START_POLL, self._try_start)
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
+        if self.mode == 'lock_step':
+            self.create_timer(CLAIM_POLL, self._check_held_foreign)
         self._last_wait_log = time.monotonic()
         self._wait_t0 = time.monotonic()
         self._ready_since = None
@@ -313,18 +337,65 @@ class PlantNode(Node):
                           f'is waiting for one (plant at {self.k})')
         return k
 
+    def _command_publishers(self):
+        return [full_name(i) for i in self.get_publishers_info_by_topic(self.sub_cmd.topic_name)]
+
+    def _claimed(self, msg):
+        """Whether ``msg`` comes from the commander holding the actuator (the first one, or
+        the next once it has gone: :class:`~rgpc_ros.nodes.commander.CommandClaim`); a
+        second commander's command is refused, counted and its node named."""
+        identity = str(msg.header.frame_id)
+        ok, note = self.claim.check(identity)
+        if note:
+            (self.get_logger().info if ok else self.get_logger().warning)(note)
+        if ok:
+            self._cmd_layout = wire.command_layout(identity)
+            return True
+        self._refuse('command', Refused('second_commander', f'command from '
+                                        f'{identity or "(no identity)"}: '
+                                        f'{self.claim.holder or "(no identity)"} holds the '
+                                        'actuator'))
+        return False
+
+    def _check_held_foreign(self):
+        """Lock-step: a second commander's answer to the sample the plant waits for is
+        applied once the holder's claim lapses (a restarted controller answers each sample
+        once; without this the plant would wait for ever)."""
+        msg = self._held_foreign
+        if msg is None or not self.claim.lapsed():
+            return
+        self._held_foreign = None
+        if self.state == 'await_command' and self._stamp_or_none(msg) == self.k:
+            self._on_command(msg)
+
+    def _stamp_or_none(self, msg):
+        try:
+            return self._stamp(msg)
+        except Refused:
+            return None
+
     def _on_command(self, msg):
-        if self.mode == 'lock_step' and self.state == 'await_command':
-            # the hot path: the expected command, well formed, within the limits
+        if self.mode == 'lock_step' and self.state == 'await_command' and \
+                msg.header.frame_id == self.claim.holder:
+            # the hot path: the holder's expected command, well formed, within the limits
             u = validation.accepted_command(msg.name, msg.position, msg.effort, *self._u_bounds)
             st = msg.header.stamp
             if u is not None and st.sec * 1_000_000_000 + st.nanosec == \
                     interface.stamp_ns(self.k, self.te):
+                self.claim.check(self.claim.holder)
                 self._apply_and_advance(u)
                 return
         u, k, refusal, expected = validation.verdict(
             lambda: validation.command(msg.name, msg.position, msg.effort, *self._u_bounds),
             lambda: self._command_sample(msg))
+        # a command that would act, or a copy of a sample taken already, from another
+        # identity than the holder's: a second commander
+        acts = refusal is None or expected or (
+            refusal.reason in ('duplicate', 'stale') and msg.header.frame_id != self.claim.holder)
+        if acts and not self._claimed(msg):
+            if self.mode == 'lock_step' and expected:
+                self._held_foreign = msg
+            return
         if refusal is not None:
             self._refuse('command', refusal)
             if not expected:
@@ -405,16 +476,27 @@ class PlantNode(Node):
                 **self.refusals.as_dict()}
 
     def publish_diagnostics(self):
+        """The counters on /rgpc/diagnostics (status ``rgpc/plant``): WARN when a count
+        changed since the last report; ``state`` (``done`` once the run is complete: a
+        recorder closes its file on it), the ``commander`` holding the actuator and the
+        ``second_commanders`` refused."""
         counts = self.counts()
         changed = any(v != self._diag_sent.get(k, 0) for k, v in counts.items()
                       if k != 'samples')
         self._diag_sent = counts
+        second = self.claim.second_commanders()
+        if self.state == 'done':
+            message = f'run complete: {self.k} samples'
+        else:
+            message = f'{self.mode}, sample {self.k}' + (
+                ': misses or refusals since the last report' if changed else '')
+        if second and changed:
+            message += f'; second commander {", ".join(second)} refused'
         st = DiagnosticStatus(level=DiagnosticStatus.WARN if changed else DiagnosticStatus.OK,
-                              name='rgpc/plant', hardware_id='actuator',
-                              message=f'{self.mode}, sample {self.k}' +
-                              (': misses or refusals since the last report' if changed else ''))
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in
-                     {'mode': self.mode, **counts}.items()]
+                              name='rgpc/plant', hardware_id='actuator', message=message)
+        extra = {'mode': self.mode, 'state': self.state,
+                 'commander': self.claim.holder or '', 'second_commanders': ' '.join(second)}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in {**extra, **counts}.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = interface.stamp_of(self.k, self.te)
         self.pub_diag.publish(arr)
@@ -424,16 +506,42 @@ class PlantNode(Node):
             self.state = 'done'
             counts = ', '.join(f'{k} {v}' for k, v in self.stats.items() if k != 'periods')
             self.get_logger().info(f'run complete: {self.k} samples; {counts}')
+            self.publish_diagnostics()
             self.finished.set_result(self.k)
 
     @property
     def done(self):
         return self.state == 'done'
 
+    @property
+    def exit_code(self):
+        """The plant process's exit code: 0 after a complete run, 1 when it gave up
+        waiting for its peers."""
+        return 1 if self.state == 'failed' else 0
+
+    def drain(self, executor):
+        """Before the process ends: wait (at most FINAL_ACK_TIMEOUT s) until every reader
+        has acknowledged what the plant sent (reliable samples still in the writer are lost
+        when the process exits)."""
+        del executor
+        t_end = time.monotonic() + FINAL_ACK_TIMEOUT
+        for pub in (self.pub_meas, self.pub_tick, self.pub_clock, self.pub_diag):
+            left = t_end - time.monotonic()
+            if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.get_logger().warning('not every reader acknowledged the last samples '
+                                          f'within {FINAL_ACK_TIMEOUT:g} s')
+                return
+
+
+def _finished(nodes):
+    return nodes[0].finished.done()
+
 
 def main(args=None):
-    runtime.run([PlantNode], args)
+    """plant_node: exits when the run is complete (0; ``steps`` −1 runs for ever), when it
+    gave up waiting for its peers (1) or on Ctrl-C/SIGTERM."""
+    return runtime.run([PlantNode], args, until=_finished)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

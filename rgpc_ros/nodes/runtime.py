@@ -108,8 +108,9 @@ def run(node_factories, args=None, executor='events', until=None):
     take what has already arrived, then close and shut down with the context still valid (no
     rosout errors, nothing raised inside a callback).  A second Ctrl-C stops at once.
 
-    Returns the process's exit code: 0, or 2 when a node refuses to start (a bad parameter,
-    an unreadable file: one line on stderr)."""
+    Returns the process's exit code: 0, 2 when a node refuses to start (a bad parameter,
+    an unreadable file: one line on stderr), or the largest ``exit_code`` of the nodes (a
+    plant that gave up waiting for its peers says 1)."""
     import sys
     from rclpy.signals import SignalHandlerOptions
     from ..core.errors import RgpcError
@@ -127,6 +128,7 @@ def run(node_factories, args=None, executor='events', until=None):
             drain = getattr(n, 'drain', None)
             if drain is not None:
                 drain(ex)
+        code = max([getattr(n, 'exit_code', 0) for n in nodes] + [0])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RgpcError, ValueError) as exc:

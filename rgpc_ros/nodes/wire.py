@@ -2,19 +2,30 @@
 read with the fast decoder, and through rclpy's deserializer when that one does not take
 them (another CDR encoding): either way the node gets an object with the message's fields."""
 
+import functools
+
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..cdr import CdrError, JointStateLayout, decode_joint_state
 from ..interface import ACTUATOR, Y_MEASURED, Y_TRUE
 
-__all__ = ['MEASUREMENT_LAYOUT', 'COMMAND_LAYOUT', 'joint_state']
+__all__ = ['MEASUREMENT_LAYOUT', 'COMMAND_LAYOUT', 'command_layout', 'joint_state']
 
 #: /rgpc/measurement as the plant sends it (interface table): frame 'actuator'
 MEASUREMENT_LAYOUT = JointStateLayout([Y_MEASURED, Y_TRUE], 'actuator', n_position=2,
                                       n_effort=2)
-#: /rgpc/command as the controller sends it
-COMMAND_LAYOUT = JointStateLayout([ACTUATOR], n_position=1, n_effort=1)
+
+
+@functools.lru_cache(maxsize=8)
+def command_layout(identity=''):
+    """/rgpc/command as a commander sends it: ``identity`` in header.frame_id
+    (:mod:`rgpc_ros.nodes.commander`), position [w], effort [u]."""
+    return JointStateLayout([ACTUATOR], identity, n_position=1, n_effort=1)
+
+
+#: /rgpc/command without a commander identity (a rig's own publisher)
+COMMAND_LAYOUT = command_layout('')
 
 
 def joint_state(data, layout=None):
