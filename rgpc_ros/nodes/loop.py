@@ -62,8 +62,9 @@ def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
              for name, cls in classes.items()}
     if recorder is not None:
         from .recorder import RecorderNode
+        # in one process the loop ends the recording (LoopRun.drain_recorder, then close)
         nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
-                                         **recorder)
+                                         **dict({'stop_after_run': False}, **recorder))
     return nodes
 
 

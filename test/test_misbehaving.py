@@ -1,0 +1,185 @@
+"""Nodes that misbehave (issue 26), each node a process of its own as a user starts them
+(config/paper.yaml): a plant that finishes, a plant killed mid-run and started again, a second
+controller started into a running loop, forged design announcements.  doc/faults.md is the
+table of these cases and what each node does."""
+
+import math
+import signal
+import threading
+import time
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from rgpc_ros.core.recording import read_messages
+from rgpc_ros.interface import COMMAND, DIAGNOSTICS, MEASUREMENT, sample_of
+from rgpc_ros.nodes.runtime import make_executor
+
+from process_helpers import LoopProcesses
+from ros_helpers import process_env
+
+pytestmark = pytest.mark.timeout(300)
+
+TE = 0.01
+
+
+class Watcher:
+    """A foreign rclpy node of the test watching the loop: true y and commands by sample,
+    the last diagnostics of each node.  Spun on a thread of its own."""
+
+    def __init__(self, domain):
+        self.ctx = rclpy.Context()
+        self.ctx.init(domain_id=domain)
+        self.node = Node('watcher', context=self.ctx)
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.y, self.commands, self.diag = {}, {}, {}
+        self.node.create_subscription(JointState, MEASUREMENT, self._on_meas, deep)
+        self.node.create_subscription(JointState, COMMAND, self._on_cmd, deep)
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, deep)
+        self.ex = make_executor('single_threaded', self.ctx)
+        self.ex.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop and self.ctx.ok():
+            try:
+                self.ex.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                if self._stop:
+                    return
+                raise
+
+    def _on_meas(self, m):
+        if m.header.frame_id == 'actuator' and len(m.position) == 2:
+            self.y[sample_of(m.header.stamp, TE)] = m.position[1]
+
+    def _on_cmd(self, m):
+        k = sample_of(m.header.stamp, TE)
+        self.commands.setdefault(k, []).append(m.header.frame_id)
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {'level': st.level, 'message': st.message,
+                                  **{kv.key: kv.value for kv in st.values}}
+
+    @property
+    def k(self):
+        return max(self.y) if self.y else -1
+
+    def wait(self, cond, timeout):
+        t_end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > t_end:
+                return False
+            time.sleep(0.02)
+        return True
+
+    def max_error(self, k0, k1, w=1.0):
+        ys = [self.y[k] for k in range(k0, k1) if k in self.y]
+        assert ys, (k0, k1)
+        return max(abs(v - w) if math.isfinite(v) else math.inf for v in ys)
+
+    def close(self):
+        self._stop = True
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self.ex.shutdown()
+        self.ctx.try_shutdown()
+
+
+@pytest.fixture
+def watcher_env():
+    env = process_env()
+    watcher = Watcher(int(env['ROS_DOMAIN_ID']))
+    yield watcher, env
+    watcher.close()
+
+
+def _meta(path):
+    return read_messages(str(path))
+
+
+def _count(res, topic):
+    return sum(1 for m in res.messages if m[0] == topic)
+
+
+def test_finished_plant_exits_and_the_recorder_closes_its_file_whole(tmp_path):
+    """Issue 26 item 5: after "run complete" the plant process exits 0 and the recorder
+    process closes its MCAP whole and exits 0 (on main both stayed up, the file truncated)."""
+    path = tmp_path / 'rec' / 'run.mcap'
+    with LoopProcesses(tmp_path, env=process_env()) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        rec = procs.start('recorder', f'path:={path}')
+        plant = procs.start('plant', 'steps:=300', 'wait_for_nodes:=[recorder]')
+        assert plant.wait_exit(90) == 0, plant.log[-3000:]
+        assert 'run complete: 300 samples' in plant.log
+        assert rec.wait_exit(30) == 0, rec.log[-3000:]
+        assert procs['controller'].proc.poll() is None      # still serving a next run
+    res = _meta(path)
+    assert res.complete, res.note
+    assert _count(res, MEASUREMENT) == 300 and _count(res, COMMAND) == 300
+
+
+@pytest.mark.parametrize('restart_disturbance', [False, True],
+                         ids=['disturbance kept', 'disturbance restarted'])
+def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env,
+                                                           restart_disturbance):
+    """Issue 26 item 4: a lock-step plant SIGKILLed at k ≈ 1000 and started again runs its
+    new run to the end (on main the kept disturbance node ignored the tick of k = 0 and the
+    new plant hung); the recorder closes the first run's file and records the second into
+    run-2.mcap, each file saying which run it holds.  The controller is restarted with the
+    plant (a kept controller following the restarted plant is issue 22's)."""
+    watcher, env = watcher_env
+    path = tmp_path / 'rec' / 'run.mcap'
+    with LoopProcesses(tmp_path, env=env) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        rec = procs.start('recorder', f'path:={path}')
+        plant = procs.start('plant', 'steps:=-1', 'wait_for_nodes:=[recorder]')
+        assert watcher.wait(lambda: watcher.k >= 1000, 90), (watcher.k, plant.log[-2000:])
+        plant.interrupt(signal.SIGKILL)
+        plant.finish()
+        k_killed = watcher.k
+        del procs.procs['plant']
+        assert procs.stop('controller') == 0
+        del procs.procs['controller'], procs.codes['controller']
+        if restart_disturbance:
+            assert procs.stop('disturbance') == 0
+            del procs.procs['disturbance'], procs.codes['disturbance']
+            procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        plant2 = procs.start('plant', 'steps:=400', 'wait_for_nodes:=[recorder]')
+        assert plant2.wait_exit(90) == 0, plant2.log[-3000:]
+        assert 'run complete: 400 samples' in plant2.log
+        assert rec.wait_exit(30) == 0, rec.log[-3000:]
+        assert 'the plant restarted' in rec.log
+    first, second = _meta(path), _meta(path.parent / 'run-2.mcap')
+    assert first.complete and second.complete, (first.note, second.note)
+    assert first.metadata['rgpc_run']['run'] == '1'
+    assert first.metadata['rgpc_run_end']['next_file'] == 'run-2.mcap'
+    assert second.metadata['rgpc_run']['run'] == '2'
+    assert second.metadata['rgpc_run']['previous_file'] == 'run.mcap'
+    assert 'stamp 0' in second.metadata['rgpc_run']['started_by']
+    n1 = _count(first, MEASUREMENT)
+    assert k_killed - 50 <= n1 <= k_killed + 50, (n1, k_killed)
+    assert _count(second, MEASUREMENT) == 400 and _count(second, COMMAND) == 400
+    # the second file holds one run: its measurement stamps are 0 … 399, once each
+    ks = sorted(sample_of_cdr(m[4]) for m in second.messages if m[0] == MEASUREMENT)
+    assert ks == list(range(400))
+    from rosbags.rosbag2 import Reader
+    with Reader(path.parent) as reader:        # the directory: both files, one split bag
+        assert reader.message_count == len(first.messages) + len(second.messages)
+
+
+def sample_of_cdr(data):
+    from rgpc_ros.core.recording import stamp_ns_of_cdr
+    return round(stamp_ns_of_cdr(data) / (TE * 1e9))
