@@ -18,6 +18,7 @@ them by reason and tells the node when to log (throttled per reason).  The node 
 its last good value.
 """
 
+import json
 import math
 import time
 from collections import Counter
@@ -28,7 +29,8 @@ __all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
            'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
            'LAYOUT_REASONS', 'sample_index', 'measurement', 'measurement_values', 'command',
            'disturbance', 'disturbance_window', 'accepted_measurement', 'accepted_command',
-           'verdict']
+           'verdict', 'DESIGN_MAX_BYTES', 'DESIGN_MAX_DEPTH', 'DESIGN_ID_MAX', 'json_depth',
+           'design_announcement']
 
 #: largest sample index whose stamp k·Te still fits builtin_interfaces/Time (int32 seconds)
 _INT32_MAX = 2 ** 31 - 1
@@ -152,6 +154,64 @@ def disturbance_window(names, position, y_abs_max):
         for i in range(n):
             disturbance(_DIST_PAIR, v[2 * i:2 * i + 2], y_abs_max)      # raises the reason
     return [(float(v[i]), float(v[i + 1])) for i in range(0, 2 * n, 2)]
+
+
+#: largest /rgpc/design announcement read [bytes] (the design server's summary is < 2 KB)
+DESIGN_MAX_BYTES = 65_536
+#: deepest nesting of JSON arrays and objects read in an announcement (the summary has 3)
+DESIGN_MAX_DEPTH = 16
+#: longest design_id read [characters] (``<64 hex>@<ns>`` has 84)
+DESIGN_ID_MAX = 256
+#: announcement refusals, each counted under ``refused.design.<reason>``
+DESIGN_REASONS = ('too_large', 'too_deep', 'not_json', 'schema', 'not_served')
+
+
+def json_depth(text):
+    """Deepest nesting of arrays and objects in JSON ``text``, by one scan without recursion
+    (brackets inside strings do not count); for text that is not JSON the count is still
+    finite.  Checked before ``json.loads``, whose recursion a deep text exhausts."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == '\\':
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in '[{':
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+        elif ch in ']}':
+            depth -= 1
+    return deepest
+
+
+def design_announcement(text):
+    """The design_id of a /rgpc/design announcement (the design server's JSON summary);
+    raises :class:`Refused` for one too large (:data:`DESIGN_MAX_BYTES`), too deep
+    (:data:`DESIGN_MAX_DEPTH`), not JSON, or not an object with a non-empty string
+    ``design_id`` of at most :data:`DESIGN_ID_MAX` characters."""
+    if len(text) > DESIGN_MAX_BYTES:
+        raise Refused('too_large', f'announcement of {len(text)} bytes, more than '
+                      f'{DESIGN_MAX_BYTES}')
+    depth = json_depth(text)
+    if depth > DESIGN_MAX_DEPTH:
+        raise Refused('too_deep', f'announcement nested {depth} deep, more than '
+                      f'{DESIGN_MAX_DEPTH}')
+    try:
+        summary = json.loads(text)
+    except ValueError as exc:
+        raise Refused('not_json', f'announcement is not JSON ({exc})') from None
+    design_id = summary.get('design_id') if isinstance(summary, dict) else None
+    if not isinstance(design_id, str) or not 0 < len(design_id) <= DESIGN_ID_MAX:
+        raise Refused('schema', 'announcement without a design_id string of 1 … '
+                      f'{DESIGN_ID_MAX} characters')
+    return design_id
 
 
 _DIST_PAIR = [D_NAME, ETA_NAME]

@@ -150,7 +150,9 @@ def test_controller_restarted_mid_run_reseeds_without_a_kick(rig):
     rig.remove(ctrl)
     k_dead = plant.k
     assert rig.spin(lambda: plant.stats['missed_commands'] >= 1, 10)
-    ctrl2 = rig.add(ControllerNode, law='robustified_integral')
+    # the stalled controller is still in the graph: its replacement takes over explicitly
+    # (doc/faults.md: one commander per actuator)
+    ctrl2 = rig.add(ControllerNode, law='robustified_integral', take_over=True)
     assert rig.spin(lambda: plant.done, 60)
     u = np.array(plant.log)[:, 3]
     assert ctrl2.counts['samples'] > 200

@@ -25,9 +25,23 @@ answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the exp
 holds the last command, is counted, and the law resumes on the next good sample.  When no
 measurement was answered for RESYNC_AFTER s, the next well-formed one is followed whatever its
 stamp (a restarted plant).
+
+One commander per actuator (doc/faults.md): every command carries the controller's identity
+(:mod:`rgpc_ros.nodes.commander`).  A controller that finds another publisher on its command
+topic when its law is ready does not join the loop: it names it (log and diagnostics, WARN)
+and waits until it has gone — or, with ``take_over`` true, commands anyway (the plant hands
+the actuator over once the holder is silent or gone).  A controller already commanding goes
+on and names the newcomer.
+
+Announcements on /rgpc/design are read defensively (:func:`rgpc_ros.validation.
+design_announcement`: size, nesting depth, schema); a refused one is counted
+(``refused.design.<reason>``) and logged.  A design_id the design service does not serve is
+fetched at most DESIGN_FETCH_TRIES times, DESIGN_RECHECK s apart, then ignored until another
+one is announced; fetches after a failed one wait twice as long each time (up to
+``retry_max``), so a flood of forged announcements cannot make the controller hammer the
+service.
 """
 
-import json
 import math
 import time
 from collections import deque
@@ -36,6 +50,7 @@ import numpy as np
 
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
+from rclpy.serialization import deserialize_message
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -48,7 +63,8 @@ from ..core.laws import LAW_NAMES, spec_names, specs_from_values
 from .. import interface, validation
 from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
-from .graph import wait_matched
+from .commander import commander_identity
+from .graph import full_name, wait_matched
 from .qos import LATCHED_QOS, LOOP_QOS
 
 __all__ = ['ControllerNode', 'main']
@@ -66,6 +82,12 @@ POLL_PERIOD = 0.05
 RETRY_FIRST = 0.1
 #: how many compute times the diagnostics summarize
 COMPUTE_WINDOW = 1000
+#: fetches of an announced design_id the service does not serve before it is ignored, and the
+#: wall seconds between them (a genuine announcement may run ahead of the service)
+DESIGN_FETCH_TRIES, DESIGN_RECHECK = 2, 1.0
+#: wall seconds between looks at the other publishers of the command topic, and between the
+#: diagnostics of a controller waiting for another commander to go
+COMMANDER_CHECK, WAITING_DIAGNOSTICS = 0.5, 1.0
 
 
 class ControllerNode(Node):
@@ -92,6 +114,8 @@ class ControllerNode(Node):
                           'stamps are expected (lock_step: exactly the next sample)',
                           ('lock_step', 'real_time'))
         self.rt_priority = parameters.realtime_priority(self)
+        self.take_over = bool(param(self, 'take_over', False, 'command even while another '
+                                    'publisher is on the command topic (doc/faults.md)'))
         self.te = p['plant.te']
         self._k_max = validation.k_max(self.te)
         self.y_abs_max = p['limits.y_abs_max']
@@ -108,7 +132,7 @@ class ControllerNode(Node):
         self.design_id = ''            # identity of the loaded design (survives restarts)
         self._cmd_matched = False
         self._counts = {'samples': 0, 'switches': 0, 'reloads': 0, 'rejected_switches': 0,
-                        'plant_silent': 0}
+                        'plant_silent': 0, 'design_fetches': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
@@ -118,13 +142,21 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._post_set)
         self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
+        self.identity = commander_identity(self)   #: carried in every command's frame_id
+        self._cmd_layout = wire.command_layout(self.identity)
+        self.other_commanders = []     #: other publishers of the command topic, last look
+        self._commanders_at = -math.inf
+        self._waiting_diag_at = -math.inf
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.sub_meas = None           # the measurement subscription, once a law can answer
-        self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
+        self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS, raw=True)
         self._retry = RETRY_FIRST
         self._fetching = False
         self._next_fetch = 0.0
+        self._last_fetch = -math.inf
         self._wanted_id = None         # identity last announced on /rgpc/design
+        self._wanted_tries = 0         # fetches that did not get it
+        self._ignored_id = None        # an announced identity the service did not serve
         self.create_timer(POLL_PERIOD, self._poll)
 
     @property
@@ -150,6 +182,7 @@ class ControllerNode(Node):
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
         now = time.monotonic()
+        self._watch_commanders(now)
         if self._resync_msg is not None and self._resync_run >= RESYNC_RUN and \
                 now - self._last_meas_wall > validation.RESYNC_AFTER:
             msg, self._resync_msg = self._resync_msg, None
@@ -179,11 +212,13 @@ class ControllerNode(Node):
 
     def _wants_design(self):
         return not self.specs or (self._wanted_id is not None and
-                                  self._wanted_id != self.design_id)
+                                  self._wanted_id not in (self.design_id, self._ignored_id))
 
     def _fetch(self):
         names = ['version', 'design_id'] + spec_names()
         self._fetching = True
+        self._last_fetch = time.monotonic()
+        self._counts['design_fetches'] += 1
         fut = self.cli.call_async(GetParameters.Request(names=names))
         fut.add_done_callback(lambda f: self._on_laws(names, f))
 
@@ -204,10 +239,7 @@ class ControllerNode(Node):
         old = self.specs.get(self.law_name)
         self.version = int(got.get('version') or 0)
         self.design_id = str(got.get('design_id') or '')
-        if self._wants_design():       # re-designed meanwhile: fetch again, after a pause
-            self._next_fetch = time.monotonic() + self._retry
-        else:
-            self._retry = RETRY_FIRST
+        self._after_fetch()
         self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
                                f'{", ".join(specs)}')
         running = self.core.running
@@ -225,7 +257,7 @@ class ControllerNode(Node):
         start, or, when the server did not serve it, the first one switched to).  The plant sends
         sample 0 (both modes) only when the controller is matched both ways, so a real-time
         run does not begin open loop while the laws are still being fetched."""
-        if self.sub_meas is None:
+        if self.sub_meas is None and self._may_command():
             self.sub_meas = self.create_subscription(
                 JointState, MEASUREMENT,
                 lambda data: self._on_measurement(wire.joint_state(data,
@@ -233,14 +265,102 @@ class ControllerNode(Node):
                 LOOP_QOS, raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
-    def _on_design(self, msg):
-        try:
-            wanted = str(json.loads(msg.data)['design_id'])
-        except (ValueError, KeyError, TypeError):
+    def _after_fetch(self):
+        """After a fetch that loaded laws: done when it got the announced design; else one
+        more try DESIGN_RECHECK s later (re-designed meanwhile), then the announced id is
+        ignored until another one comes (one the service does not serve: a forged or stale
+        announcement).  A fetch that did not get what was announced doubles the wait before
+        any next fetch (up to ``retry_max``)."""
+        if not self._wants_design():
+            self._retry, self._wanted_tries = RETRY_FIRST, 0
             return
-        self._wanted_id = wanted
-        if wanted != self.design_id:
-            self._next_fetch = 0.0
+        self._wanted_tries += 1
+        self._retry = min(self.retry_max, self._retry * 2)
+        if self._wanted_tries < DESIGN_FETCH_TRIES:
+            self._next_fetch = time.monotonic() + max(DESIGN_RECHECK, self._retry)
+            return
+        self._ignored_id = self._wanted_id
+        self._refused_design(validation.Refused(
+            'not_served', f'design {self._wanted_id} was announced but {GET_LAW} serves '
+            f'{self.design_id} ({DESIGN_FETCH_TRIES} fetches): ignored until another '
+            'announcement'))
+
+    def _refused_design(self, exc):
+        line = self.refusals.refuse('design', exc)
+        if line:
+            self.get_logger().warning(line)
+
+    def _on_design(self, data):
+        """An announcement on /rgpc/design (raw CDR of a std_msgs/String): read defensively
+        (size before decoding, then depth and schema), refused ones counted and logged."""
+        try:
+            if len(data) > validation.DESIGN_MAX_BYTES + 16:
+                raise validation.Refused('too_large', f'announcement of {len(data)} bytes, '
+                                         f'more than {validation.DESIGN_MAX_BYTES}')
+            try:
+                text = deserialize_message(bytes(data), String).data
+            except Exception:  # noqa: BLE001 - not a String's CDR
+                raise validation.Refused('not_json', f'announcement of {len(data)} bytes is '
+                                         'not a std_msgs/String') from None
+            wanted = validation.design_announcement(text)
+        except validation.Refused as exc:
+            self._refused_design(exc)
+            return
+        if wanted == self._wanted_id:
+            return                     # said again (a latched copy, a second server)
+        self._wanted_id, self._wanted_tries = wanted, 0
+        if self._wants_design():       # fetch now, or after the backoff of a failed fetch
+            self._next_fetch = max(time.monotonic(), self._last_fetch + self._retry) \
+                if self._retry > RETRY_FIRST else 0.0
+
+    # -- one commander per actuator -------------------------------------------------------
+    def _other_command_publishers(self):
+        """Full names of the other publishers of the command topic (a node with this one's
+        name counts when it has more than one publisher there: another process)."""
+        mine = self.get_fully_qualified_name()
+        names = [full_name(i) for i in self.get_publishers_info_by_topic(
+            self.pub_cmd.topic_name)]
+        others = [n for n in names if n != mine]
+        return sorted(set(others)) + ([mine] if names.count(mine) > 1 else [])
+
+    def _may_command(self):
+        """Whether this controller may join the loop: no other publisher on its command
+        topic, or ``take_over``."""
+        self.other_commanders = self._other_command_publishers()
+        self._commanders_at = time.monotonic()
+        if not self.other_commanders or self.take_over:
+            if self.other_commanders:
+                self.get_logger().warning(
+                    f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; '
+                    'take_over is true: commanding (the plant hands over once it is silent '
+                    'or gone)')
+            return True
+        self.get_logger().warning(
+            f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; not '
+            'commanding while it is there (take_over:=true to command anyway)',
+            throttle_duration_sec=5.0)
+        return False
+
+    def _watch_commanders(self, now):
+        """Every COMMANDER_CHECK s: a controller waiting for another commander joins once it
+        has gone (and says on diagnostics that it waits); one commanding names a newcomer."""
+        if now - self._commanders_at < COMMANDER_CHECK:
+            return
+        waiting = self.sub_meas is None and self.core.running
+        if waiting:
+            if self._may_command():
+                self._join_loop()
+            elif now - self._waiting_diag_at >= WAITING_DIAGNOSTICS:
+                self._waiting_diag_at = now
+                self.publish_diagnostics()
+            return
+        before = self.other_commanders
+        self.other_commanders = self._other_command_publishers()
+        self._commanders_at = now
+        new = [n for n in self.other_commanders if n not in before]
+        if new and self.sub_meas is not None:
+            self.get_logger().warning(f'another commander on {COMMAND}: {", ".join(new)}; '
+                                      'this controller holds the actuator and goes on')
 
     # -- switching ------------------------------------------------------------------------------
     def _on_set(self, params):
@@ -351,16 +471,23 @@ class ControllerNode(Node):
                     f'first command sent after {FIRST_COMMAND_MATCH_TIMEOUT:g} s without every '
                     f'subscriber of {COMMAND} matched: a late one misses the first commands')
             self._cmd_matched = True
-        self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
+        self.pub_cmd.publish(self._cmd_layout.pack(sec, nanosec, position=(w,), effort=(u,)))
 
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)
         rt = self.rt
-        st = DiagnosticStatus(level=DiagnosticStatus.OK if not self.plant_silent
-                              else DiagnosticStatus.WARN,
-                              name='rgpc/controller', hardware_id='actuator',
-                              message=f'running {self.law_name}' if rt else 'no law')
+        others = ', '.join(self.other_commanders)
+        if others and self.sub_meas is None:
+            message = f'not commanding: another commander on {COMMAND}: {others}'
+        else:
+            message = f'running {self.law_name}' if rt else 'no law'
+            if others:
+                message += f'; another commander on {COMMAND}: {others}'
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if self.plant_silent or others
+                              else DiagnosticStatus.OK,
+                              name='rgpc/controller', hardware_id='actuator', message=message)
         vals = {'law': self.law_name, 'design_version': self.version,
+                'commanding': self.sub_meas is not None, 'other_commanders': others,
                 'design_id': self.design_id,
                 'compute_us_last': f'{c[-1]:.2f}', 'compute_us_median': f'{np.median(c):.2f}',
                 'compute_us_p99': f'{np.percentile(c, 99):.2f}',
