@@ -48,7 +48,7 @@ LOG_THROTTLE = 2.0
 
 #: reasons a message is refused, each counted under its own key
 REASONS = ('names', 'lengths', 'non_finite', 'out_of_bounds', 'stamp_range', 'not_expected',
-           'duplicate', 'stale', 'late', 'too_far_ahead', 'second_commander')
+           'duplicate', 'stale', 'late', 'too_far_ahead', 'second_commander', 'malformed')
 
 #: refusals that say the message is not one of this loop's (not answered even at its sample)
 LAYOUT_REASONS = ('names', 'lengths')

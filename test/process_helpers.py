@@ -40,12 +40,13 @@ def node_env():
 
 class NodeProcess:
     """One node process; ``log`` is its combined stdout/stderr so far.  ``env``: the process
-    variables over :func:`node_env` (default: none, this process's domain)."""
+    variables over :func:`node_env` (default: none, this process's domain); ``ros_args``:
+    further --ros-args rules (e.g. ``['-r', '__node:=controller2']``)."""
 
     def __init__(self, module, log_path, params=(), param_files=(PAPER,), prefix=None,
-                 env=None):
+                 env=None, ros_args=()):
         self.module, self.log_path = module, str(log_path)
-        args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args']
+        args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args', *ros_args]
         if prefix:
             args += remaps(prefix)
         for f in param_files:
@@ -114,13 +115,16 @@ class LoopProcesses:
         self.prefix, self.env, self.timeout = prefix, env, timeout
         self.procs, self.codes = {}, {}
 
-    def start(self, module, *params):
-        """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`."""
-        assert module not in self.procs, module
-        self.procs[module] = NodeProcess(
-            module, os.path.join(self.logdir, f'{module}.log'), self.params + list(params),
-            self.param_files, self.prefix, self.env)
-        return self.procs[module]
+    def start(self, module, *params, name=None):
+        """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`.
+        ``name``: a second node of one module, under that node name (its key and log)."""
+        key = name or module
+        assert key not in self.procs, key
+        self.procs[key] = NodeProcess(
+            module, os.path.join(self.logdir, f'{key}.log'), self.params + list(params),
+            self.param_files, self.prefix, self.env,
+            ros_args=['-r', f'__node:={name}'] if name else ())
+        return self.procs[key]
 
     def __getitem__(self, module):
         return self.procs[module]

@@ -3,6 +3,7 @@
 controller started into a running loop, forged design announcements.  doc/faults.md is the
 table of these cases and what each node does."""
 
+import json
 import math
 import signal
 import threading
@@ -183,3 +184,116 @@ def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env
 def sample_of_cdr(data):
     from rgpc_ros.core.recording import stamp_ns_of_cdr
     return round(stamp_ns_of_cdr(data) / (TE * 1e9))
+
+
+def _real_time_loop(procs):
+    procs.start('design_server')
+    procs.start('disturbance')
+    procs.start('controller', 'law:=primary', 'mode:=real_time', 'diagnostics_period:=20')
+    return procs.start('plant', 'mode:=real_time', 'steps:=-1', 'diagnostics_period:=20')
+
+
+def _settled(watcher, procs):
+    """Wait for the real-time loop to pass t = 3 s (noise on from 2.5 s) with no node ended."""
+    assert watcher.wait(lambda: watcher.k > 600, 90), watcher.k
+    assert not procs.ended(), procs.ended()
+
+
+def _diag(watcher, node, key, default='0'):
+    return watcher.diag.get(f'rgpc/{node}', {}).get(key, default)
+
+
+def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
+    """Issue 26 item 1: a second controller started into a running real-time loop
+    (``-r __node:=controller2 -p law:=hinf``) does not command: it names the one there and
+    waits; one started with take_over:=true commands, and the plant refuses it and names it
+    (refused.command.second_commander, WARN).  max |y − w| stays within 3× its value before
+    (on main the two laws raced: 0.035 → 0.64)."""
+    watcher, env = watcher_env
+    with LoopProcesses(tmp_path, env=env) as procs:
+        plant = _real_time_loop(procs)
+        _settled(watcher, procs)
+        k0 = watcher.k
+        err_before = watcher.max_error(k0 - 300, k0)
+        second = procs.start('controller', 'law:=hinf', 'mode:=real_time',
+                             'diagnostics_period:=20', name='controller2')
+        assert second.wait_log('another commander on /rgpc/command: /controller', 30), \
+            second.log[-2000:]
+        assert watcher.wait(lambda: 'not commanding' in _diag(watcher, 'controller', 'message',
+                                                              ''), 10) or \
+            'not commanding' in str(watcher.diag)
+        k1 = watcher.k
+        assert watcher.wait(lambda: watcher.k > k1 + 300, 20)
+        third = procs.start('controller', 'law:=hinf', 'mode:=real_time', 'take_over:=true',
+                            name='controller3')
+        assert third.wait_log('take_over is true: commanding', 30), third.log[-2000:]
+        assert watcher.wait(lambda: int(_diag(watcher, 'plant',
+                                              'refused.command.second_commander')) >= 50, 40), \
+            watcher.diag.get('rgpc/plant')
+        assert '/controller3' in _diag(watcher, 'plant', 'second_commanders', '')
+        assert 'second commander /controller3' in plant.log
+        k2 = watcher.k
+        assert watcher.wait(lambda: watcher.k > k2 + 300, 20)
+        err_after = watcher.max_error(k0, watcher.k)
+        assert not procs.ended(), procs.ended()
+        worst = max(range(k0, watcher.k), key=lambda k: abs(watcher.y.get(k, 1.0) - 1.0))
+        late = _diag(watcher, 'plant', 'late_commands')
+    senders = {f.split('#')[0] for k, fs in watcher.commands.items() if k > k0 for f in fs}
+    assert '/controller2' not in senders, senders           # it never commanded
+    assert err_after <= 3 * err_before, (err_before, err_after, k0, k1, k2, worst, late)
+    print(f'\nmax |y − w| before {err_before:.4f}, with a second and a third controller '
+          f'{err_after:.4f}')
+
+
+NESTED_SMALL = '[' * 10_000 + ']' * 10_000         # 20 KB: under the size limit, too deep
+NESTED_BIG = '[' * 100_000 + ']' * 100_000         # 200 KB: killed the controller on main
+
+
+def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, watcher_env):
+    """Issue 26 item 2: nested, malformed, 5 MB, schema-less and forged /rgpc/design
+    announcements are refused and counted; the forged design_id (never served) is fetched at
+    most twice in the 5 s after it, then ignored; a flood of 1000 forged ids in 5 s makes few
+    fetches (on main: one 200 KB nested text killed the controller, a forged id made it fetch
+    ~33 times every 5 s for ever, 200 ids 200 fetches).  The loop runs on, max |y − w| within
+    3× its value before."""
+    from std_msgs.msg import String
+    from rgpc_ros.nodes.qos import LATCHED_QOS
+    watcher, env = watcher_env
+    with LoopProcesses(tmp_path, env=env) as procs:
+        _real_time_loop(procs)
+        _settled(watcher, procs)
+        k0 = watcher.k
+        err_before = watcher.max_error(k0 - 300, k0)
+        pub = watcher.node.create_publisher(String, '/rgpc/design', LATCHED_QOS)
+        time.sleep(1.0)
+
+        def count(key):
+            return int(_diag(watcher, 'controller', key))
+
+        for text, reason in ((NESTED_BIG, 'too_large'), (NESTED_SMALL, 'too_deep'),
+                             ('{"design_id": "a", ', 'not_json'), ('x' * 5_000_000, 'too_large'),
+                             ('{"design_id": 5}', 'schema')):
+            before = count(f'refused.design.{reason}')
+            pub.publish(String(data=text))
+            assert watcher.wait(lambda: count(f'refused.design.{reason}') > before, 10), \
+                (reason, watcher.diag.get('rgpc/controller'))
+        fetches = count('design_fetches')
+        pub.publish(String(data=json.dumps({'design_id': 'forged@1', 'laws': []})))
+        time.sleep(5.0)
+        forged_fetches = count('design_fetches') - fetches
+        assert 1 <= forged_fetches <= 2, forged_fetches
+        assert count('refused.design.not_served') == 1
+        fetches = count('design_fetches')
+        for i in range(1000):
+            pub.publish(String(data=json.dumps({'design_id': f'forged@{i + 2}'})))
+            time.sleep(0.005)
+        time.sleep(0.5)
+        flood_fetches = count('design_fetches') - fetches
+        assert flood_fetches <= 8, flood_fetches
+        err_after = watcher.max_error(k0, watcher.k)
+        assert procs['controller'].proc.poll() is None, procs['controller'].log[-3000:]
+        assert not procs.ended(), procs.ended()
+        assert 'refused design' in procs['controller'].log
+    assert err_after <= 3 * err_before, (err_before, err_after)
+    print(f'\nfetches: forged id {forged_fetches} in 5 s, 1000 forged ids in 5 s '
+          f'{flood_fetches}; max |y − w| before {err_before:.4f}, after {err_after:.4f}')

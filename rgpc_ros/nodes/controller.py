@@ -88,6 +88,9 @@ DESIGN_FETCH_TRIES, DESIGN_RECHECK = 2, 1.0
 #: wall seconds between looks at the other publishers of the command topic, and between the
 #: diagnostics of a controller waiting for another commander to go
 COMMANDER_CHECK, WAITING_DIAGNOSTICS = 0.5, 1.0
+#: wall seconds a controller lets discovery run before it trusts the graph to show every other
+#: commander (it also waits until the graph shows the plant)
+DISCOVERY_SETTLE = 1.5
 
 
 class ControllerNode(Node):
@@ -144,6 +147,7 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
         self.identity = commander_identity(self)   #: carried in every command's frame_id
         self._cmd_layout = wire.command_layout(self.identity)
+        self._born = time.monotonic()
         self.other_commanders = []     #: other publishers of the command topic, last look
         self._commanders_at = -math.inf
         self._waiting_diag_at = -math.inf
@@ -260,9 +264,7 @@ class ControllerNode(Node):
         if self.sub_meas is None and self._may_command():
             self.sub_meas = self.create_subscription(
                 JointState, MEASUREMENT,
-                lambda data: self._on_measurement(wire.joint_state(data,
-                                                                   wire.MEASUREMENT_LAYOUT)),
-                LOOP_QOS, raw=True)
+                self._on_measurement_data, LOOP_QOS, raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
     def _after_fetch(self):
@@ -324,8 +326,12 @@ class ControllerNode(Node):
         return sorted(set(others)) + ([mine] if names.count(mine) > 1 else [])
 
     def _may_command(self):
-        """Whether this controller may join the loop: no other publisher on its command
-        topic, or ``take_over``."""
+        """Whether this controller may join the loop: discovery has run DISCOVERY_SETTLE s
+        and shows the plant, and no other publisher is on the command topic, or
+        ``take_over``."""
+        if time.monotonic() - self._born < DISCOVERY_SETTLE or \
+                not self.get_publishers_info_by_topic(MEASUREMENT):
+            return False
         self.other_commanders = self._other_command_publishers()
         self._commanders_at = time.monotonic()
         if not self.other_commanders or self.take_over:
@@ -439,6 +445,16 @@ class ControllerNode(Node):
         if y is not None and refusal.reason in ('stale', 'not_expected'):
             self._note_resync_candidate(msg)
         return None
+
+    def _on_measurement_data(self, data):
+        msg = wire.joint_state(data, wire.MEASUREMENT_LAYOUT)
+        if msg is None:            # no JointState at all: refused, counted, never raised
+            line = self.refusals.refuse('measurement', validation.Refused(
+                'malformed', f'{len(data)} bytes that are no sensor_msgs/JointState'))
+            if line:
+                self.get_logger().warning(line)
+            return
+        self._on_measurement(msg)
 
     def _on_measurement(self, msg):
         checked = self._checked(msg)

@@ -136,8 +136,7 @@ class PlantNode(Node):
         self._cmd_layout = wire.COMMAND_LAYOUT    # the holder's, read fastest
         self.sub_cmd = self.create_subscription(
             JointState, COMMAND,
-            lambda data: self._on_command(wire.joint_state(data, self._cmd_layout)),
-            LOOP_QOS, raw=True)
+            self._on_command_data, LOOP_QOS, raw=True)
         self.claim = CommandClaim(self._command_publishers, self.claim_timeout)
         self._held_foreign = None    # lock-step: a second commander's answer to the sample
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
@@ -149,7 +148,8 @@ class PlantNode(Node):
         self._last_dist = (0.0, 0.0)  # last good (d, η): used when a sample is missing
         self.refusals = Refusals()
         self._diag_sent = {}
-        self.state = 'starting'      # starting | await_disturbance | await_command | done
+        # starting | await_disturbance | await_command (lock-step) | running (real time) | done
+        self.state = 'starting'
         self.log = deque(maxlen=window)    # (k, y_measured, y, u), the last ``window``
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
                       'bad_commands': 0, 'missing_disturbance': 0,
@@ -245,6 +245,7 @@ class PlantNode(Node):
             note = runtime.prepare_real_time(self.rt_priority)
             if note:
                 self.get_logger().info(note)
+            self.state = 'running'
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
@@ -337,6 +338,14 @@ class PlantNode(Node):
                           f'is waiting for one (plant at {self.k})')
         return k
 
+    def _on_command_data(self, data):
+        msg = wire.joint_state(data, self._cmd_layout)
+        if msg is None:
+            self._refuse('command', Refused('malformed', f'{len(data)} bytes that are no '
+                                            'sensor_msgs/JointState'))
+            return
+        self._on_command(msg)
+
     def _command_publishers(self):
         return [full_name(i) for i in self.get_publishers_info_by_topic(self.sub_cmd.topic_name)]
 
@@ -346,8 +355,10 @@ class PlantNode(Node):
         second commander's command is refused, counted and its node named."""
         identity = str(msg.header.frame_id)
         ok, note = self.claim.check(identity)
-        if note:
-            (self.get_logger().info if ok else self.get_logger().warning)(note)
+        if note and ok:
+            self.get_logger().info(note)
+        elif note:
+            self.get_logger().warning(note)
         if ok:
             self._cmd_layout = wire.command_layout(identity)
             return True

@@ -49,6 +49,7 @@ from ..interface import (CLOCK, COMMAND, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMEN
                          STAMPED_TYPES, TICK, TOPIC_TYPES)
 from . import parameters, runtime
 from .qos import qos_for
+from .wire import MEASUREMENT_LAYOUT
 
 __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
@@ -81,6 +82,19 @@ def closing_logger(node):
         return node.get_logger()
     import rclpy.logging
     return rclpy.logging.get_logger(f'{node.get_name()}.shutdown')
+
+
+_TICK_ZERO = b'\x00\x01\x00\x00' + bytes(8) + b'\x02\x00\x00\x000\x00'
+
+
+def _plant_sample_zero(topic, data):
+    """Whether ``data`` is the plant's own message of sample 0 on ``topic`` (its layout byte
+    for byte: a foreign or garbled message stamped 0 does not start a new run)."""
+    if topic == MEASUREMENT:
+        return MEASUREMENT_LAYOUT.unpack(data) is not None
+    if topic == TICK:
+        return bytes(data[:len(_TICK_ZERO)]) == _TICK_ZERO
+    return len(data) == 12                     # /clock: encapsulation + Time
 
 
 class RecorderNode(Node):
@@ -161,7 +175,8 @@ class RecorderNode(Node):
         now = time.time_ns()
         pub = stamp_ns_of_cdr(data) if stamped else None
         if topic in RUN_START_TOPICS and pub is not None:
-            if pub == 0 and self._run_stamps.get(topic, 0) > 0:
+            if pub == 0 and self._run_stamps.get(topic, 0) > 0 and \
+                    _plant_sample_zero(topic, data):
                 self._new_run(f'{topic} stamp 0 after '
                               f'{self._run_stamps[topic] / 1e9:.9g} s: the plant restarted')
             self._run_stamps[topic] = pub

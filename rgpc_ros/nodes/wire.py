@@ -29,8 +29,10 @@ COMMAND_LAYOUT = command_layout('')
 
 
 def joint_state(data, layout=None):
-    """The JointState in ``data`` (CDR bytes of a raw subscription); ``layout``: the
-    JointStateLayout the loop's own publisher packs it with (read fastest)."""
+    """The JointState in ``data`` (CDR bytes of a raw subscription), or None when the bytes
+    are no JointState at all (truncated, another type, garbage: the caller refuses them as
+    ``malformed``); ``layout``: the JointStateLayout the loop's own publisher packs it with
+    (read fastest)."""
     if layout is not None:
         msg = layout.unpack(data)
         if msg is not None:
@@ -38,4 +40,8 @@ def joint_state(data, layout=None):
     try:
         return decode_joint_state(data)
     except CdrError:
-        return deserialize_message(data, JointState)
+        pass
+    try:
+        return deserialize_message(bytes(data), JointState)
+    except Exception:  # noqa: BLE001 - rclpy raises RMWError (a RuntimeError) for bad CDR
+        return None
