@@ -204,45 +204,51 @@ def _diag(watcher, node, key, default='0'):
 
 
 def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
-    """Issue 26 item 1: a second controller started into a running real-time loop
-    (``-r __node:=controller2 -p law:=hinf``) does not command: it names the one there and
-    waits; one started with take_over:=true commands, and the plant refuses it and names it
-    (refused.command.second_commander, WARN).  max |y − w| stays within 3× its value before
-    (on main the two laws raced: 0.035 → 0.64)."""
+    """Issue 26 item 1, in lock-step (deterministic whatever the machine's load): a second
+    controller started into the running loop (``-r __node:=controller2 -p law:=hinf``) does
+    not command — it names the one there and waits; a third one started with take_over:=true
+    commands, and the plant refuses it and names it (refused.command.second_commander,
+    WARN).  The run's true y equals the offline simulation of the primary law alone, sample
+    for sample (on main the plant took whichever command came first: the laws raced)."""
+    import numpy as np
+    from rgpc_ros.core.config import load_yaml, validate
+    from rgpc_ros.core.design import design_all, scenario_from
+    from rgpc_ros.core.simulate import simulate
+    from rgpc_ros.paths import config_path
     watcher, env = watcher_env
-    with LoopProcesses(tmp_path, env=env) as procs:
-        plant = _real_time_loop(procs)
-        _settled(watcher, procs)
-        k0 = watcher.k
-        err_before = watcher.max_error(k0 - 300, k0)
-        second = procs.start('controller', 'law:=hinf', 'mode:=real_time',
-                             'diagnostics_period:=20', name='controller2')
-        assert second.wait_log('another commander on /rgpc/command: /controller', 30), \
-            second.log[-2000:]
-        assert watcher.wait(lambda: 'not commanding' in _diag(watcher, 'controller', 'message',
-                                                              ''), 10) or \
-            'not commanding' in str(watcher.diag)
-        k1 = watcher.k
-        assert watcher.wait(lambda: watcher.k > k1 + 300, 20)
-        third = procs.start('controller', 'law:=hinf', 'mode:=real_time', 'take_over:=true',
-                            name='controller3')
-        assert third.wait_log('take_over is true: commanding', 30), third.log[-2000:]
+    duration = 120.0
+    with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        plant = procs.start('plant')
+        assert watcher.wait(lambda: watcher.k > 300, 90), watcher.k
+        second = procs.start('controller', 'law:=hinf', name='controller2')
+        assert second.wait_log('not commanding while it is there', 60), second.log[-2000:]
+        assert 'another commander on /rgpc/command: /controller' in second.log
+        third = procs.start('controller', 'law:=hinf', 'take_over:=true', name='controller3')
+        assert third.wait_log('take_over is true: commanding', 60), third.log[-2000:]
         assert watcher.wait(lambda: int(_diag(watcher, 'plant',
-                                              'refused.command.second_commander')) >= 50, 40), \
-            watcher.diag.get('rgpc/plant')
+                                              'refused.command.second_commander')) >= 20, 60), \
+            (watcher.k, watcher.diag.get('rgpc/plant'))
         assert '/controller3' in _diag(watcher, 'plant', 'second_commanders', '')
+        assert plant.wait_exit(120) == 0, plant.log[-3000:]
         assert 'second commander /controller3' in plant.log
-        k2 = watcher.k
-        assert watcher.wait(lambda: watcher.k > k2 + 300, 20)
-        err_after = watcher.max_error(k0, watcher.k)
-        assert not procs.ended(), procs.ended()
-        worst = max(range(k0, watcher.k), key=lambda k: abs(watcher.y.get(k, 1.0) - 1.0))
-        late = _diag(watcher, 'plant', 'late_commands')
-    senders = {f.split('#')[0] for k, fs in watcher.commands.items() if k > k0 for f in fs}
+        k_third = min(k for k, fs in watcher.commands.items()
+                      if any(f.startswith('/controller3#') for f in fs))
+        assert procs['controller'].proc.poll() is None
+    flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
+    p = validate(flat)
+    d = design_all(p)
+    sig = simulate(d.laws['primary'], d.plant, d.te, scenario_from(p))
+    ks = sorted(watcher.y)
+    assert len(ks) > 0.9 * len(sig.t) and ks[-1] == len(sig.t) - 1, (len(ks), len(sig.t))
+    dev = np.max(np.abs(np.array([watcher.y[k] for k in ks]) - sig.y[ks]))
+    senders = {f.split('#')[0] for fs in watcher.commands.values() for f in fs}
     assert '/controller2' not in senders, senders           # it never commanded
-    assert err_after <= 3 * err_before, (err_before, err_after, k0, k1, k2, worst, late)
-    print(f'\nmax |y − w| before {err_before:.4f}, with a second and a third controller '
-          f'{err_after:.4f}')
+    assert dev <= 1e-9, dev
+    print(f'\nthird controller commanded from sample {k_third} of {len(sig.t)}, refused; '
+          f'max |y − y_offline| {dev:.2g}')
 
 
 NESTED_SMALL = '[' * 10_000 + ']' * 10_000         # 20 KB: under the size limit, too deep
@@ -282,7 +288,7 @@ def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, wa
         time.sleep(5.0)
         forged_fetches = count('design_fetches') - fetches
         assert 1 <= forged_fetches <= 2, forged_fetches
-        assert count('refused.design.not_served') == 1
+        assert count('refused.design.not_served') == 1, watcher.diag.get('rgpc/controller')
         fetches = count('design_fetches')
         for i in range(1000):
             pub.publish(String(data=json.dumps({'design_id': f'forged@{i + 2}'})))

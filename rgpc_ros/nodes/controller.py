@@ -91,6 +91,9 @@ COMMANDER_CHECK, WAITING_DIAGNOSTICS = 0.5, 1.0
 #: wall seconds a controller lets discovery run before it trusts the graph to show every other
 #: commander (it also waits until the graph shows the plant)
 DISCOVERY_SETTLE = 1.5
+#: wall seconds a controller that sees the plant waits for its diagnostics (which name the
+#: commander holding the actuator) before it takes the silence for a loop not running yet
+PLANT_REPORT_WAIT = 2.5
 
 
 class ControllerNode(Node):
@@ -148,6 +151,9 @@ class ControllerNode(Node):
         self.identity = commander_identity(self)   #: carried in every command's frame_id
         self._cmd_layout = wire.command_layout(self.identity)
         self._born = time.monotonic()
+        self._plant_seen_at = None
+        self._plant_commander = None   # (identity the plant's diagnostics name, when)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_report, LOOP_QOS)
         self.other_commanders = []     #: other publishers of the command topic, last look
         self._commanders_at = -math.inf
         self._waiting_diag_at = -math.inf
@@ -243,7 +249,6 @@ class ControllerNode(Node):
         old = self.specs.get(self.law_name)
         self.version = int(got.get('version') or 0)
         self.design_id = str(got.get('design_id') or '')
-        self._after_fetch()
         self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
                                f'{", ".join(specs)}')
         running = self.core.running
@@ -255,6 +260,7 @@ class ControllerNode(Node):
                 note = runtime.prepare_real_time(self.rt_priority)
                 if note:
                     self.get_logger().info(note)
+        self._after_fetch()
 
     def _join_loop(self):
         """Subscribe to the measurement, once: when a law first runs (the one asked for at
@@ -279,7 +285,10 @@ class ControllerNode(Node):
         self._wanted_tries += 1
         self._retry = min(self.retry_max, self._retry * 2)
         if self._wanted_tries < DESIGN_FETCH_TRIES:
-            self._next_fetch = time.monotonic() + max(DESIGN_RECHECK, self._retry)
+            wait = max(DESIGN_RECHECK, self._retry)
+            self._next_fetch = time.monotonic() + wait
+            self.get_logger().info(f'design {self._wanted_id} announced, {GET_LAW} serves '
+                                   f'{self.design_id}: fetching again in {wait:.1f} s')
             return
         self._ignored_id = self._wanted_id
         self._refused_design(validation.Refused(
@@ -325,14 +334,33 @@ class ControllerNode(Node):
         others = [n for n in names if n != mine]
         return sorted(set(others)) + ([mine] if names.count(mine) > 1 else [])
 
+    def _on_report(self, msg):
+        """The plant's diagnostics name the commander holding the actuator: a running loop's
+        commander is known from them even before discovery shows its publisher."""
+        for st in msg.status:
+            if st.name == 'rgpc/plant':
+                holder = next((kv.value for kv in st.values if kv.key == 'commander'), '')
+                self._plant_commander = (holder, time.monotonic())
+
     def _may_command(self):
         """Whether this controller may join the loop: discovery has run DISCOVERY_SETTLE s
-        and shows the plant, and no other publisher is on the command topic, or
-        ``take_over``."""
-        if time.monotonic() - self._born < DISCOVERY_SETTLE or \
+        and shows the plant, which names no other commander holding the actuator (its
+        diagnostics; waited for PLANT_REPORT_WAIT s), and no other publisher is on the
+        command topic — or ``take_over``."""
+        now = time.monotonic()
+        if now - self._born < DISCOVERY_SETTLE or \
                 not self.get_publishers_info_by_topic(MEASUREMENT):
             return False
-        self.other_commanders = self._other_command_publishers()
+        if self._plant_seen_at is None:
+            self._plant_seen_at = now
+        others = self._other_command_publishers()
+        holder, at = self._plant_commander or ('', -math.inf)
+        if holder and holder != self.identity and now - at < 2 * PLANT_REPORT_WAIT:
+            others = sorted(set(others) | {holder.split('#', 1)[0]})
+        if not others and self._plant_commander is None and \
+                now - self._plant_seen_at < PLANT_REPORT_WAIT:
+            return False                      # a running plant reports within a second
+        self.other_commanders = others
         self._commanders_at = time.monotonic()
         if not self.other_commanders or self.take_over:
             if self.other_commanders:
