@@ -186,6 +186,24 @@ def sample_of_cdr(data):
     return round(stamp_ns_of_cdr(data) / (TE * 1e9))
 
 
+def _offline_y(duration, law='primary'):
+    """True y of ``rgpc simulate`` of config/paper.yaml run for ``duration`` s (reference)."""
+    from rgpc_ros.core.config import load_yaml, validate
+    from rgpc_ros.core.design import design_all, scenario_from
+    from rgpc_ros.core.simulate import simulate
+    from rgpc_ros.paths import config_path
+    p = validate(dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration}))
+    d = design_all(p)
+    return simulate(d.laws[law], d.plant, d.te, scenario_from(p)).y
+
+
+def _deviation(watcher, y_offline):
+    """max |y − y_offline| over the samples the watcher saw, and how many it saw."""
+    import numpy as np
+    ks = sorted(k for k in watcher.y if k < len(y_offline))
+    return float(np.max(np.abs(np.array([watcher.y[k] for k in ks]) - y_offline[ks]))), len(ks)
+
+
 def _real_time_loop(procs):
     procs.start('design_server')
     procs.start('disturbance')
@@ -210,11 +228,6 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
     commands, and the plant refuses it and names it (refused.command.second_commander,
     WARN).  The run's true y equals the offline simulation of the primary law alone, sample
     for sample (on main the plant took whichever command came first: the laws raced)."""
-    import numpy as np
-    from rgpc_ros.core.config import load_yaml, validate
-    from rgpc_ros.core.design import design_all, scenario_from
-    from rgpc_ros.core.simulate import simulate
-    from rgpc_ros.paths import config_path
     watcher, env = watcher_env
     duration = 120.0
     with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
@@ -237,17 +250,13 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
         k_third = min(k for k, fs in watcher.commands.items()
                       if any(f.startswith('/controller3#') for f in fs))
         assert procs['controller'].proc.poll() is None
-    flat = dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
-    p = validate(flat)
-    d = design_all(p)
-    sig = simulate(d.laws['primary'], d.plant, d.te, scenario_from(p))
-    ks = sorted(watcher.y)
-    assert len(ks) > 0.9 * len(sig.t) and ks[-1] == len(sig.t) - 1, (len(ks), len(sig.t))
-    dev = np.max(np.abs(np.array([watcher.y[k] for k in ks]) - sig.y[ks]))
+    y_offline = _offline_y(duration)
+    dev, seen = _deviation(watcher, y_offline)
+    assert seen > 0.9 * len(y_offline) and max(watcher.y) == len(y_offline) - 1, seen
     senders = {f.split('#')[0] for fs in watcher.commands.values() for f in fs}
     assert '/controller2' not in senders, senders           # it never commanded
     assert dev <= 1e-9, dev
-    print(f'\nthird controller commanded from sample {k_third} of {len(sig.t)}, refused; '
+    print(f'\nthird controller commanded from sample {k_third} of {len(y_offline)}, refused; '
           f'max |y − y_offline| {dev:.2g}')
 
 
@@ -260,16 +269,19 @@ def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, wa
     announcements are refused and counted; the forged design_id (never served) is fetched at
     most twice in the 5 s after it, then ignored; a flood of 1000 forged ids in 5 s makes few
     fetches (on main: one 200 KB nested text killed the controller, a forged id made it fetch
-    ~33 times every 5 s for ever, 200 ids 200 fetches).  The loop runs on, max |y − w| within
-    3× its value before."""
+    ~33 times every 5 s for ever, 200 ids 200 fetches).  In lock-step (deterministic whatever
+    the machine's load) the loop runs on and its true y equals the offline simulation, sample
+    for sample: nothing was steered."""
     from std_msgs.msg import String
     from rgpc_ros.nodes.qos import LATCHED_QOS
     watcher, env = watcher_env
-    with LoopProcesses(tmp_path, env=env) as procs:
-        _real_time_loop(procs)
+    duration = 600.0
+    with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        procs.start('plant', 'steps:=-1')
         _settled(watcher, procs)
-        k0 = watcher.k
-        err_before = watcher.max_error(k0 - 300, k0)
         pub = watcher.node.create_publisher(String, '/rgpc/design', LATCHED_QOS)
         time.sleep(1.0)
 
@@ -296,10 +308,13 @@ def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, wa
         time.sleep(0.5)
         flood_fetches = count('design_fetches') - fetches
         assert flood_fetches <= 8, flood_fetches
-        err_after = watcher.max_error(k0, watcher.k)
+        k_end = watcher.k
+        assert watcher.wait(lambda: watcher.k > k_end + 100, 20), 'the loop stopped'
         assert procs['controller'].proc.poll() is None, procs['controller'].log[-3000:]
         assert not procs.ended(), procs.ended()
         assert 'refused design' in procs['controller'].log
-    assert err_after <= 3 * err_before, (err_before, err_after)
+    y_offline = _offline_y(duration)
+    dev, seen = _deviation(watcher, y_offline)
+    assert dev <= 1e-9, dev
     print(f'\nfetches: forged id {forged_fetches} in 5 s, 1000 forged ids in 5 s '
-          f'{flood_fetches}; max |y − w| before {err_before:.4f}, after {err_after:.4f}')
+          f'{flood_fetches}; {seen} samples, max |y − y_offline| {dev:.2g}')
