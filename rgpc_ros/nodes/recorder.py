@@ -118,7 +118,7 @@ class RecorderNode(Node):
         self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
-        self._meta = run_metadata(parameters.flat_params(self, shared), law='', mode='',
+        self._meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
                                   extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=self._meta)  # fails at once: RecordingError
         self.rec.add_metadata('rgpc_run', {'run': 1, 'file': os.path.basename(self.path)})
