@@ -343,11 +343,20 @@ class ControllerNode(Node):
                 self._plant_commander = (holder, time.monotonic())
 
     def _may_command(self):
-        """Whether this controller may join the loop: discovery has run DISCOVERY_SETTLE s
-        and shows the plant, which names no other commander holding the actuator (its
-        diagnostics; waited for PLANT_REPORT_WAIT s), and no other publisher is on the
-        command topic — or ``take_over``."""
+        """Whether this controller may join the loop: with ``take_over`` at once; else once
+        discovery has run DISCOVERY_SETTLE s and shows the plant, which names no other
+        commander holding the actuator (its diagnostics, waited for PLANT_REPORT_WAIT s),
+        and no other publisher is on the command topic."""
         now = time.monotonic()
+        self._commanders_at = now
+        if self.take_over:                    # commands whoever is there
+            self.other_commanders = self._other_command_publishers()
+            if self.other_commanders:
+                self.get_logger().warning(
+                    f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; '
+                    'take_over is true: commanding (the plant hands over once it is silent '
+                    'or gone)')
+            return True
         if now - self._born < DISCOVERY_SETTLE or \
                 not self.get_publishers_info_by_topic(MEASUREMENT):
             return False
@@ -361,13 +370,7 @@ class ControllerNode(Node):
                 now - self._plant_seen_at < PLANT_REPORT_WAIT:
             return False                      # a running plant reports within a second
         self.other_commanders = others
-        self._commanders_at = time.monotonic()
-        if not self.other_commanders or self.take_over:
-            if self.other_commanders:
-                self.get_logger().warning(
-                    f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; '
-                    'take_over is true: commanding (the plant hands over once it is silent '
-                    'or gone)')
+        if not others:
             return True
         self.get_logger().warning(
             f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; not '
