@@ -4,61 +4,26 @@ controller started into a running loop, forged design announcements.  doc/faults
 table of these cases and what each node does."""
 
 import json
-import math
 import signal
-import threading
 import time
 
 import pytest
-import rclpy
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import JointState
 
 from rgpc_ros.core.recording import read_messages
-from rgpc_ros.interface import COMMAND, DIAGNOSTICS, MEASUREMENT, sample_of
-from rgpc_ros.nodes.runtime import make_executor
+from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of
 
 from process_helpers import LoopProcesses
 from ros_helpers import process_env
+from test_hostile import Observer
 
 pytestmark = pytest.mark.timeout(300)
 
 TE = 0.01
 
 
-class Watcher:
-    """A foreign rclpy node of the test watching the loop: true y and commands by sample,
-    the last diagnostics of each node.  Spun on a thread of its own."""
-
-    def __init__(self, domain):
-        self.ctx = rclpy.Context()
-        self.ctx.init(domain_id=domain)
-        self.node = Node('watcher', context=self.ctx)
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.y, self.commands, self.diag = {}, {}, {}
-        self.node.create_subscription(JointState, MEASUREMENT, self._on_meas, deep)
-        self.node.create_subscription(JointState, COMMAND, self._on_cmd, deep)
-        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, deep)
-        self.ex = make_executor('single_threaded', self.ctx)
-        self.ex.add_node(self.node)
-        self._stop = False
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop and self.ctx.ok():
-            try:
-                self.ex.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutting down
-                if self._stop:
-                    return
-                raise
-
-    def _on_meas(self, m):
-        if m.header.frame_id == 'actuator' and len(m.position) == 2:
-            self.y[sample_of(m.header.stamp, TE)] = m.position[1]
+class Watcher(Observer):
+    """test_hostile's foreign peer, watching only: true y by sample, every command's sender
+    identity by sample, each node's last diagnostics (level and message too)."""
 
     def _on_cmd(self, m):
         k = sample_of(m.header.stamp, TE)
@@ -68,30 +33,6 @@ class Watcher:
         for st in m.status:
             self.diag[st.name] = {'level': st.level, 'message': st.message,
                                   **{kv.key: kv.value for kv in st.values}}
-
-    @property
-    def k(self):
-        return max(self.y) if self.y else -1
-
-    def wait(self, cond, timeout):
-        t_end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > t_end:
-                return False
-            time.sleep(0.02)
-        return True
-
-    def max_error(self, k0, k1, w=1.0):
-        ys = [self.y[k] for k in range(k0, k1) if k in self.y]
-        assert ys, (k0, k1)
-        return max(abs(v - w) if math.isfinite(v) else math.inf for v in ys)
-
-    def close(self):
-        self._stop = True
-        self._thread.join(timeout=5)
-        self.node.destroy_node()
-        self.ex.shutdown()
-        self.ctx.try_shutdown()
 
 
 @pytest.fixture
@@ -204,15 +145,16 @@ def _deviation(watcher, y_offline):
     return float(np.max(np.abs(np.array([watcher.y[k] for k in ks]) - y_offline[ks]))), len(ks)
 
 
-def _real_time_loop(procs):
+def _primary_loop(procs, *plant_params):
+    """Design server, disturbance node, a controller running the primary law, the plant."""
     procs.start('design_server')
     procs.start('disturbance')
-    procs.start('controller', 'law:=primary', 'mode:=real_time', 'diagnostics_period:=20')
-    return procs.start('plant', 'mode:=real_time', 'steps:=-1', 'diagnostics_period:=20')
+    procs.start('controller', 'law:=primary')
+    return procs.start('plant', *plant_params)
 
 
 def _settled(watcher, procs):
-    """Wait for the real-time loop to pass t = 3 s (noise on from 2.5 s) with no node ended."""
+    """Wait for the loop to pass t = 6 s (noise on from 2.5 s) with no node ended."""
     assert watcher.wait(lambda: watcher.k > 600, 90), watcher.k
     assert not procs.ended(), procs.ended()
 
@@ -231,10 +173,7 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
     watcher, env = watcher_env
     duration = 120.0
     with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
-        procs.start('design_server')
-        procs.start('disturbance')
-        procs.start('controller', 'law:=primary')
-        plant = procs.start('plant')
+        plant = _primary_loop(procs)
         assert watcher.wait(lambda: watcher.k > 300, 90), watcher.k
         second = procs.start('controller', 'law:=hinf', name='controller2')
         assert second.wait_log('not commanding while it is there', 60), second.log[-2000:]
@@ -277,10 +216,7 @@ def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, wa
     watcher, env = watcher_env
     duration = 600.0
     with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
-        procs.start('design_server')
-        procs.start('disturbance')
-        procs.start('controller', 'law:=primary')
-        procs.start('plant', 'steps:=-1')
+        _primary_loop(procs, 'steps:=-1')
         _settled(watcher, procs)
         pub = watcher.node.create_publisher(String, '/rgpc/design', LATCHED_QOS)
         time.sleep(1.0)
