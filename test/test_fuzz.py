@@ -24,9 +24,9 @@ from rgpc_ros.nodes.qos import LATCHED_QOS, WINDOW_QOS
 
 from process_helpers import LoopProcesses
 from ros_helpers import process_env
-from test_misbehaving import Watcher, _diag
+from test_misbehaving import START, Watcher, _diag
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(600)
 
 #: every topic a loop node subscribes to → its type (the recorder subscribes to all of them)
 SUBSCRIBED = {MEASUREMENT: JointState, COMMAND: JointState, DISTURBANCE: JointState,
@@ -101,7 +101,7 @@ def test_malformed_bytes_on_every_subscription_leave_every_node_alive(tmp_path):
                         'diagnostics_period:=20')
             procs.start('recorder', f'path:={path}')
             procs.start('plant', 'mode:=real_time', 'steps:=-1', 'diagnostics_period:=20')
-            assert watcher.wait(lambda: watcher.k > 300, 90), watcher.k
+            assert watcher.wait(lambda: watcher.k > 300, START), watcher.k
             pubs = {t: watcher.node.create_publisher(typ, t, _qos(t))
                     for t, typ in SUBSCRIBED.items()}
             time.sleep(1.5)                    # discovery: every node matches the fuzzer

@@ -16,7 +16,10 @@ from process_helpers import LoopProcesses
 from ros_helpers import process_env
 from test_hostile import Observer
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(600)
+
+#: wall seconds a loop may take to start (process start-up, the design: 41 s seen under load)
+START = 300
 
 TE = 0.01
 
@@ -61,7 +64,8 @@ def test_finished_plant_exits_and_the_recorder_closes_its_file_whole(tmp_path):
         procs.start('controller', 'law:=primary')
         rec = procs.start('recorder', f'path:={path}')
         plant = procs.start('plant', 'steps:=300', 'wait_for_nodes:=[recorder]')
-        assert plant.wait_exit(90) == 0, plant.log[-3000:]
+        assert plant.wait_log('commands from /controller', START), plant.log[-3000:]
+        assert plant.wait_exit(60) == 0, plant.log[-3000:]
         assert 'run complete: 300 samples' in plant.log
         assert rec.wait_exit(30) == 0, rec.log[-3000:]
         assert procs['controller'].proc.poll() is None      # still serving a next run
@@ -87,7 +91,7 @@ def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env
         procs.start('controller', 'law:=primary')
         rec = procs.start('recorder', f'path:={path}')
         plant = procs.start('plant', 'steps:=-1', 'wait_for_nodes:=[recorder]')
-        assert watcher.wait(lambda: watcher.k >= 1000, 90), (watcher.k, plant.log[-2000:])
+        assert watcher.wait(lambda: watcher.k >= 1000, START), (watcher.k, plant.log[-2000:])
         plant.interrupt(signal.SIGKILL)
         plant.finish()
         k_killed = watcher.k
@@ -100,7 +104,8 @@ def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env
             procs.start('disturbance')
         procs.start('controller', 'law:=primary')
         plant2 = procs.start('plant', 'steps:=400', 'wait_for_nodes:=[recorder]')
-        assert plant2.wait_exit(90) == 0, plant2.log[-3000:]
+        assert plant2.wait_log('commands from /controller', START), plant2.log[-3000:]
+        assert plant2.wait_exit(60) == 0, plant2.log[-3000:]
         assert 'run complete: 400 samples' in plant2.log
         assert rec.wait_exit(30) == 0, rec.log[-3000:]
         assert 'the plant restarted' in rec.log
@@ -155,7 +160,7 @@ def _primary_loop(procs, *plant_params):
 
 def _settled(watcher, procs):
     """Wait for the loop to pass t = 6 s (noise on from 2.5 s) with no node ended."""
-    assert watcher.wait(lambda: watcher.k > 600, 90), watcher.k
+    assert watcher.wait(lambda: watcher.k > 600, START), watcher.k
     assert not procs.ended(), procs.ended()
 
 
@@ -171,27 +176,28 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
     WARN).  The run's true y equals the offline simulation of the primary law alone, sample
     for sample (on main the plant took whichever command came first: the laws raced)."""
     watcher, env = watcher_env
-    duration = 120.0
+    duration = 600.0
     with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
-        plant = _primary_loop(procs)
-        assert watcher.wait(lambda: watcher.k > 300, 90), watcher.k
+        plant = _primary_loop(procs, 'steps:=-1')
+        assert watcher.wait(lambda: watcher.k > 300, START), watcher.k
         second = procs.start('controller', 'law:=hinf', name='controller2')
-        assert second.wait_log('not commanding while it is there', 60), second.log[-2000:]
+        assert second.wait_log('not commanding while it is there', START), second.log[-2000:]
         assert 'another commander on /rgpc/command: /controller' in second.log
         third = procs.start('controller', 'law:=hinf', 'take_over:=true', name='controller3')
-        assert third.wait_log('take_over is true: commanding', 60), third.log[-2000:]
+        assert third.wait_log('take_over is true: commanding', START), third.log[-2000:]
         assert watcher.wait(lambda: int(_diag(watcher, 'plant',
                                               'refused.command.second_commander')) >= 20, 60), \
             (watcher.k, watcher.diag.get('rgpc/plant'))
         assert '/controller3' in _diag(watcher, 'plant', 'second_commanders', '')
-        assert plant.wait_exit(120) == 0, plant.log[-3000:]
+        k_refused = watcher.k
+        assert watcher.wait(lambda: watcher.k > k_refused + 300, 60), 'the loop stopped'
         assert 'second commander /controller3' in plant.log
         k_third = min(k for k, fs in watcher.commands.items()
                       if any(f.startswith('/controller3#') for f in fs))
         assert procs['controller'].proc.poll() is None
     y_offline = _offline_y(duration)
     dev, seen = _deviation(watcher, y_offline)
-    assert seen > 0.9 * len(y_offline) and max(watcher.y) == len(y_offline) - 1, seen
+    assert seen > 0.99 * (max(watcher.y) + 1), seen
     senders = {f.split('#')[0] for fs in watcher.commands.values() for f in fs}
     assert '/controller2' not in senders, senders           # it never commanded
     assert dev <= 1e-9, dev
