@@ -41,12 +41,14 @@ def node_env():
 class NodeProcess:
     """One node process; ``log`` is its combined stdout/stderr so far.  ``env``: the process
     variables over :func:`node_env` (default: none, this process's domain); ``wrap``: a command
-prefix the node runs under (e.g. ``ip netns exec <ns>``: test/netns_helpers.py)."""
+    prefix the node runs under (e.g. ``ip netns exec <ns>``: test/netns_helpers.py);
+    ``ros_args``: further --ros-args rules (e.g. ``['-r', '__node:=controller2']``)."""
 
     def __init__(self, module, log_path, params=(), param_files=(PAPER,), prefix=None,
-                 env=None, wrap=()):
+                 env=None, wrap=(), ros_args=()):
         self.module, self.log_path = module, str(log_path)
-        args = list(wrap) + [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args']
+        args = list(wrap) + [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args',
+                             *ros_args]
         if prefix:
             args += remaps(prefix)
         for f in param_files:
@@ -116,16 +118,18 @@ class LoopProcesses:
         self.prefix, self.env, self.timeout, self.wrap = prefix, env, timeout, list(wrap)
         self.procs, self.codes = {}, {}
 
-    def start(self, module, *params, name=None):
+    def start(self, module, *params, name=None, node_name=None):
         """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`,
-        kept (and logged) as ``name`` (default: the module; another name for a second
-        process of one module, e.g. a restarted controller)."""
-        name = name or module
-        assert name not in self.procs, name
-        self.procs[name] = NodeProcess(
-            module, os.path.join(self.logdir, f'{name}.log'), self.params + list(params),
-            self.param_files, self.prefix, self.env, self.wrap)
-        return self.procs[name]
+        kept (and logged) as ``name`` (default: ``node_name``, else the module; another name
+        for a second process of one module, e.g. a restarted controller); ``node_name``: the
+        node runs under that name (``-r __node:=``, a second node of one module)."""
+        key = name or node_name or module
+        assert key not in self.procs, key
+        self.procs[key] = NodeProcess(
+            module, os.path.join(self.logdir, f'{key}.log'), self.params + list(params),
+            self.param_files, self.prefix, self.env, self.wrap,
+            ros_args=['-r', f'__node:={node_name}'] if node_name else ())
+        return self.procs[key]
 
     def __getitem__(self, module):
         return self.procs[module]

@@ -51,6 +51,21 @@ command held from then: the last one sent, or ``safe_output``, sent once, with
 ``deactivate_safe_output``); *cleanup* forgets the laws; *shutdown* from any state.
 ``autostart`` (default true) configures and activates at start: ``ros2 run`` as before;
 ``autostart: false`` waits in *unconfigured*.
+
+One commander per actuator (doc/faults.md): every command carries the controller's identity
+(:mod:`rgpc_ros.nodes.commander`).  A controller that finds another publisher on its command
+topic when its law is ready does not join the loop: it names it (log and diagnostics, WARN)
+and waits until it has gone — or, with ``take_over`` true, commands anyway (the plant hands
+the actuator over once the holder is silent or gone).  A controller already commanding goes
+on and names the newcomer.
+
+Announcements on /rgpc/design are read defensively (:func:`rgpc_ros.validation.
+design_announcement`: size, nesting depth, schema); a refused one is counted
+(``refused.design.<reason>``) and logged.  A design_id the design service does not serve is
+fetched at most DESIGN_FETCH_TRIES times, DESIGN_RECHECK s apart, then ignored until another
+one is announced; fetches after a failed one wait twice as long each time (up to
+``retry_max``), so a flood of forged announcements cannot make the controller hammer the
+service.
 """
 
 import json
@@ -62,6 +77,7 @@ import numpy as np
 
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import parameter_value_to_python
+from rclpy.serialization import deserialize_message
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -76,7 +92,8 @@ from ..rig import HeldReference
 from .. import interface, validation
 from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
-from .graph import wait_matched
+from .commander import commander_identity
+from .graph import full_name, wait_matched
 from .qos import LATCHED_QOS, LOOP_QOS, loop_qos
 from .rig_io import RigIO, declare_profile
 
@@ -97,6 +114,18 @@ RETRY_FIRST = 0.1
 COMPUTE_WINDOW = 1000
 #: real time: default ``measurement_timeout`` in sample periods
 REAL_TIME_SILENCE_PERIODS = 20
+#: fetches of an announced design_id the service does not serve before it is ignored, and the
+#: wall seconds between them (a genuine announcement may run ahead of the service)
+DESIGN_FETCH_TRIES, DESIGN_RECHECK = 2, 1.0
+#: wall seconds between looks at the other publishers of the command topic, and between the
+#: diagnostics of a controller waiting for another commander to go
+COMMANDER_CHECK, WAITING_DIAGNOSTICS = 0.5, 1.0
+#: wall seconds a controller lets discovery run before it trusts the graph to show every other
+#: commander (it also waits until the graph shows the plant)
+DISCOVERY_SETTLE = 1.5
+#: wall seconds a controller that sees the plant waits for its diagnostics (which name the
+#: commander holding the actuator) before it takes the silence for a loop not running yet
+PLANT_REPORT_WAIT = 2.5
 
 
 class ControllerNode(LifecycleNode):
@@ -125,6 +154,8 @@ class ControllerNode(LifecycleNode):
                           'stamps are expected (lock_step: exactly the next sample)',
                           ('lock_step', 'real_time'))
         self.rt_priority = parameters.realtime_priority(self)
+        self.take_over = bool(param(self, 'take_over', False, 'command even while another '
+                                    'publisher is on the command topic (doc/faults.md)'))
         self.te = p['plant.te']
         if self.timeout < 0:
             self.timeout = REAL_TIME_SILENCE_PERIODS * self.te if self.mode == 'real_time' \
@@ -162,7 +193,7 @@ class ControllerNode(LifecycleNode):
         self.design_id = ''            # identity of the loaded design (survives restarts)
         self._cmd_matched = False
         self._counts = {'samples': 0, 'switches': 0, 'reloads': 0, 'rejected_switches': 0,
-                        'plant_silent': 0, 'stale_measurements': 0}
+                        'plant_silent': 0, 'stale_measurements': 0, 'design_fetches': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
@@ -174,13 +205,25 @@ class ControllerNode(LifecycleNode):
         self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND,
                                              loop_qos(self.mode, reader=False))
+        self.identity = commander_identity(self)   #: carried in every command's frame_id
+        self._cmd_layout = wire.command_layout(self.identity)
+        self._born = time.monotonic()
+        self._plant_seen_at = None
+        self._plant_commander = None   # (identity the plant's diagnostics name, when)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_report, LOOP_QOS)
+        self.other_commanders = []     #: other publishers of the command topic, last look
+        self._commanders_at = -math.inf
+        self._waiting_diag_at = -math.inf
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.sub_meas = None           # the measurement subscription, once a law can answer
-        self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS)
+        self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS, raw=True)
         self._retry = RETRY_FIRST
         self._fetching = False
         self._next_fetch = 0.0
+        self._last_fetch = -math.inf
         self._wanted_id = None         # identity last announced on /rgpc/design
+        self._wanted_tries = 0         # fetches that did not get it
+        self._ignored_id = None        # an announced identity the service did not serve
         self.create_timer(POLL_PERIOD, self._poll)
         if self.autostart:
             self.trigger_configure()
@@ -209,6 +252,7 @@ class ControllerNode(LifecycleNode):
     # -- laws from the design service ---------------------------------------------------------
     def _poll(self):
         now = time.monotonic()
+        self._watch_commanders(now)
         # the controller itself did not run (frozen, starved): not a silence of the plant's
         stalled = now - self._last_poll > max(self.timeout, 4 * POLL_PERIOD)
         self._last_poll = now
@@ -236,12 +280,15 @@ class ControllerNode(LifecycleNode):
             self._publish_command(self.core.last_k + 1, self.safe_output, math.nan)
 
     def _wants_design(self):
-        return self._configured and (not self.specs or (self._wanted_id is not None and
-                                                        self._wanted_id != self.design_id))
+        return self._configured and (not self.specs or (
+            self._wanted_id is not None and
+            self._wanted_id not in (self.design_id, self._ignored_id)))
 
     def _fetch(self):
         names = ['version', 'design_id'] + spec_names() + [verdict_name(n) for n in LAW_NAMES]
         self._fetching = True
+        self._last_fetch = time.monotonic()
+        self._counts['design_fetches'] += 1
         fut = self.cli.call_async(GetParameters.Request(names=names))
         fut.add_done_callback(lambda f: self._on_laws(names, f))
 
@@ -262,10 +309,6 @@ class ControllerNode(LifecycleNode):
         old = self.specs.get(self.law_name)
         self.version = int(got.get('version') or 0)
         self.design_id = str(got.get('design_id') or '')
-        if self._wants_design():       # re-designed meanwhile: fetch again, after a pause
-            self._next_fetch = time.monotonic() + self._retry
-        else:
-            self._retry = RETRY_FIRST
         self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
                                f'{", ".join(specs)}')
         self._keep_verdicts(got)
@@ -278,6 +321,7 @@ class ControllerNode(LifecycleNode):
                 note = runtime.prepare_real_time(self.rt_priority)
                 if note:
                     self.get_logger().info(note)
+        self._after_fetch()
 
     def _join_loop(self):
         """Subscribe to the measurement, once: when a law first runs (the one asked for at
@@ -286,20 +330,137 @@ class ControllerNode(LifecycleNode):
         run does not begin open loop while the laws are still being fetched."""
         if self.rig is not None:
             self.rig.start()
-        elif self.sub_meas is None:
+        elif self.sub_meas is None and self._may_command():
             self.sub_meas = self.create_subscription(
                 JointState, MEASUREMENT,
                 self._on_loop_message, loop_qos(self.mode, reader=True), raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
 
-    def _on_design(self, msg):
-        try:
-            wanted = str(json.loads(msg.data)['design_id'])
-        except (ValueError, KeyError, TypeError):
+    def _after_fetch(self):
+        """After a fetch that loaded laws: done when it got the announced design; else one
+        more try DESIGN_RECHECK s later (re-designed meanwhile), then the announced id is
+        ignored until another one comes (one the service does not serve: a forged or stale
+        announcement).  A fetch that did not get what was announced doubles the wait before
+        any next fetch (up to ``retry_max``)."""
+        if not self._wants_design():
+            self._retry, self._wanted_tries = RETRY_FIRST, 0
             return
-        self._wanted_id = wanted
-        if wanted != self.design_id:
-            self._next_fetch = 0.0
+        self._wanted_tries += 1
+        self._retry = min(self.retry_max, self._retry * 2)
+        if self._wanted_tries < DESIGN_FETCH_TRIES:
+            wait = max(DESIGN_RECHECK, self._retry)
+            self._next_fetch = time.monotonic() + wait
+            self.get_logger().info(f'design {self._wanted_id} announced, {GET_LAW} serves '
+                                   f'{self.design_id}: fetching again in {wait:.1f} s')
+            return
+        self._ignored_id = self._wanted_id
+        self._refused_design(validation.Refused(
+            'not_served', f'design {self._wanted_id} was announced but {GET_LAW} serves '
+            f'{self.design_id} ({DESIGN_FETCH_TRIES} fetches): ignored until another '
+            'announcement'))
+
+    def _refused_design(self, exc):
+        line = self.refusals.refuse('design', exc)
+        if line:
+            self.get_logger().warning(line)
+
+    def _on_design(self, data):
+        """An announcement on /rgpc/design (raw CDR of a std_msgs/String): read defensively
+        (size before decoding, then depth and schema), refused ones counted and logged."""
+        try:
+            if len(data) > validation.DESIGN_MAX_BYTES + 16:
+                raise validation.Refused('too_large', f'announcement of {len(data)} bytes, '
+                                         f'more than {validation.DESIGN_MAX_BYTES}')
+            try:
+                text = deserialize_message(bytes(data), String).data
+            except Exception:  # noqa: BLE001 - not a String's CDR
+                raise validation.Refused('not_json', f'announcement of {len(data)} bytes is '
+                                         'not a std_msgs/String') from None
+            wanted = validation.design_announcement(text)
+        except validation.Refused as exc:
+            self._refused_design(exc)
+            return
+        if wanted == self._wanted_id:
+            return                     # said again (a latched copy, a second server)
+        self._wanted_id, self._wanted_tries = wanted, 0
+        if self._wants_design():       # fetch now, or after the backoff of a failed fetch
+            self._next_fetch = max(time.monotonic(), self._last_fetch + self._retry) \
+                if self._retry > RETRY_FIRST else 0.0
+
+    # -- one commander per actuator -------------------------------------------------------
+    def _other_command_publishers(self):
+        """Full names of the other publishers of the command topic (a node with this one's
+        name counts when it has more than one publisher there: another process)."""
+        mine = self.get_fully_qualified_name()
+        names = [full_name(i) for i in self.get_publishers_info_by_topic(
+            self.pub_cmd.topic_name)]
+        others = [n for n in names if n != mine]
+        return sorted(set(others)) + ([mine] if names.count(mine) > 1 else [])
+
+    def _on_report(self, msg):
+        """The plant's diagnostics name the commander holding the actuator: a running loop's
+        commander is known from them even before discovery shows its publisher."""
+        for st in msg.status:
+            if st.name == 'rgpc/plant':
+                holder = next((kv.value for kv in st.values if kv.key == 'commander'), '')
+                self._plant_commander = (holder, time.monotonic())
+
+    def _may_command(self):
+        """Whether this controller may join the loop: with ``take_over`` at once; else once
+        discovery has run DISCOVERY_SETTLE s and shows the plant, which names no other
+        commander holding the actuator (its diagnostics, waited for PLANT_REPORT_WAIT s),
+        and no other publisher is on the command topic."""
+        now = time.monotonic()
+        self._commanders_at = now
+        if self.take_over:                    # commands whoever is there
+            self.other_commanders = self._other_command_publishers()
+            if self.other_commanders:
+                self.get_logger().warning(
+                    f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; '
+                    'take_over is true: commanding (the plant hands over once it is silent '
+                    'or gone)')
+            return True
+        if now - self._born < DISCOVERY_SETTLE or \
+                not self.get_publishers_info_by_topic(MEASUREMENT):
+            return False
+        if self._plant_seen_at is None:
+            self._plant_seen_at = now
+        others = self._other_command_publishers()
+        holder, at = self._plant_commander or ('', -math.inf)
+        if holder and holder != self.identity and now - at < 2 * PLANT_REPORT_WAIT:
+            others = sorted(set(others) | {holder.split('#', 1)[0]})
+        if not others and self._plant_commander is None and \
+                now - self._plant_seen_at < PLANT_REPORT_WAIT:
+            return False                      # a running plant reports within a second
+        self.other_commanders = others
+        if not others:
+            return True
+        self.get_logger().warning(
+            f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; not '
+            'commanding while it is there (take_over:=true to command anyway)',
+            throttle_duration_sec=5.0)
+        return False
+
+    def _watch_commanders(self, now):
+        """Every COMMANDER_CHECK s: a controller waiting for another commander joins once it
+        has gone (and says on diagnostics that it waits); one commanding names a newcomer."""
+        if now - self._commanders_at < COMMANDER_CHECK:
+            return
+        waiting = self.sub_meas is None and self.core.running
+        if waiting:
+            if self._may_command():
+                self._join_loop()
+            elif now - self._waiting_diag_at >= WAITING_DIAGNOSTICS:
+                self._waiting_diag_at = now
+                self.publish_diagnostics()
+            return
+        before = self.other_commanders
+        self.other_commanders = self._other_command_publishers()
+        self._commanders_at = now
+        new = [n for n in self.other_commanders if n not in before]
+        if new and self.sub_meas is not None:
+            self.get_logger().warning(f'another commander on {COMMAND}: {", ".join(new)}; '
+                                      'this controller holds the actuator and goes on')
 
     # -- switching ------------------------------------------------------------------------------
     def _on_set(self, params):
@@ -448,11 +609,19 @@ class ControllerNode(LifecycleNode):
 
     def _on_loop_message(self, data):
         """A serialized /rgpc/measurement: answered while active; while inactive only the
-        plant's liveness is noted (no command, and no silence declared)."""
+        plant's liveness is noted (no command, and no silence declared).  Bytes that are no
+        JointState at all are refused and counted (``malformed``), never raised."""
         if not self._active:
             self._last_meas_wall = time.monotonic()
             return
-        self._on_measurement(wire.joint_state(data, wire.MEASUREMENT_LAYOUT))
+        msg = wire.joint_state(data, wire.MEASUREMENT_LAYOUT)
+        if msg is None:
+            line = self.refusals.refuse('measurement', validation.Refused(
+                'malformed', f'{len(data)} bytes that are no sensor_msgs/JointState'))
+            if line:
+                self.get_logger().warning(line)
+            return
+        self._on_measurement(msg)
 
     def _on_rig_sample(self, y, step=1):
         """One sample of the ros2_control profile (:class:`RigIO`), ``step`` samples after
@@ -493,20 +662,27 @@ class ControllerNode(LifecycleNode):
                     f'first command sent after {FIRST_COMMAND_MATCH_TIMEOUT:g} s without every '
                     f'subscriber of {COMMAND} matched: a late one misses the first commands')
             self._cmd_matched = True
-        self.pub_cmd.publish(wire.COMMAND_LAYOUT.pack(sec, nanosec, position=(w,), effort=(u,)))
+        self.pub_cmd.publish(self._cmd_layout.pack(sec, nanosec, position=(w,), effort=(u,)))
 
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)
         rt = self.rt
         mismatch = self.rig is not None and self.rig.period.mismatch
-        message = f'running {self.law_name}' if rt else 'no law'
+        others = ', '.join(self.other_commanders)
+        if others and self.sub_meas is None:
+            message = f'not commanding: another commander on {COMMAND}: {others}'
+        else:
+            message = f'running {self.law_name}' if rt else 'no law'
+            if others:
+                message += f'; another commander on {COMMAND}: {others}'
         if mismatch:
             message += (f'; sampling period {self.rig.period.period * 1e3:.3g} ms ≠ plant.te '
                         f'{self.te * 1e3:.3g} ms')
-        st = DiagnosticStatus(level=DiagnosticStatus.WARN if self.plant_silent or mismatch
+        st = DiagnosticStatus(level=DiagnosticStatus.WARN if self.plant_silent or mismatch or others
                               else DiagnosticStatus.OK,
                               name='rgpc/controller', hardware_id='actuator', message=message)
         vals = {'law': self.law_name, 'design_version': self.version,
+                'commanding': self.sub_meas is not None, 'other_commanders': others,
                 'design_id': self.design_id,
                 'compute_us_last': f'{c[-1]:.2f}', 'compute_us_median': f'{np.median(c):.2f}',
                 'compute_us_p99': f'{np.percentile(c, 99):.2f}',
