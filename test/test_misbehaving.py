@@ -94,6 +94,15 @@ def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env
         assert watcher.wait(lambda: watcher.k >= 1000, START), (watcher.k, plant.log[-2000:])
         plant.interrupt(signal.SIGKILL)
         plant.finish()
+        # the last sample the dead plant sent, once every one in flight has reached the
+        # watcher (a quiet machine runs lock-step at thousands of samples per second)
+        seen = [watcher.k, time.monotonic()]
+
+        def settled():
+            if watcher.k != seen[0]:
+                seen[:] = [watcher.k, time.monotonic()]
+            return time.monotonic() - seen[1] > 1.0
+        assert watcher.wait(settled, 30)
         k_killed = watcher.k
         del procs.procs['plant']
         assert procs.stop('controller') == 0
