@@ -10,8 +10,9 @@ metadata record (``serialized_metadata``, version 8, and ``ROS_DISTRO``) and an 
 metadata record with the run's parameters.  :func:`write_bag_metadata` writes the same
 metadata as ``metadata.yaml`` beside the file, so ``ros2 bag info DIR`` works too.
 
-Reading (:func:`read_messages`) goes through the summary and index when the file is complete,
-and falls back to a record-by-record scan when it is not (a recorder killed with SIGKILL): every
+Reading (:class:`RecordingReader`, streaming; :func:`read_messages`, all in memory) takes a
+file or a rosbag2 directory, goes through the summary and index when a file is complete, and
+falls back to a record-by-record scan when it is not (a recorder killed with SIGKILL): every
 complete chunk is recovered and the reader says how much.  Times are in nanoseconds.
 """
 
@@ -27,7 +28,8 @@ import yaml
 from .errors import RgpcError
 
 __all__ = ['RecordingError', 'message_definition', 'msg_dependencies', 'type_hash', 'qos_yaml',
-           'McapRecorder', 'read_messages', 'ReadResult', 'write_bag_metadata',
+           'McapRecorder', 'read_messages', 'ReadResult', 'RecordingReader', 'recording_files',
+           'write_bag_metadata',
            'stamp_ns_of_cdr']
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
@@ -295,75 +297,147 @@ class ReadResult:
     channels: dict = field(default_factory=dict)   #: topic → (schema name, channel metadata)
 
 
-def read_messages(path):
-    """Read every message of an MCAP file, recovering a truncated one; RecordingError if the
-    file is not MCAP at all."""
-    from mcap.exceptions import McapError
-    try:
-        fh = open(path, 'rb')
-    except OSError as exc:
-        raise RecordingError(f'cannot read recording {path}: {exc.strerror}') from exc
-    with fh:
-        magic = fh.read(8)
-        if magic != b'\x89MCAP0\r\n':
-            raise RecordingError(f'{path}: not an MCAP file (bad magic bytes)')
-        fh.seek(0)
+_MAGIC = b'\x89MCAP0\r\n'
+
+
+def recording_files(path):
+    """The MCAP files of a recording: ``[path]`` for a file; for a rosbag2 directory the
+    files its ``metadata.yaml`` lists (``relative_file_paths``), else its ``*.mcap`` in name
+    order.  RecordingError (one line) when there is nothing MCAP to read."""
+    if not os.path.isdir(path):
+        return [path]
+    files = []
+    meta = os.path.join(path, 'metadata.yaml')
+    if os.path.isfile(meta):
         try:
-            return _read_indexed(fh)
-        except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
-                OSError):
+            with open(meta, encoding='utf-8') as fh:
+                info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+            raise RecordingError(f'{path}: unreadable metadata.yaml ({exc})') from exc
+        storage = info.get('storage_identifier', 'mcap')
+        if storage != 'mcap':
+            raise RecordingError(f'{path}: a rosbag2 directory with {storage} storage; only '
+                                 'mcap is read (ros2 bag convert it to mcap)')
+        files = [os.path.join(path, f) for f in info.get('relative_file_paths') or []]
+    if not files:
+        files = sorted(os.path.join(path, f) for f in os.listdir(path)
+                       if f.endswith('.mcap'))
+    if not files:
+        raise RecordingError(f'{path}: a directory without .mcap files (neither a rosbag2 '
+                             'directory nor a recording)')
+    return files
+
+
+class RecordingReader:
+    """Stream the messages of an MCAP file or a rosbag2 directory, one at a time (memory
+    independent of the recording's length and of its time stamps).
+
+    :meth:`messages` yields ``(topic, schema name, log_ns, publish_ns, cdr bytes)``: from an
+    indexed file in log-time order, from a truncated one (no summary: a recorder killed with
+    SIGKILL) in file order, every complete chunk recovered.  ``schemas``, ``channels``,
+    ``metadata`` (records by name), ``complete`` and ``note`` describe what was read; for a
+    truncated file they are complete only once :meth:`messages` has run to its end.
+    """
+
+    def __init__(self, path):
+        self.path = path
+        self.files = recording_files(path)
+        self.schemas, self.channels, self.metadata = {}, {}, {}
+        self.complete, self.note = True, ''
+        self._summaries = [self._summary(f) for f in self.files]
+
+    def _summary(self, name):
+        from mcap.exceptions import McapError
+        from mcap.reader import make_reader
+        try:
+            fh = open(name, 'rb')
+        except OSError as exc:
+            raise RecordingError(f'cannot read recording {name}: {exc.strerror}') from exc
+        with fh:
+            if fh.read(8) != _MAGIC:
+                raise RecordingError(f'{name}: not an MCAP file (bad magic bytes)')
             fh.seek(0)
-            return _read_stream(fh, path)
+            try:
+                reader = make_reader(fh)
+                summary = reader.get_summary()
+                if summary is None:
+                    return None
+                for s in summary.schemas.values():
+                    self.schemas[s.name] = s.data.decode('utf-8')
+                for c in summary.channels.values():
+                    if c.schema_id in summary.schemas:
+                        self.channels[c.topic] = (summary.schemas[c.schema_id].name,
+                                                  dict(c.metadata))
+                for m in reader.iter_metadata():
+                    self.metadata.setdefault(m.name, dict(m.metadata))
+                return summary
+            except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
+                    OSError):
+                return None
+
+    def messages(self, topics=None):
+        """Every message (of ``topics`` when given: a set of topic names)."""
+        for name, summary in zip(self.files, self._summaries):
+            if summary is not None:
+                yield from self._indexed(name, topics)
+            else:
+                yield from self._stream(name, topics)
+
+    @staticmethod
+    def _indexed(name, topics):
+        from mcap.reader import make_reader
+        with open(name, 'rb') as fh:
+            reader = make_reader(fh)
+            for schema, channel, message in reader.iter_messages(
+                    topics=list(topics) if topics is not None else None,
+                    log_time_order=True):
+                yield (channel.topic, schema.name if schema else '', message.log_time,
+                       message.publish_time, message.data)
+
+    def _stream(self, name, topics):
+        from mcap.exceptions import McapError
+        from mcap.records import Channel, Message, Metadata, Schema
+        from mcap.stream_reader import StreamReader
+        schemas, channels, n, note = {}, {}, 0, ''
+        with open(name, 'rb') as fh:
+            try:
+                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(rec, Message):
+                        ch = channels.get(rec.channel_id)
+                        if ch is None or (topics is not None and ch.topic not in topics):
+                            continue
+                        n += 1
+                        yield (ch.topic, schemas[ch.schema_id].name, rec.log_time,
+                               rec.publish_time, rec.data)
+                    elif isinstance(rec, Schema):
+                        schemas[rec.id] = rec
+                        self.schemas[rec.name] = rec.data.decode('utf-8')
+                    elif isinstance(rec, Channel) and rec.schema_id in schemas:
+                        channels[rec.id] = rec
+                        self.channels[rec.topic] = (schemas[rec.schema_id].name,
+                                                    dict(rec.metadata))
+                    elif isinstance(rec, Metadata):
+                        self.metadata.setdefault(rec.name, dict(rec.metadata))
+            except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
+                    OSError) as exc:
+                note = f'{type(exc).__name__}: {exc}'
+        if not schemas and not n:
+            raise RecordingError(f'{name}: no readable MCAP records ({note or "empty"})')
+        self.complete = False
+        self.note = (f'truncated file: recovered {n} messages from the complete chunks '
+                     f'({note})')
 
 
-def _read_indexed(fh):
-    from mcap.reader import make_reader
-    reader = make_reader(fh)
-    summary = reader.get_summary()
-    if summary is None:
-        raise ValueError('no summary')
-    msgs = []
-    schemas = {s.name: s.data.decode('utf-8') for s in summary.schemas.values()}
-    chans = {c.topic: (summary.schemas[c.schema_id].name, dict(c.metadata))
-             for c in summary.channels.values()}
-    for schema, channel, message in reader.iter_messages(log_time_order=True):
-        msgs.append((channel.topic, schema.name, message.log_time, message.publish_time,
-                     bytes(message.data)))
-    meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return ReadResult(msgs, schemas, meta, True, channels=chans)
-
-
-def _read_stream(fh, path):
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    schemas, channels, msgs, meta = {}, {}, [], {}
-    note = ''
-    try:
-        for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                if ch is None:
-                    continue
-                msgs.append((ch.topic, schemas[ch.schema_id].name, rec.log_time,
-                             rec.publish_time, bytes(rec.data)))
-            elif isinstance(rec, Metadata):
-                meta[rec.name] = dict(rec.metadata)
-    except (McapError, struct.error, ValueError, EOFError, KeyError, AssertionError,
-            OSError) as exc:
-        note = f'{type(exc).__name__}: {exc}'
-    if not schemas and not msgs:
-        raise RecordingError(f'{path}: no readable MCAP records ({note or "empty"})')
-    msgs.sort(key=lambda m: m[2])
-    return ReadResult(msgs, {s.name: s.data.decode('utf-8') for s in schemas.values()}, meta,
-                      False, note=f'truncated file: recovered {len(msgs)} messages from the '
-                      f'complete chunks ({note})',
-                      channels={c.topic: (schemas[c.schema_id].name, dict(c.metadata))
-                                for c in channels.values() if c.schema_id in schemas})
+def read_messages(path):
+    """Read every message of an MCAP file or rosbag2 directory into memory (log-time order),
+    recovering a truncated file; RecordingError if it is not MCAP at all.  For long
+    recordings stream them with :class:`RecordingReader` instead."""
+    reader = RecordingReader(path)
+    msgs = [(t, s, lt, pt, bytes(d)) for t, s, lt, pt, d in reader.messages()]
+    if not reader.complete or len(reader.files) > 1:
+        msgs.sort(key=lambda m: m[2])
+    return ReadResult(msgs, dict(reader.schemas), reader.metadata, reader.complete,
+                      note=reader.note, channels=dict(reader.channels))
 
 
 def run_metadata(params, law, mode, extra=None):

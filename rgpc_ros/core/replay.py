@@ -1,41 +1,487 @@
-"""Rebuild a run's signals and Table 1 metrics from an MCAP recording alone (no ROS).
+"""The one reader of loop signals: any recording (this package's, a rig's) → a run's samples.
 
-The loop's topics are decoded with ``mcap_ros2`` from the schemas stored in the file; the
-scenario times come from the ``rgpc`` metadata record written by the recorder.  A run may have
-gaps (real time: a sample whose measurement or command is not in the file): the signals hold
-the samples that have both, indexed by their sample time, and :attr:`Run.missing` names the
-others (:meth:`Run.gap_text`), so every figure and claim can say how many samples it used.
+Used by ``rgpc replay``, ``rgpc identify`` and the demo's report.  It reads an MCAP file or a
+rosbag2 directory (:class:`~rgpc_ros.core.recording.RecordingReader`, streaming), takes the
+loop's signals from the topics a :class:`LoopMapping` names — by default this package's
+layout (README "Topics, services and parameters"): ``/rgpc/measurement`` JointState
+(``actuator_measured`` y + η, ``actuator_true`` y, effort = the command the plant held,
+u(k − 1)), ``/rgpc/command`` JointState (``actuator``: position w(k), effort u(k)) — or a
+rig's: ``/joint_states`` (one joint of several, any state interface), a controller's
+``~/commands`` (std_msgs/Float64MultiArray ``data[i]``, no stamp).
+
+Samples (memory and time O(messages), never O(stamp value)):
+
+* **Te**: the recording's ``rgpc`` record when present, else ``te`` when given, else inferred
+  from the measurement's stamp spacing (median step, refined by least squares); a record or
+  ``te`` that the stamps contradict by more than :data:`TE_TOLERANCE` is refused with both
+  figures.
+* **Index**: sample k = the nearest point of the grid ``origin + k·Te`` fitted to the
+  measurement's stamps (origin: the first stamp, or 0 when the ``rgpc`` record says the
+  stamps are the loop's own time k·Te).  Each stamp's distance from its grid point is the
+  jitter, reported (max, p99, in units of Te); beyond :data:`JITTER_LIMIT`·Te the recording
+  is refused with the figures (a sample cannot be told from its neighbour).
+* **Messages without a stamp** (Float64MultiArray, a JointState stamped 0) are placed by
+  receive (log) time: interpolated between the measurements' receive times, less the typical
+  lag of that topic (its circular mean over the run, taken in [−¼, ¾) of a period: a command
+  answers the measurement it follows).
+* **Runs**: a measurement stamp (or ``/clock``) going back — a restarted plant — starts a
+  new run; each is a :class:`Segment`, and one (the last by default) is analysed.
+* **Two commands for one sample** (two controllers publishing) are reported; where the
+  measurement carries the applied command (this package's layout: measurement k + 1's effort
+  is u(k) as the plant held it), u is the applied one wherever they disagree, said in one
+  line.
+* **Gaps**: every sample of the run's span (or of the planned run, from the record) without
+  a measurement or a command is listed per topic (as ranges, O(messages)); a recording that
+  starts late (a stamp offset) is not a loss.
 """
 
 import json
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..interface import (COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME, MEASUREMENT,
-                         Y_MEASURED, Y_TRUE, sample_of)
+from ..interface import (ACTUATOR, CLOCK, COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME,
+                         MEASUREMENT, Y_MEASURED, Y_TRUE)
 from .config import validate
 from .design import scenario_from
 from .errors import RgpcError
-from .recording import read_messages
+from .recording import RecordingReader, stamp_ns_of_cdr
 from .simulate import Signals, table1_metrics
 
-__all__ = ['Run', 'load_run', 'compare_runs']
+__all__ = ['Run', 'Segment', 'LoopMapping', 'Source', 'load_run', 'compare_runs',
+           'JITTER_LIMIT', 'TE_TOLERANCE', 'STATE_INTERFACES']
+
+#: a stamp (or receive time) farther than this fraction of Te from its sample's grid point
+#: is refused: up to it a sample is told from its neighbours without doubt
+JITTER_LIMIT = 0.3
+#: Te given (record, ``te``) and Te of the stamps may differ by this much (relative)
+TE_TOLERANCE = 0.02
+STATE_INTERFACES = ('position', 'velocity', 'effort')
+#: at most this many missing k are listed one by one (:attr:`Run.missing`)
+MISSING_LIST_MAX = 1_000_000
+_NS = 1_000_000_000
+_JOINT_STATE = 'sensor_msgs/msg/JointState'
+_ARRAY = 'std_msgs/msg/Float64MultiArray'
+_FLOAT = 'std_msgs/msg/Float64'
 
 
+# -- what to read --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Source:
+    """A topic and, optionally, what in it: a joint name (JointState) or an index (a JointState
+    joint or a Float64MultiArray's ``data[i]``)."""
+
+    topic: str
+    select: str = None
+
+    @classmethod
+    def parse(cls, spec):
+        """'TOPIC' or 'TOPIC:JOINT' or 'TOPIC:INDEX' (ROS names hold no ':')."""
+        topic, _, sel = str(spec).partition(':')
+        if not topic.startswith('/') or len(topic) < 2:
+            raise RgpcError(f'{spec!r}: expected /TOPIC[:JOINT|INDEX]')
+        return cls(topic, sel or None)
+
+    def __str__(self):
+        return self.topic + (f':{self.select}' if self.select is not None else '')
+
+
+@dataclass(frozen=True)
+class LoopMapping:
+    """Where the loop's signals are in a recording; the defaults are this package's topics."""
+
+    measurement: Source = Source(MEASUREMENT)
+    command: Source = Source(COMMAND)
+    reference: Source = None             #: None: the command's position (rgpc layout)
+    state_interface: str = 'position'    #: what of the measured joint is y
+
+    @property
+    def rgpc_measurement(self):
+        """The measurement is this package's (y_true and the applied command in it)."""
+        return (self.measurement.topic == MEASUREMENT and
+                self.measurement.select in (None, Y_MEASURED) and
+                self.state_interface == 'position')
+
+
+class _NoMatch(Exception):
+    """A message that does not hold what the mapping asks for (the reason in words)."""
+
+
+def _index(names, src, default, what, count=None):
+    """Index of the joint (or entry) ``src.select`` names; ``default`` when none is given."""
+    sel = src.select
+    if sel is None:
+        if default is not None and default in names:
+            return names.index(default)
+        if len(names) == 1 or count == 1:
+            return 0
+        listed = ', '.join(names) if names else f'{count} values'
+        raise _NoMatch(f'{src.topic} carries {listed}: say which with --{what} '
+                       f'{src.topic}:{"JOINT" if names else "INDEX"}')
+    if sel in names:
+        return names.index(sel)
+    n = len(names) if names else count
+    if sel.isdigit() and int(sel) < (n or 0):
+        return int(sel)
+    have = f'joints: {", ".join(names)}' if names else f'data of length {count}'
+    raise _NoMatch(f'--{what} {src}: no {"joint" if names or not sel.isdigit() else "index"} '
+                   f'{sel!r} in {src.topic} ({have})')
+
+
+def _joint_value(msg, idx, iface, topic):
+    arr = getattr(msg, iface)
+    if idx >= len(arr):
+        lens = ', '.join(f'{f} {len(getattr(msg, f))}' for f in STATE_INTERFACES)
+        raise _NoMatch(f'{topic} has no {iface} for joint {msg.name[idx]!r} ({lens})')
+    return float(arr[idx])
+
+
+def _measurement(msg, mp):
+    """(y, y_true, applied u(k − 1)) of one measurement."""
+    names = list(msg.name)
+    idx = _index(names, mp.measurement, Y_MEASURED, 'measurement')
+    y = _joint_value(msg, idx, mp.state_interface, mp.measurement.topic)
+    y_true = applied = math.nan
+    if mp.rgpc_measurement and Y_TRUE in names:
+        j = names.index(Y_TRUE)
+        y_true = float(msg.position[j]) if j < len(msg.position) else math.nan
+        applied = float(msg.effort[idx]) if idx < len(msg.effort) else math.nan
+    return y, y_true, applied
+
+
+def _command(msg, kind, src):
+    """(u, w) of one command; w None when the command carries no reference."""
+    if kind == _JOINT_STATE:
+        names = list(msg.name)
+        idx = _index(names, src, ACTUATOR, 'command')
+        if len(msg.effort) > idx:
+            w = float(msg.position[idx]) if len(msg.position) > idx else None
+            return float(msg.effort[idx]), w
+        return _joint_value(msg, idx, 'position', src.topic), None
+    return _scalar(msg, kind, src, 'command'), None
+
+
+def _scalar(msg, kind, src, what):
+    if kind == _ARRAY:
+        data = list(msg.data)
+        return float(data[_index([], src, None, what, count=len(data))])
+    if kind == _FLOAT:
+        return float(msg.data)
+    if kind == _JOINT_STATE:
+        idx = _index(list(msg.name), src, None, what)
+        return _joint_value(msg, idx, 'position', src.topic)
+    raise _NoMatch(f'{src.topic} is {kind}: --{what} reads sensor_msgs/JointState, '
+                   'std_msgs/Float64MultiArray or std_msgs/Float64')
+
+
+def _kind(schema):
+    pkg, _, name = schema.partition('/')
+    return f'{pkg}/msg/{name.rpartition("/")[2]}' if name else schema
+
+
+class _Decoders:
+    """CDR → message, by schema name: JointState through the package's fast reader
+    (:mod:`rgpc_ros.cdr`), everything else (and any JointState it does not take) through
+    mcap_ros2's decoder built from the schema text stored in the recording."""
+
+    def __init__(self, reader):
+        self.reader, self.cache = reader, {}
+
+    def __call__(self, schema, data):
+        if _kind(schema) == _JOINT_STATE:
+            from ..cdr import CdrError, decode_joint_state
+            try:
+                return decode_joint_state(data)
+            except CdrError:
+                pass
+        dec = self.cache.get(schema)
+        if dec is None:
+            from mcap.records import Schema
+            from mcap_ros2.decoder import DecoderFactory
+            text = self.reader.schemas.get(schema, '')
+            dec = DecoderFactory().decoder_for('cdr', Schema(
+                id=1, name=schema, encoding='ros2msg', data=text.encode('utf-8')))
+            if dec is None:
+                raise RgpcError(f'{self.reader.path}: cannot decode {schema}')
+            self.cache[schema] = dec
+        return dec(bytes(data))
+
+
+def _stamp(msg):
+    st = msg.header.stamp
+    return int(st.sec) * _NS + int(st.nanosec)
+
+
+# -- the raw pass ----------------------------------------------------------------------------------
+@dataclass
+class _Series:
+    """One role's messages in log-time order: stamp (ns, or -1: none), log time, values."""
+
+    stamp: list = field(default_factory=list)
+    log: list = field(default_factory=list)
+    values: list = field(default_factory=list)
+    unmatched: int = 0
+    reason: str = ''
+
+    def add(self, stamp, log, values):
+        self.stamp.append(-1 if stamp is None else stamp)
+        self.log.append(log)
+        self.values.append(values)
+
+    def arrays(self, sel=None):
+        """(stamps, log times) as int64 arrays; a topic stamped 0 throughout (a driver that
+        does not stamp) counts as unstamped (−1)."""
+        s, lg = np.array(self.stamp, np.int64), np.array(self.log, np.int64)
+        if len(s) > 1 and not np.any(s > 0):
+            s = np.full(len(s), -1, np.int64)
+        if sel is not None:
+            return s[sel], lg[sel]
+        return s, lg
+
+
+def _read(reader, mp):
+    """One pass over the recording: the series of every role, counts and laws seen."""
+    dec = _Decoders(reader)
+    roles = {'measurement': mp.measurement.topic, 'command': mp.command.topic}
+    if mp.reference is not None:
+        roles['reference'] = mp.reference.topic
+    wanted = set(roles.values()) | {CLOCK, DIAGNOSTICS}
+    if mp.rgpc_measurement:
+        wanted.add(DISTURBANCE)
+    series = {r: _Series() for r in ('measurement', 'command', 'reference', 'disturbance',
+                                     'clock')}
+    laws = []
+    for topic, schema, log_ns, _pub, data in reader.messages(wanted):
+        kind = _kind(schema)
+        if topic == CLOCK and topic not in roles.values():
+            ns = stamp_ns_of_cdr(bytes(data[:12]))
+            if ns is not None:
+                series['clock'].add(ns, log_ns, None)
+            continue
+        if topic == DIAGNOSTICS and topic not in roles.values():
+            for st in dec(schema, data).status:
+                vals = {kv.key: kv.value for kv in st.values}
+                if 'law' in vals and (not laws or laws[-1] != vals['law']):
+                    laws.append(vals['law'])
+            continue
+        msg = dec(schema, data)
+        if topic == DISTURBANCE and mp.rgpc_measurement and topic not in roles.values():
+            pos = list(msg.position)
+            pairs = []
+            for i in range(min(len(msg.name), len(pos)) // 2):
+                pair = dict(zip(msg.name[2 * i:2 * i + 2], pos[2 * i:2 * i + 2]))
+                pairs.append((pair.get(D_NAME, 0.0), pair.get(ETA_NAME, 0.0)))
+            series['disturbance'].add(_stamp(msg), log_ns, pairs)
+            continue
+        stamped = kind == _JOINT_STATE
+        for role, rtopic in roles.items():
+            if rtopic != topic:
+                continue
+            ser = series[role]
+            try:
+                if role == 'measurement':
+                    if kind != _JOINT_STATE:
+                        raise _NoMatch(f'--measurement {mp.measurement}: {topic} is {kind}, '
+                                       'not sensor_msgs/JointState')
+                    vals = _measurement(msg, mp)
+                elif role == 'command':
+                    vals = _command(msg, kind, mp.command)
+                else:
+                    vals = _scalar(msg, kind, mp.reference, 'reference')
+            except _NoMatch as exc:
+                ser.unmatched += 1
+                ser.reason = ser.reason or str(exc)
+                continue
+            except (AttributeError, TypeError, ValueError, IndexError) as exc:
+                ser.unmatched += 1
+                ser.reason = ser.reason or f'{topic}: unreadable message ({exc})'
+                continue
+            ser.add(_stamp(msg) if stamped else None, log_ns, vals)
+    return series, laws
+
+
+# -- runs, Te and the sample grid -----------------------------------------------------------------
+@dataclass
+class Segment:
+    """One run inside a recording (a plant that restarted starts a new one)."""
+
+    index: int              #: 1-based
+    log_start: int          #: receive time of its first message (ns)
+    log_end: int
+    measurements: int
+    first_stamp: int        #: ns
+    last_stamp: int
+    window: tuple = (0, 0)  #: [from, to) receive times (ns) of the messages it takes
+
+    def text(self):
+        return (f'run {self.index}: {self.measurements} measurements, stamps '
+                f'{self.first_stamp / _NS:.6g}–{self.last_stamp / _NS:.6g} s')
+
+
+def _backward(values, log):
+    """Log times at which ``values`` (ns, log-time order) go back by more than half a step."""
+    if len(values) < 3:
+        return []
+    d = np.diff(values)
+    pos = d[d > 0]
+    if not pos.size:
+        return []
+    step = float(np.median(pos))
+    return [int(log[i + 1]) for i in np.flatnonzero(d < -0.5 * step)]
+
+
+def _segments(series):
+    """Run boundaries (log times) from the measurement's stamps and /clock going back."""
+    m = series['measurement']
+    s, lg = m.arrays()
+    key = np.where(s >= 0, s, lg)
+    cuts = _backward(key, lg)
+    c = series['clock']
+    if c.stamp:
+        cs, cl = c.arrays()
+        for t in _backward(cs, cl):
+            if not any(abs(t - x) < _NS for x in cuts):
+                cuts.append(t)
+    cuts = sorted(cuts)
+    edges = [-2 ** 62] + cuts + [2 ** 62]
+    segs = []
+    for i in range(len(edges) - 1):
+        sel = (lg >= edges[i]) & (lg < edges[i + 1])
+        if not sel.any():
+            continue
+        ks = key[sel]
+        segs.append(Segment(len(segs) + 1, int(lg[sel][0]), int(lg[sel][-1]),
+                            int(sel.sum()), int(ks.min()), int(ks.max()),
+                            (edges[i], edges[i + 1])))
+    return segs
+
+
+def _te_from_stamps(stamps):
+    """(Te, steps used) inferred from sorted distinct stamps (ns): median step, refined by a
+    least-squares line through the stamps on their nearest sample indices."""
+    u = np.unique(stamps)
+    if len(u) < 3:
+        return None, len(u)
+    d = np.diff(u).astype(float)
+    step = float(np.median(d))
+    if step <= 0:
+        return None, len(u)
+    k = np.rint((u - u[0]) / step)
+    kk = k - k.mean()
+    te = float(kk @ (u - u[0] - (u - u[0]).mean()) / (kk @ kk)) / _NS
+    return float(f'{te:.6g}'), len(u) - 1
+
+
+def _phase(x, low=-0.5):
+    """Circular mean of the fractional parts of ``x`` (in sample units), in [low, low + 1)."""
+    if not len(x):
+        return 0.0
+    ang = np.angle(np.mean(np.exp(2j * np.pi * x))) / (2 * np.pi)
+    return float((ang - low) % 1.0 + low)
+
+
+@dataclass
+class _Placed:
+    """One role's samples: k (int64), the index into the series, jitter (|dev| in Te)."""
+
+    k: np.ndarray
+    idx: np.ndarray
+    dev: np.ndarray
+
+
+def _place_stamped(stamps, origin_ns, te):
+    x = (stamps - origin_ns).astype(float) / (te * _NS)
+    k = np.rint(x)
+    return k.astype(np.int64), np.abs(x - k)
+
+
+def _place_by_log(log, meas_log, meas_k, te):
+    """k of messages without a stamp from their receive times (see the module docstring)."""
+    order = np.argsort(meas_log, kind='stable')
+    ml, mk = meas_log[order].astype(float), meas_k[order].astype(float)
+    x = np.interp(log.astype(float), ml, mk)
+    step = te * _NS
+    x = np.where(log < ml[0], mk[0] + (log - ml[0]) / step, x)
+    x = np.where(log > ml[-1], mk[-1] + (log - ml[-1]) / step, x)
+    phi = _phase(x, low=-0.25)
+    k = np.rint(x - phi)
+    return k.astype(np.int64), np.abs(x - phi - k), phi
+
+
+def _jitter_check(path, what, dev, te, source):
+    if not len(dev):
+        return {'max': 0.0, 'p99': 0.0}
+    out = {'max': float(np.max(dev)), 'p99': float(np.percentile(dev, 99))}
+    bad = int(np.sum(dev > JITTER_LIMIT))
+    if bad:
+        raise RgpcError(
+            f'{path}: jitter beyond the limit: {bad} of {len(dev)} {what} {source} are more '
+            f'than {JITTER_LIMIT}·Te from their sample (max {out["max"]:.2f}·Te, p99 '
+            f'{out["p99"]:.2f}·Te, Te = {te:g} s): the samples cannot be told apart')
+    return out
+
+
+def _ranges_of(present, lo, hi):
+    """Missing [a, b] ranges of [lo, hi) given the sorted distinct present k."""
+    out = []
+    p = present[(present >= lo) & (present < hi)]
+    if not p.size:
+        return [(lo, hi - 1)] if hi > lo else []
+    if p[0] > lo:
+        out.append((lo, int(p[0]) - 1))
+    d = np.diff(p)
+    for i in np.flatnonzero(d > 1):
+        out.append((int(p[i]) + 1, int(p[i + 1]) - 1))
+    if p[-1] < hi - 1:
+        out.append((int(p[-1]) + 1, hi - 1))
+    return out
+
+
+# -- the run ---------------------------------------------------------------------------------------
 class Run:
-    """A recording read back: ``signals``, ``scenario``, ``params``, ``law``, ``note``."""
+    """A recording read back: ``signals``, ``scenario``, ``params``, ``law``, ``note``; how it
+    was read (``te``, ``te_source``, ``jitter``, ``segments``, ``notes``)."""
 
     def __init__(self, path, signals, scenario, params, law, note, counts, switches,
-                 missing=None, expected=None, lost=None):
+                 missing=None, expected=None, lost=None, **info):
         self.path, self.signals, self.scenario = path, signals, scenario
         self.params, self.law, self.note, self.counts = params, law, note, counts
         self.switches = switches
-        #: topic ('measurement', 'command') → sample indices k absent from the file
-        self.missing = missing or {}
-        #: samples the run should have (0 … expected − 1)
+        #: topic ('measurement', 'command') → missing [first, last] ranges of k
+        self.missing_ranges = missing or {}
+        #: samples the run should have
         self.expected = expected if expected is not None else len(signals.t)
         #: messages the recorder's middleware reported lost (None: not recorded)
         self.lost = lost
+        self.te = info.get('te', params.get('plant.te') if params else None)
+        self.te_source = info.get('te_source', 'rgpc record')
+        self.jitter = info.get('jitter', {})
+        self.segments = info.get('segments', [])
+        self.segment = info.get('segment', 1)
+        self.notes = info.get('notes', [])           #: one line each, said by replay/identify
+        self.has_record = info.get('has_record', True)
+        self.first_k = info.get('first_k', 0)
+        self.double_commands = info.get('double_commands', 0)
+        self.applied_replaced = info.get('applied_replaced', 0)
+        self.reference = info.get('reference', 'command position')
+        self.mapping = info.get('mapping', LoopMapping())
+
+    @property
+    def missing(self):
+        """topic → the missing k, listed (up to :data:`MISSING_LIST_MAX` per topic)."""
+        out = {}
+        for topic, rs in self.missing_ranges.items():
+            ks = []
+            for a, b in rs:
+                ks.extend(range(a, min(b + 1, a + MISSING_LIST_MAX - len(ks))))
+                if len(ks) >= MISSING_LIST_MAX:
+                    break
+            out[topic] = ks
+        return out
+
+    def missing_count(self, topic):
+        return sum(b - a + 1 for a, b in self.missing_ranges.get(topic, []))
 
     @property
     def samples(self):
@@ -44,104 +490,262 @@ class Run:
 
     @property
     def complete(self):
-        return self.samples == self.expected and not self.note
+        return (self.samples == self.expected and not self.note and len(self.segments) <= 1
+                and not self.double_commands)
 
     def gap_text(self):
         """The gaps in words: 'none', or per topic how many samples and which k."""
         parts = []
-        for topic, ks in self.missing.items():
-            if ks:
-                parts.append(f'{topic}: {len(ks)} missing (k {_ranges(ks)})')
+        for topic, rs in self.missing_ranges.items():
+            if rs:
+                parts.append(f'{topic}: {self.missing_count(topic)} missing (k '
+                             f'{_ranges_text(rs)})')
         if self.lost:
             parts.append(f'{self.lost} messages reported lost by the recorder')
         return '; '.join(parts) if parts else 'none'
 
     def metrics(self):
-        return table1_metrics(self.signals, self.scenario)
+        m = table1_metrics(self.signals, self.scenario)
+        return {k: (v if v is None or np.isfinite(v) else None) for k, v in m.items()}
 
 
-def _ranges(ks, limit=8):
-    """[3, 4, 5, 9] → '3–5, 9' (at most ``limit`` ranges, then '…')."""
-    ks = sorted(ks)
-    out, start, prev = [], ks[0], ks[0]
-    for k in ks[1:] + [None]:
-        if k is not None and k == prev + 1:
-            prev = k
-            continue
-        out.append(f'{start}' if start == prev else f'{start}–{prev}')
-        if k is not None:
-            start = prev = k
-    return ', '.join(out[:limit]) + (', …' if len(out) > limit else '')
+def _ranges_text(rs, limit=8):
+    """[(3, 5), (9, 9)] → '3–5, 9' (at most ``limit`` ranges, then '…')."""
+    out = [f'{a}' if a == b else f'{a}–{b}' for a, b in rs[:limit]]
+    return ', '.join(out) + (', …' if len(rs) > limit else '')
 
 
-def _decoders(result):
-    from mcap.records import Schema
-    from mcap_ros2.decoder import DecoderFactory
-    fac = DecoderFactory()
-    out = {}
-    for i, (name, text) in enumerate(result.schemas.items()):
-        out[name] = fac.decoder_for('cdr', Schema(id=i + 1, name=name, encoding='ros2msg',
-                                                  data=text.encode('utf-8')))
-    return out
-
-
-def load_run(path):
-    """Read a recording; RgpcError when it lacks the loop's topics."""
-    res = read_messages(path)
-    dec = _decoders(res)
-    meta = res.metadata.get('rgpc', {})
+def _record(reader, path):
+    meta = reader.metadata.get('rgpc')
+    if meta is None:
+        return None, {}
     try:
-        params = validate(json.loads(meta.get('params', '{}')), strict=False)
+        return validate(json.loads(meta.get('params', '{}')), strict=False), meta
     except (ValueError, RgpcError) as exc:
         raise RgpcError(f'{path}: the run parameters in the recording are unreadable '
                         f'({exc})') from exc
-    te = params['plant.te']
-    meas, cmd, dist = {}, {}, {}
-    counts = {}
-    laws_seen = []
-    for topic, schema, log_ns, pub_ns, data in res.messages:
-        counts[topic] = counts.get(topic, 0) + 1
-        if topic not in (MEASUREMENT, COMMAND, DISTURBANCE, DIAGNOSTICS):
+
+
+def _inventory(reader):
+    return ', '.join(f'{t} ({s})' for t, (s, _m) in sorted(reader.channels.items())) or 'none'
+
+
+def load_run(path, mapping=None, te=None, segment=None):
+    """Read a recording (MCAP file or rosbag2 directory) into a :class:`Run`.
+
+    ``mapping`` (:class:`LoopMapping`) says where the signals are, ``te`` [s] gives the
+    sampling period when the recording has no ``rgpc`` record, ``segment`` picks a run
+    (1-based; default the last).  RgpcError, one line, when the recording cannot give the
+    loop's samples: no loop topics, a mapping that matches nothing, Te not determinable or
+    contradicted by the stamps, jitter beyond :data:`JITTER_LIMIT`."""
+    mp = mapping or LoopMapping()
+    if te is not None and not (np.isfinite(te) and te > 0):
+        raise RgpcError(f'--te {te}: expected a positive number of seconds')
+    reader = RecordingReader(path)
+    series, laws = _read(reader, mp)
+    params, meta = _record(reader, path)
+    has_record = params is not None
+    for role, src in (('measurement', mp.measurement), ('command', mp.command),
+                      ('reference', mp.reference)):
+        if src is None:
             continue
-        msg = dec[schema](data)
-        if topic == DIAGNOSTICS:
-            for st in msg.status:
-                vals = {kv.key: kv.value for kv in st.values}
-                if 'law' in vals and (not laws_seen or laws_seen[-1] != vals['law']):
-                    laws_seen.append(vals['law'])
+        ser = series[role]
+        if ser.stamp:
             continue
-        k = sample_of(msg.header.stamp, te)
-        vals = dict(zip(msg.name, msg.position))
-        if topic == MEASUREMENT:
-            meas[k] = (vals.get(Y_MEASURED, np.nan), vals.get(Y_TRUE, np.nan))
-        elif topic == COMMAND:
-            cmd[k] = (msg.position[0] if len(msg.position) else np.nan,
-                      msg.effort[0] if len(msg.effort) else np.nan)
-        else:                          # a window: (d, η) of samples k, k + 1, …
-            pos = list(msg.position)
-            for i in range(min(len(msg.name), len(pos)) // 2):
-                pair = dict(zip(msg.name[2 * i:2 * i + 2], pos[2 * i:2 * i + 2]))
-                dist[k + i] = (pair.get(D_NAME, 0.0), pair.get(ETA_NAME, 0.0))
-    ks = sorted(k for k in meas if k in cmd)
-    planned = int(round(params['scenario.duration'] / te)) + 1
-    expected = max([planned] + [k + 1 for k in list(meas) + list(cmd)])
-    missing = {'measurement': [k for k in range(expected) if k not in meas],
-               'command': [k for k in range(expected) if k not in cmd]}
-    lost = _lost_in(res.metadata)
-    if not ks:
+        if src.topic not in reader.channels:
+            raise RgpcError(f'{path}: no loop topics: {src.topic} is not in the recording '
+                            f'(topics: {_inventory(reader)}); map yours with --measurement '
+                            'TOPIC[:JOINT] --command TOPIC[:JOINT|INDEX]'
+                            + (f' ({reader.note})' if reader.note else ''))
+        raise RgpcError(f'{path}: no matching {role} samples: ' +
+                        (ser.reason or f'{src.topic} holds no messages'))
+    segs = _segments(series)
+    pick = len(segs) if segment is None else int(segment)
+    if not 1 <= pick <= len(segs):
+        raise RgpcError(f'--run {segment}: the recording holds {len(segs)} run(s)')
+    seg = segs[pick - 1]
+    lo, hi = seg.window
+    notes = []
+    if len(segs) > 1:
+        notes.append(f'the recording holds {len(segs)} runs (a plant restarted: stamps went '
+                     f'back): {"; ".join(s.text() for s in segs)}; analysing run {pick} '
+                     '(--run N to choose)')
+    sel = {r: (np.array(s.log, np.int64) >= lo) & (np.array(s.log, np.int64) < hi)
+           if s.log else np.zeros(0, bool) for r, s in series.items()}
+    ms, ml = series['measurement'].arrays(sel['measurement'])
+    midx = np.flatnonzero(sel['measurement'])
+    stamped = ms >= 0
+    # Te
+    te_rec = params['plant.te'] if has_record else None
+    te_inf, steps = _te_from_stamps(ms[stamped] if stamped.sum() >= 3 else ml)
+    src_name = f'{mp.measurement.topic} ' + ('stamps' if stamped.sum() >= 3 else
+                                             'receive times')
+    given = [(v, n) for v, n in ((te_rec, "the recording's rgpc record"), (te, '--te'))
+             if v is not None]
+    for v, n in given:
+        if te_inf is not None and abs(te_inf - v) > TE_TOLERANCE * v:
+            raise RgpcError(f'{path}: Te: {n} says {v:g} s but the {src_name} are '
+                            f'{te_inf:g} s apart (median of {steps} steps); give the right '
+                            '--te or check the recording')
+    if given:
+        te_used, te_source = (te, '--te') if te is not None else (te_rec, 'rgpc record')
+    elif te_inf is not None:
+        te_used, te_source = te_inf, f'inferred from the {src_name}'
+    else:
+        raise RgpcError(f'{path}: Te not determinable: {mp.measurement.topic} has {steps + 1} '
+                        'distinct stamp(s) in this run; give --te SECONDS')
+    # the measurement's grid
+    key = np.where(stamped, ms, ml)
+    first = int(key.min())
+    x = (key - first).astype(float) / (te_used * _NS)
+    phi = _phase(x)
+    origin = first + int(round(phi * te_used * _NS))
+    loop_time = has_record and first / (te_used * _NS) <= (
+        params['scenario.duration'] / te_used + 1)
+    if loop_time:
+        origin = 0
+    mk, mdev = _place_stamped(key, origin, te_used)
+    jitter = {'measurement': _jitter_check(path, 'measurement', mdev, te_used,
+                                           'stamps' if stamped.all() else 'receive times')}
+    # commands and reference
+    placed = {}
+    phases = {}
+    for role in ('command', 'reference'):
+        ser = series[role]
+        if not ser.stamp:
+            continue
+        s, lg = ser.arrays(sel[role])
+        if not len(s):
+            continue
+        k = np.zeros(len(s), np.int64)
+        dev = np.zeros(len(s))
+        st = s >= 0
+        if st.any():
+            k[st], dev[st] = _place_stamped(s[st], origin, te_used)
+        if (~st).any():
+            k[~st], dev[~st], phases[role] = _place_by_log(lg[~st], ml, mk, te_used)
+        jitter[role] = _jitter_check(path, role, dev, te_used,
+                                     'stamps' if st.all() else 'receive times')
+        placed[role] = _Placed(k, np.flatnonzero(sel[role]), dev)
+    if 'command' not in placed:
+        raise RgpcError(f'{path}: no command samples in run {pick}')
+    # align: k of the file from its first sample (0 unless the stamps are the loop's time)
+    ck = placed['command'].k
+    k_first = int(min(mk.min(), ck.min())) if not loop_time else 0
+    if loop_time and min(mk.min(), ck.min()) > 0:
+        notes.append(f'the recording starts at sample {int(min(mk.min(), ck.min()))} '
+                     f'(stamp {first / _NS:g} s of the loop): the samples before it are not '
+                     'in the file (not counted as missing)')
+        k_first = int(min(mk.min(), ck.min()))
+    elif not loop_time and first > 0:
+        notes.append(f'samples indexed from the first stamp ({first / _NS:.9g} s)')
+    # per-sample values: the measurement (first kept), the command(s)
+    mvals = series['measurement'].values
+    meas = {}
+    dup_meas = 0
+    for k, i in zip(mk.tolist(), midx.tolist()):
+        if k in meas:
+            dup_meas += 1
+            continue
+        meas[k] = mvals[i]
+    if dup_meas:
+        notes.append(f'{dup_meas} measurement(s) for a sample already measured (kept the '
+                     'first)')
+    cvals = series['command'].values
+    cmds = {}
+    for k, i in zip(ck.tolist(), placed['command'].idx.tolist()):
+        cmds.setdefault(k, []).append(cvals[i])
+    double = sum(1 for v in cmds.values() if len(v) > 1)
+    replaced = 0
+    applied_known = mp.rgpc_measurement
+    chosen = {}
+    for k, lst in cmds.items():
+        nxt = meas.get(k + 1)
+        ua = nxt[2] if (applied_known and nxt is not None) else math.nan
+        if math.isfinite(ua):
+            best = min(lst, key=lambda c: abs(c[0] - ua))
+            if abs(best[0] - ua) > 1e-9 * max(1.0, abs(ua)):
+                replaced += 1
+            chosen[k] = (ua, best[1])
+        else:
+            chosen[k] = lst[0]
+    if double:
+        notes.append(f'two commands for {double} sample(s): two controllers publishing?'
+                     + ('' if applied_known else ' (kept the first received)'))
+    if replaced:
+        notes.append(f'the recorded command disagrees with the applied one (measurement '
+                     f'effort, u(k) held at k + 1) at {replaced} sample(s): using the applied')
+    # reference
+    ref = None
+    if 'reference' in placed:
+        rv = series['reference'].values
+        ref = {}
+        for k, i in zip(placed['reference'].k.tolist(), placed['reference'].idx.tolist()):
+            ref.setdefault(k, rv[i])
+    # disturbance windows (rgpc layout)
+    dist = {}
+    dser = series['disturbance']
+    if dser.stamp:
+        ds, _dl = dser.arrays(sel['disturbance'])
+        dk, _ = _place_stamped(ds, origin, te_used) if len(ds) else (np.zeros(0, int), None)
+        for k, i in zip(dk.tolist(), np.flatnonzero(sel['disturbance']).tolist()):
+            for j, pair in enumerate(dser.values[i]):
+                dist.setdefault(k + j, pair)
+    # the samples
+    ks = np.array(sorted(k for k in meas if k in chosen), np.int64)
+    planned = (int(round(params['scenario.duration'] / te_used)) + 1) if has_record else 0
+    last = int(max(mk.max(), ck.max()))
+    end = max(planned, last + 1) if loop_time else last + 1
+    expected = end - k_first
+    pm = np.unique(mk)
+    pc = np.unique(ck)
+    missing = {'measurement': _ranges_of(pm, k_first, end),
+               'command': _ranges_of(pc, k_first, end)}
+    if ref is not None:
+        missing['reference'] = _ranges_of(np.unique(placed['reference'].k), k_first, end)
+    if not len(ks):
         raise RgpcError(f'{path}: no matching measurement/command samples in the recording '
-                        f'({res.note or "topics: " + ", ".join(sorted(counts))})')
-    ks = np.array(ks)
-    ym = np.array([meas[k][0] for k in ks])
-    y = np.array([meas[k][1] for k in ks])
-    w = np.array([cmd[k][0] for k in ks])
-    u = np.array([cmd[k][1] for k in ks])
-    d = np.array([dist.get(k, (0.0, 0.0))[0] for k in ks])
-    eta = np.array([dist.get(k, (0.0, 0.0))[1] for k in ks])
-    sig = Signals(t=ks * te, w=w, y=y, ym=ym, u=u, d=d, eta=eta)
-    law = meta.get('law') or (laws_seen[0] if laws_seen else '')
-    return Run(path, sig, scenario_from(params), params, law, res.note, counts, laws_seen[1:],
-               missing=missing, expected=expected, lost=lost)
+                        f'({reader.note or "topics: " + _inventory(reader)})')
+    ym = np.array([meas[k][0] for k in ks.tolist()])
+    yt = np.array([meas[k][1] for k in ks.tolist()])
+    y = yt if np.all(np.isfinite(yt)) else ym
+    u = np.array([chosen[k][0] for k in ks.tolist()])
+    if ref is not None:
+        w = np.array([ref.get(k, math.nan) for k in ks.tolist()])
+        ref_src = str(mp.reference)
+    else:
+        w = np.array([math.nan if chosen[k][1] is None else chosen[k][1]
+                      for k in ks.tolist()])
+        ref_src = f'{mp.command.topic} position' if np.isfinite(w).any() else 'none'
+    d = np.array([dist.get(k, (0.0, 0.0))[0] for k in ks.tolist()])
+    eta = np.array([dist.get(k, (0.0, 0.0))[1] for k in ks.tolist()])
+    k_t = ks if loop_time else ks - k_first
+    sig = Signals(t=k_t * te_used, w=w, y=y, ym=ym, u=u, d=d, eta=eta)
+    for role in ('measurement', 'command', 'reference'):
+        if series[role].unmatched:
+            notes.append(f'{series[role].unmatched} {role} message(s) did not match '
+                         f'({series[role].reason})')
+    base = params if has_record else validate({'plant.te': te_used}, strict=False)
+    law = meta.get('law') or (laws[0] if laws else '')
+    shift = 0 if loop_time else k_first
+    missing = {t: [(a - shift, b - shift) for a, b in rs] for t, rs in missing.items()}
+    return Run(path, sig, scenario_from(base), base, law, reader.note,
+               _counts(mp, series), laws[1:],
+               missing=missing, expected=expected, lost=_lost_in(reader.metadata),
+               te=te_used, te_source=te_source, jitter=jitter, segments=segs, segment=pick,
+               notes=notes, has_record=has_record, first_k=k_first - shift,
+               double_commands=double, applied_replaced=replaced, reference=ref_src,
+               mapping=mp, phases=phases)
+
+
+def _counts(mp, series):
+    """Messages read per topic of the mapping."""
+    out = {}
+    for role in ('measurement', 'command', 'reference'):
+        src = getattr(mp, role)
+        if src is not None:
+            out[src.topic] = out.get(src.topic, 0) + len(series[role].stamp)
+    return out
 
 
 def _lost_in(metadata):
