@@ -32,8 +32,13 @@ Why this is consistent:
   check that the noise model is adequate.
 
 Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a
-(na_max, na_max, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion N·log V + 2p of the PEM fit
-on the estimation part (the validation fit of each candidate is reported).
+(na_max, na_max, nk) model on the estimation part; then every (na, nb ≤ na) is fitted and the
+order is the **simplest that fits as well**: among the candidates without spurious dynamics
+(:func:`spurious_dynamics`: a lightly damped pole pair beyond the excited band, a pole that
+cancels a zero) the best by Akaike's criterion N·log V + 2p, then the fewest parameters whose
+loss is not significantly larger (F-test at :data:`F_LEVEL`, or less than
+:data:`MIN_IMPROVEMENT` relative) — :func:`_parsimonious`.  Each candidate's AIC, loss,
+validation fit, flags and F-test are in ``candidates``.
 
 Validation, on the held-out last part of the record (the model simulated over the whole
 record, so initial conditions are exact): fit % = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); residual
@@ -66,7 +71,8 @@ from .statespace import warp
 
 __all__ = ['IdentificationError', 'IdData', 'PemModel', 'Identification', 'check_data',
            'fit_arx', 'fit_pem', 'select_delay', 'validate_model', 'identify',
-           'continuous_equivalent', 'propose_w3', 'etfe', 'CHI2_99_2', 'W3_MARGIN', 'W3_FLOOR']
+           'continuous_equivalent', 'propose_w3', 'etfe', 'excited_band', 'spurious_dynamics',
+           'CHI2_99_2', 'W3_MARGIN', 'W3_FLOOR']
 
 CHI2_99_2 = float(np.sqrt(stats.chi2.ppf(0.99, 2)))   #: 99 % radius factor of a 2-D Gaussian
 W3_MARGIN = 1.5            #: |W3| ≥ margin × estimated relative error (stated in the report)
@@ -95,6 +101,7 @@ class IdData:
     r: np.ndarray = None
     limits: tuple = (-np.inf, np.inf)
     excitation: str = ''
+    known_by: str = ''        #: how the experiment is known (record, a flag, inferred)
 
     @property
     def closed_loop(self):
@@ -476,6 +483,74 @@ class Identification:
                 'candidates': self.candidates}
 
 
+#: a more complex model is taken only if it lowers the loss significantly (F-test at this
+#: level) AND by at least MIN_IMPROVEMENT (relative): a fit statistically the same is not worth
+#: the parameters (they buy noise, and spurious dynamics)
+F_LEVEL = 0.99
+MIN_IMPROVEMENT = 0.01
+#: candidate dynamics the data cannot support: a pole pair lighter than this damping ratio
+#: beyond the excited band, or a pole this close to a zero (in the z-plane: they cancel)
+ZETA_SPURIOUS = 0.05
+CANCEL_DISTANCE = 0.02
+#: the excited band ends where this fraction of the excitation's power is reached
+BAND_POWER = 0.95
+
+
+def excited_band(data):
+    """ω [rad/s] below which :data:`BAND_POWER` of the excitation's power lies (the input u
+    open loop, the reference closed loop; Welch)."""
+    x = np.asarray(data.r if data.closed_loop else data.u, float)
+    f, pxx = signal.welch(x - x.mean(), fs=1.0 / data.te, nperseg=min(1024, len(x) // 4))
+    c = np.cumsum(pxx)
+    if c[-1] <= 0:
+        return float(np.pi / data.te)
+    return float(2 * np.pi * f[min(np.searchsorted(c, BAND_POWER * c[-1]), len(f) - 1)])
+
+
+def spurious_dynamics(model, band_edge):
+    """What in ``model`` the data cannot support, in words (empty: nothing): a lightly damped
+    pole pair (ζ < :data:`ZETA_SPURIOUS`) above the excited band, a pole within
+    :data:`CANCEL_DISTANCE` of a zero (z-plane)."""
+    out = []
+    poles = model.poles()
+    for p in poles[poles.imag > 1e-9]:
+        s = np.log(p) / model.te
+        wn, zeta = abs(s), -s.real / abs(s)
+        if zeta < ZETA_SPURIOUS and s.imag > band_edge:
+            out.append(f'pole pair ζ = {zeta:.3g} at {s.imag:.0f} rad/s, beyond the excited '
+                       f'band ({band_edge:.0f} rad/s)')
+    zeros = np.roots(model.Bq) if model.nb > 1 else np.zeros(0)
+    for p in poles:
+        if zeros.size:
+            d = float(np.min(np.abs(zeros - p)))
+            if d < CANCEL_DISTANCE:
+                out.append(f'pole {p:.4g} cancels a zero (distance {d:.2g})')
+    return out
+
+
+def _parsimonious(fits, n_est):
+    """The simplest candidate whose fit is statistically the same as the best one's (the
+    least AIC among those without spurious dynamics); marks ``chosen`` and the F-test."""
+    ok = [(c, m) for c, m in fits if not c['flags']] or fits
+    best_c, best_m = min(ok, key=lambda cm: cm[0]['aic'])
+    chosen = (best_c, best_m)
+    for c, m in sorted(ok, key=lambda cm: (cm[0]['parameters'], cm[0]['na'])):
+        dp = best_c['parameters'] - c['parameters']
+        if dp <= 0:
+            continue
+        dof = max(n_est - best_c['parameters'], 1)
+        f_stat = (c['ssr'] - best_c['ssr']) / dp / (best_c['ssr'] / dof)
+        f_crit = float(stats.f.ppf(F_LEVEL, dp, dof))
+        gain = (c['ssr'] - best_c['ssr']) / c['ssr']
+        c['versus_best'] = {'F': float(f_stat), 'F_crit': f_crit, 'loss_reduction': gain}
+        if f_stat < f_crit or gain < MIN_IMPROVEMENT:
+            chosen = (c, m)
+            break
+    for c, _m in fits:
+        c['chosen'] = c is chosen[0]
+    return chosen[1]
+
+
 def _grid(te, n=400):
     return np.logspace(np.log10(0.1), np.log10(np.pi / te * (1 - 1e-6)), n)
 
@@ -490,7 +565,8 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
     candidates = []
     if order is None:
         nk, _ = select_delay(u, y, data.te, nk_max, n_est, na_max)
-        best = None
+        edge = excited_band(data)
+        fits = []
         for na in range(1, na_max + 1):
             for nb in range(1, na + 1):
                 try:
@@ -500,15 +576,17 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
                     continue
                 if np.any(np.abs(m.poles()) >= 1.0):
                     continue
-                aic = n_est * np.log(m.sigma2) + 2 * (na + nb)
-                fitv = validate_model(m, u, y, n_est, noise_order)['fit_pct']
-                candidates.append({'na': na, 'nb': nb, 'nk': nk, 'aic': float(aic),
-                                   'fit_pct': fitv})
-                if best is None or aic < best[0]:
-                    best = (aic, m)
-        if best is None:
-            raise IdentificationError('no model order up to na = {na_max} fits this data')
-        model = best[1]
+                p = na + nb + 2 * noise_order
+                ssr = m.sigma2 * max(n_est - p, 1)
+                cand = {'na': na, 'nb': nb, 'nk': nk, 'parameters': p,
+                        'aic': float(n_est * np.log(m.sigma2) + 2 * p), 'ssr': float(ssr),
+                        'fit_pct': validate_model(m, u, y, n_est, noise_order)['fit_pct'],
+                        'flags': spurious_dynamics(m, edge)}
+                candidates.append(cand)
+                fits.append((cand, m))
+        if not fits:
+            raise IdentificationError(f'no model order up to na = {na_max} fits this data')
+        model = _parsimonious(fits, n_est)
     else:
         na, nb, nk = (int(v) for v in order)
         if na < 0 or nb < 1 or nk < 1:
@@ -531,14 +609,16 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
                           candidates, n_est, data, delay)
 
 
-def parameter_yaml(ident, base, source=''):
+def parameter_yaml(ident, base, source='', rig=True):
     """ROS 2 parameter YAML: ``base`` (flat validated params) with the identified plant and
-    the proposed W3; the experiment's excitation switched off.  The simulated rig
-    (``plant`` node section) keeps the recording's plant."""
+    the proposed W3; the experiment's excitation switched off.  With ``rig`` (the recording
+    carries its plant: the simulated rig) the ``plant`` node section keeps the recording's
+    plant; without, no such section is written (the recording does not say what the rig
+    was)."""
     import yaml
     flat = dict(base)
     rig = {'num': list(flat['plant.num']), 'den': list(flat['plant.den']),
-           'delay': int(flat.get('plant.delay', 0))}
+           'delay': int(flat.get('plant.delay', 0))} if rig else None
     flat.update(ident.plant_params())
     flat['model.num'], flat['model.den'] = [], []
     flat['hinf.w3.num'] = [float(v) for v in ident.w3_num]
@@ -562,7 +642,10 @@ def parameter_yaml(ident, base, source=''):
             'its nk - 1 samples of dead time.\n'
             f'# hinf.w3: covers {ident.margin} x the estimated relative model error '
             '(99 % parameter band + continuous representation error) up to pi/Te.\n'
-            '# The `plant` section keeps the simulated rig (plant_node) on the recorded plant.\n')
-    doc = {'/**': {'ros__parameters': tree},
-           'plant': {'ros__parameters': {'plant': rig}}}
+            + ('# The `plant` section keeps the simulated rig (plant_node) on the recorded '
+               'plant.\n' if rig else '# The recording does not say what the rig was: no `plant` '
+               'section.\n'))
+    doc = {'/**': {'ros__parameters': tree}}
+    if rig:
+        doc['plant'] = {'ros__parameters': {'plant': rig}}
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)

@@ -1,7 +1,8 @@
 """The identification report (``rgpc identify --report DIR``): measured vs identified frequency
 response with the 99 % band, the proposed 1/|W3| against the estimated relative error,
 validation plots, and the design from the identified model closed around it (and around the
-recording's own plant, which is the simulated rig when the experiment ran on plant_node)."""
+recording's own plant, which is the simulated rig when the experiment ran on plant_node; none
+when the recording does not carry one: ``recorded`` None)."""
 
 import os
 
@@ -43,9 +44,11 @@ def write_report(ident, base, recorded, out_dir, source=''):
     plt = _plt()
     m, te, w = ident.model, ident.model.te, ident.w
     g = m.freqresp(w)
-    rig = discretize(ContinuousPlant.from_params(recorded), te)
-    z = np.exp(1j * w * te)
-    g_rig = evaluate(rig.qB, z) / evaluate(rig.A, z)
+    g_rig = None
+    if recorded is not None:           # the recording says what the rig was
+        rig = discretize(ContinuousPlant.from_params(recorded), te)
+        z = np.exp(1j * w * te)
+        g_rig = evaluate(rig.qB, z) / evaluate(rig.A, z)
     figs = []
     # 1. frequency response with band
     wm, gm, coh = etfe(ident.data)
@@ -54,13 +57,15 @@ def write_report(ident, base, recorded, out_dir, source=''):
     a1.semilogx(w, _db(g), 'b', label=f'identified ({m.order_str()})')
     a1.fill_between(w, _db(np.abs(g) * np.maximum(1 - ident.band, 1e-6)),
                     _db(np.abs(g) * (1 + ident.band)), color='b', alpha=0.2, label='99 % band')
-    a1.semilogx(w, _db(g_rig), 'k--', lw=1, label="recording's plant.num/den")
+    if g_rig is not None:
+        a1.semilogx(w, _db(g_rig), 'k--', lw=1, label="recording's plant.num/den")
     a1.set_ylabel('|G| [dB]')
     a1.legend(fontsize=8)
     a1.grid(True, which='both', alpha=0.3)
     a2.semilogx(wm, np.degrees(np.unwrap(np.angle(gm))), '.', ms=3, color='gray')
     a2.semilogx(w, np.degrees(np.unwrap(np.angle(g))), 'b')
-    a2.semilogx(w, np.degrees(np.unwrap(np.angle(g_rig))), 'k--', lw=1)
+    if g_rig is not None:
+        a2.semilogx(w, np.degrees(np.unwrap(np.angle(g_rig))), 'k--', lw=1)
     a2.set_ylabel('phase [deg]')
     a2.set_xlabel(f'ω [rad/s] (Nyquist {np.pi / te:.0f})')
     a2.grid(True, which='both', alpha=0.3)
@@ -71,8 +76,9 @@ def write_report(ident, base, recorded, out_dir, source=''):
     ax.loglog(w, ident.band, 'b', label='99 % relative band r(ω)')
     ax.loglog(w, np.maximum(ident.cont_error, 1e-12), 'c', label='continuous-equivalent error')
     ax.loglog(w, ident.target, 'm', label=f'{ident.margin} × (e_c + r(1 + e_c))')
-    ax.loglog(w, np.abs(g - g_rig) / np.abs(g_rig), 'k--', lw=1,
-              label="|Ĝ − G_rec|/|G_rec| (recording's plant)")
+    if g_rig is not None:
+        ax.loglog(w, np.abs(g - g_rig) / np.abs(g_rig), 'k--', lw=1,
+                  label="|Ĝ − G_rec|/|G_rec| (recording's plant)")
     ax.loglog(w, w3, 'r', lw=2, label='proposed |W3|')
     ax.set_xlabel('ω [rad/s]')
     ax.set_title('relative model error and the proposed W3')
@@ -130,14 +136,23 @@ def write_report(ident, base, recorded, out_dir, source=''):
         for f in ('fig3_stability_robustness.png', 'fig4_nominal_performance.png'):
             os.replace(os.path.join(out_dir, f), os.path.join(out_dir, 'id_' + f))
         an_id = des.analysis()
-        an_rec = closed_around(des, ContinuousPlant.from_params(recorded))
-        md += ['## Design from the identified model', '',
-               '| law | max abs(W1·Sd) / abs(W3·Sc), identified model | same, recording\'s '
-               'plant | stable on the recording\'s plant |', '|---|---|---|---|']
+        an_rec = closed_around(des, ContinuousPlant.from_params(recorded)) \
+            if recorded is not None else None
+        md += ['## Design from the identified model', '']
+        if an_rec is None:
+            md += ['The recording does not say what the rig was: the laws are closed around '
+                   'the identified model only.', '',
+                   '| law | max abs(W1·Sd) / abs(W3·Sc), identified model |', '|---|---|']
+        else:
+            md += ['| law | max abs(W1·Sd) / abs(W3·Sc), identified model | same, '
+                   "recording's plant | stable on the recording's plant |", '|---|---|---|---|']
         for n in des.laws:
-            a, b = an_id[n], an_rec[n]
-            md.append(f'| {n} | {a["w1sd_peak"]:.4g} / {a["w3sc_peak"]:.4g} | '
-                      f'{b["w1sd_peak"]:.4g} / {b["w3sc_peak"]:.4g} | {b["stable"]} |')
+            a = an_id[n]
+            row = f'| {n} | {a["w1sd_peak"]:.4g} / {a["w3sc_peak"]:.4g} |'
+            if an_rec is not None:
+                b = an_rec[n]
+                row += f' {b["w1sd_peak"]:.4g} / {b["w3sc_peak"]:.4g} | {b["stable"]} |'
+            md.append(row)
         md.append('')
     md += [f'![{os.path.basename(f)}]({os.path.basename(f)})' for f in figs]
     path = os.path.join(out_dir, 'report.md')

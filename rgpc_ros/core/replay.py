@@ -367,7 +367,9 @@ def _te_from_stamps(stamps):
     step = float(np.median(d))
     if step <= 0:
         return None, len(u)
-    k = np.rint((u - u[0]) / step)
+    # sample indices step by step (each step a whole number of periods, ± the jitter), so an
+    # error of the median does not accumulate over the run
+    k = np.concatenate([[0.0], np.cumsum(np.maximum(np.rint(d / step), 1.0))])
     kk = k - k.mean()
     te = float(kk @ (u - u[0] - (u - u[0]).mean()) / (kk @ kk)) / _NS
     return float(f'{te:.6g}'), len(u) - 1
