@@ -37,7 +37,8 @@ order is the **simplest that fits as well**: among the candidates without spurio
 (:func:`spurious_dynamics`: a lightly damped pole pair beyond the excited band, a pole that
 cancels a zero) the best by Akaike's criterion N·log V + 2p, then the fewest parameters whose
 loss is not significantly larger (F-test at :data:`F_LEVEL`, or less than
-:data:`MIN_IMPROVEMENT` relative) — :func:`_parsimonious`.  Each candidate's AIC, loss,
+:data:`MIN_IMPROVEMENT` relative) — :func:`_parsimonious`; on at most :data:`ORDER_SAMPLES`
+estimation samples, the chosen order then fitted on all.  Each candidate's AIC, loss,
 validation fit, flags and F-test are in ``candidates``.
 
 Validation, on the held-out last part of the record (the model simulated over the whole
@@ -217,16 +218,34 @@ def _regressor(u, y, na, nb, nk):
     return np.column_stack(cols) if cols else np.zeros((len(rows), 0)), y[rows]
 
 
+#: a regression whose column-scaled condition number exceeds this is rank deficient (solved
+#: through its Gram matrix: tall LAPACK factorizations crawl on a loaded machine, a 10×10 one
+#: does not; 1e7 keeps the squared condition within double precision)
+RANK_CONDITION = 1e7
+
+
+def _lstsq(phi, yy):
+    """(θ, condition) of min ‖yy − φθ‖ by the normal equations of the column-scaled φ."""
+    scale = np.linalg.norm(phi, axis=0)
+    scale[scale == 0] = 1.0
+    ps = phi / scale
+    gram = ps.T @ ps
+    lam = np.linalg.eigvalsh(gram)
+    cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else np.inf
+    if not cond < RANK_CONDITION:
+        return None, cond
+    return linalg.solve(gram, ps.T @ yy, assume_a='pos') / scale, cond
+
+
 def fit_arx(u, y, na, nb, nk):
     """Least-squares ARX; returns (A, B, loss).  IdentificationError when rank deficient."""
     phi, yy = _regressor(u, y, na, nb, nk)
-    sv = np.linalg.svd(phi, compute_uv=False)
-    if sv.size == 0 or sv[-1] <= 1e-10 * sv[0]:
+    th, cond = _lstsq(phi, yy) if phi.size else (None, np.inf)
+    if th is None:
         raise IdentificationError(
             f'order the data cannot support: na={na} nb={nb} nk={nk} is not identifiable '
-            f'from this input (regression rank deficient, condition {sv[0] / max(sv[-1], 1e-300):.1e}); '
+            f'from this input (regression rank deficient, condition {cond:.1e}); '
             'lower the order or excite more frequencies')
-    th, *_ = np.linalg.lstsq(phi, yy, rcond=None)
     e = yy - phi @ th
     return np.concatenate([[1.0], th[:na]]), th[na:], float(np.mean(e ** 2))
 
@@ -252,7 +271,10 @@ def fit_pem(u, y, na, nb, nk, te, n_est=None, noise_order=0):
     # B re-fitted by least squares with A fixed (a better start than ARX's biased B)
     xs = signal.lfilter([1.0], a0, ue)
     cols = [np.concatenate([np.zeros(nk + i), xs[:n_est - nk - i]]) for i in range(nb)]
-    b0 = np.linalg.lstsq(np.column_stack(cols), ye, rcond=None)[0]
+    b0, _ = _lstsq(np.column_stack(cols), ye)
+    if b0 is None:
+        raise IdentificationError(f'order the data cannot support: na={na} nb={nb} nk={nk} '
+                                  '(B not identifiable from this input)')
     nc = int(noise_order)
     x0 = np.concatenate([a0[1:], b0, np.zeros(2 * nc)])
     scale = max(np.std(ye), 1e-12)
@@ -326,7 +348,8 @@ def _xcorr(a, b, lags):
     b = b - b.mean()
     n = len(a)
     den = n * a.std() * b.std()
-    return np.array([a[t:] @ b[:n - t] / den for t in lags])
+    full = signal.correlate(a, b, mode='full', method='fft')    # index n − 1 + τ
+    return np.array([full[n - 1 + t] / den for t in lags])
 
 
 def validate_model(model, u, y, n_est, noise_order=0):
@@ -492,6 +515,8 @@ MIN_IMPROVEMENT = 0.01
 #: beyond the excited band, or a pole this close to a zero (in the z-plane: they cancel)
 ZETA_SPURIOUS = 0.05
 CANCEL_DISTANCE = 0.02
+#: the automatic delay and order are chosen on at most this many estimation samples
+ORDER_SAMPLES = 8000
 #: the excited band ends where this fraction of the excitation's power is reached
 BAND_POWER = 0.95
 
@@ -564,29 +589,34 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
     check_data(data, n_params=sum(order[:2]) + 2 * noise_order if order else 0)
     candidates = []
     if order is None:
-        nk, _ = select_delay(u, y, data.te, nk_max, n_est, na_max)
+        # delay and order from the first ORDER_SAMPLES estimation samples (the structure is
+        # plain there; a long record then only costs the final fit)
+        n_sel = min(n_est, ORDER_SAMPLES)
+        nk, _ = select_delay(u, y, data.te, nk_max, n_sel, na_max)
         edge = excited_band(data)
         fits = []
         for na in range(1, na_max + 1):
             for nb in range(1, na + 1):
                 try:
-                    m = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
+                    m = fit_pem(u, y, na, nb, nk, data.te, n_sel, noise_order)
                     continuous_equivalent(m)       # a candidate must have one
                 except IdentificationError:
                     continue
                 if np.any(np.abs(m.poles()) >= 1.0):
                     continue
                 p = na + nb + 2 * noise_order
-                ssr = m.sigma2 * max(n_est - p, 1)
+                ssr = m.sigma2 * max(n_sel - p, 1)
                 cand = {'na': na, 'nb': nb, 'nk': nk, 'parameters': p,
-                        'aic': float(n_est * np.log(m.sigma2) + 2 * p), 'ssr': float(ssr),
+                        'aic': float(n_sel * np.log(m.sigma2) + 2 * p), 'ssr': float(ssr),
                         'fit_pct': validate_model(m, u, y, n_est, noise_order)['fit_pct'],
                         'flags': spurious_dynamics(m, edge)}
                 candidates.append(cand)
                 fits.append((cand, m))
         if not fits:
             raise IdentificationError(f'no model order up to na = {na_max} fits this data')
-        model = _parsimonious(fits, n_est)
+        model = _parsimonious(fits, n_sel)
+        if n_sel < n_est:
+            model = fit_pem(u, y, model.na, model.nb, nk, data.te, n_est, noise_order)
     else:
         na, nb, nk = (int(v) for v in order)
         if na < 0 or nb < 1 or nk < 1:

@@ -375,22 +375,27 @@ class RecordingReader:
                     OSError):
                 return None
 
-    def messages(self, topics=None):
-        """Every message (of ``topics`` when given: a set of topic names)."""
+    def messages(self, topics=None, log_time_order=True):
+        """Every message (of ``topics`` when given: a set of topic names); in file order
+        without ``log_time_order`` (cheaper: no merge of the chunks)."""
         for name, summary in zip(self.files, self._summaries):
             if summary is not None:
-                yield from self._indexed(name, topics)
+                yield from self._indexed(name, topics, log_time_order)
             else:
                 yield from self._stream(name, topics)
 
     @staticmethod
-    def _indexed(name, topics):
+    def _indexed(name, topics, log_time_order):
         from mcap.reader import make_reader
         with open(name, 'rb') as fh:
             reader = make_reader(fh)
+            summary = reader.get_summary()
+            if not log_time_order and summary.chunk_indexes:
+                yield from _chunk_messages(fh, summary, topics)
+                return
             for schema, channel, message in reader.iter_messages(
                     topics=list(topics) if topics is not None else None,
-                    log_time_order=True):
+                    log_time_order=log_time_order):
                 yield (channel.topic, schema.name if schema else '', message.log_time,
                        message.publish_time, message.data)
 
@@ -426,6 +431,48 @@ class RecordingReader:
         self.complete = False
         self.note = (f'truncated file: recovered {n} messages from the complete chunks '
                      f'({note})')
+
+
+_RECORD = struct.Struct('<BQ')             # opcode, length
+_MESSAGE = struct.Struct('<HIQQ')          # channel id, sequence, log time, publish time
+_OP_MESSAGE = 0x05
+
+
+def _chunk_messages(fh, summary, topics):
+    """The messages of every chunk in file order, parsed straight from the decompressed
+    bytes (MCAP spec: Message = opcode 0x05, uint64 length, uint16 channel_id, uint32
+    sequence, uint64 log_time, uint64 publish_time, data) — the mcap package's record
+    objects cost several times more per message on a long recording."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+    chans = {}
+    for cid, c in summary.channels.items():
+        if topics is None or c.topic in topics:
+            sch = summary.schemas.get(c.schema_id)
+            chans[cid] = (c.topic, sch.name if sch else '')
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        if topics is not None and not any(cid in chans for cid in ci.message_index_offsets):
+            continue
+        fh.seek(ci.chunk_start_offset + _RECORD.size)
+        chunk = Chunk.read(ReadDataStream(fh))
+        if chunk.compression == 'zstd':
+            import zstandard
+            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == 'lz4':
+            import lz4.frame
+            data = lz4.frame.decompress(chunk.data)
+        else:
+            data = bytes(chunk.data)
+        o, end = 0, len(data)
+        while o + _RECORD.size <= end:
+            op, ln = _RECORD.unpack_from(data, o)
+            o += _RECORD.size
+            if op == _OP_MESSAGE:
+                cid, _seq, log_ns, pub_ns = _MESSAGE.unpack_from(data, o)
+                ch = chans.get(cid)
+                if ch is not None:
+                    yield ch[0], ch[1], log_ns, pub_ns, data[o + _MESSAGE.size:o + ln]
+            o += ln
 
 
 def read_messages(path):

@@ -182,19 +182,33 @@ def _kind(schema):
 
 class _Decoders:
     """CDR → message, by schema name: JointState through the package's fast reader
-    (:mod:`rgpc_ros.cdr`), everything else (and any JointState it does not take) through
+    (:mod:`rgpc_ros.cdr`: a message with the last one's layout by its arrays alone), a
+    Float64MultiArray with an empty layout directly, everything else (and any JointState it does not take) through
     mcap_ros2's decoder built from the schema text stored in the recording."""
 
     def __init__(self, reader):
-        self.reader, self.cache = reader, {}
+        self.reader, self.cache, self.layouts = reader, {}, {}
 
     def __call__(self, schema, data):
+        if _kind(schema) == _ARRAY:
+            msg = _float64_array(data)
+            if msg is not None:
+                return msg
         if _kind(schema) == _JOINT_STATE:
-            from ..cdr import CdrError, decode_joint_state
+            from ..cdr import CdrError, JointStateLayout, decode_joint_state
+            layout = self.layouts.get(schema)
+            msg = layout.unpack(data) if layout is not None else None
+            if msg is not None:            # the same layout as the last one: arrays only
+                return msg
             try:
-                return decode_joint_state(data)
+                msg = decode_joint_state(data)
             except CdrError:
-                pass
+                msg = None
+            if msg is not None:
+                self.layouts[schema] = JointStateLayout(
+                    msg.name, msg.header.frame_id, len(msg.position), len(msg.velocity),
+                    len(msg.effort))
+                return msg
         dec = self.cache.get(schema)
         if dec is None:
             from mcap.records import Schema
@@ -206,6 +220,28 @@ class _Decoders:
                 raise RgpcError(f'{self.reader.path}: cannot decode {schema}')
             self.cache[schema] = dec
         return dec(bytes(data))
+
+
+class _Data:
+    __slots__ = ('data',)
+
+    def __init__(self, data):
+        self.data = data
+
+
+def _float64_array(data):
+    """std_msgs/Float64MultiArray from little-endian CDR with an empty layout (what
+    ros2_control's command topics carry), or None (then mcap_ros2 decodes it): encapsulation
+    (4 bytes), dim count (uint32) = 0, data_offset (uint32), data count (uint32), 8-aligned
+    float64s."""
+    import struct
+    if len(data) < 16 or data[1] != 1:
+        return None
+    ndim, _offset, n = struct.unpack_from('<III', data, 4)
+    start = 4 + ((16 - 4 + 7) // 8) * 8 if n else 16
+    if ndim or start + 8 * n > len(data):
+        return None
+    return _Data(struct.unpack_from(f'<{n}d', data, start))
 
 
 def _stamp(msg):
@@ -228,6 +264,14 @@ class _Series:
         self.stamp.append(-1 if stamp is None else stamp)
         self.log.append(log)
         self.values.append(values)
+
+    def sort(self):
+        """Into log-time order (read in file order; stable for equal times)."""
+        order = np.argsort(np.array(self.log, np.int64), kind='stable')
+        if np.any(np.diff(order) != 1):
+            self.stamp = [self.stamp[i] for i in order]
+            self.log = [self.log[i] for i in order]
+            self.values = [self.values[i] for i in order]
 
     def arrays(self, sel=None):
         """(stamps, log times) as int64 arrays; a topic stamped 0 throughout (a driver that
@@ -252,7 +296,7 @@ def _read(reader, mp):
     series = {r: _Series() for r in ('measurement', 'command', 'reference', 'disturbance',
                                      'clock')}
     laws = []
-    for topic, schema, log_ns, _pub, data in reader.messages(wanted):
+    for topic, schema, log_ns, _pub, data in reader.messages(wanted, log_time_order=False):
         kind = _kind(schema)
         if topic == CLOCK and topic not in roles.values():
             ns = stamp_ns_of_cdr(bytes(data[:12]))
@@ -298,6 +342,8 @@ def _read(reader, mp):
                 ser.reason = ser.reason or f'{topic}: unreadable message ({exc})'
                 continue
             ser.add(_stamp(msg) if stamped else None, log_ns, vals)
+    for ser in series.values():
+        ser.sort()
     return series, laws
 
 
