@@ -4,9 +4,7 @@ package), identified with `--auto`: na = 3 every time, no spurious lightly dampe
 and the candidates' figures say why (AIC, loss, F-test against the best, flags).
 
 Plants: the paper's G(s) = 9000/(s³ + 30 s² + 700 s + 1000) and a hold-out never used while
-the selection was written, G(s) = 10000/((s + 4)(s² + 20 s + 500)).  Under Akaike's
-criterion alone the paper's plant came out as na = 4 for seed 2 (a pole that nearly cancels a
-zero) and na = 5 with a pole pair of ζ ≈ 0.003 near 230 rad/s ranks among the first."""
+the selection was written, G(s) = 10000/((s + 4)(s² + 20 s + 500))."""
 
 import control
 import numpy as np
@@ -20,22 +18,26 @@ pytestmark = pytest.mark.timeout(600)
 PLANTS = {'paper': control.tf([9000.0], [1.0, 30.0, 700.0, 1000.0]),
           'holdout': control.tf([10000.0], np.polymul([1.0, 4.0], [1.0, 20.0, 500.0]))}
 TE = 0.01
-AMPLITUDE = 0.5
 
 
-def experiment(plant, seed, n=4001):
+def experiment(plant, seed, n=4001, amplitude=0.5):
     rng = np.random.default_rng(seed)
-    u = AMPLITUDE * np.repeat(rng.integers(0, 2, n // 4 + 1) * 2.0 - 1.0, 4)[:n]
+    u = amplitude * np.repeat(rng.integers(0, 2, n // 4 + 1) * 2.0 - 1.0, 4)[:n]
     gd = control.c2d(plant, TE, 'zoh')
     num, den = np.ravel(gd.num[0][0]), np.ravel(gd.den[0][0])
     y = signal.lfilter(np.concatenate([np.zeros(len(den) - len(num)), num]), den, u)
     return IdData(u=u, y=y + rng.normal(0.0, np.sqrt(0.001), n), te=TE)
 
 
-@pytest.mark.parametrize('name', list(PLANTS))
-@pytest.mark.parametrize('seed', [0, 1, 2])
-def test_third_order_plant_identified_with_na_3(name, seed):
-    ident = identify(experiment(PLANTS[name], seed))
+#: (plant, seed, PRBS amplitude): at ±0.15 (fit 80 %) Akaike's criterion alone takes na = 5,
+#: nb = 3 for the paper's plant with seed 4 (checked by hand: this test then fails)
+CASES = [('paper', 0, 0.5), ('paper', 1, 0.5), ('paper', 4, 0.15),
+         ('holdout', 0, 0.5), ('holdout', 1, 0.5), ('holdout', 2, 0.5)]
+
+
+@pytest.mark.parametrize('name, seed, amplitude', CASES)
+def test_third_order_plant_identified_with_na_3(name, seed, amplitude):
+    ident = identify(experiment(PLANTS[name], seed, amplitude=amplitude))
     m = ident.model
     s = np.log(m.poles().astype(complex)) / TE
     zeta = -s.real / np.abs(s)
