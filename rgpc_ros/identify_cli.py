@@ -150,10 +150,9 @@ def cmd_identify(args, out):
         print(f'{args.run}: {line}', file=out)
     print(f'{args.run}: {len(data.y)} samples, excitation {data.excitation}, '
           f'{"closed" if data.closed_loop else "open"} loop ({data.known_by})', file=out)
-    print(f'method: {ident.method}; order {m.order_str()} '
-          f'({"the simplest that fits as well (AIC, F-test)" if not args.order else "given"}'
-          f'{"; " + str(len(ident.candidates)) + " candidates in --json" if ident.candidates else ""})',
-          file=out)
+    how = 'given' if args.order else (f'the simplest that fits as well (AIC, F-test); '
+                                      f'{len(ident.candidates)} candidates in --json')
+    print(f'method: {ident.method}; order {m.order_str()} ({how})', file=out)
     print(f'  A = {np.array2string(m.A, precision=6)}', file=out)
     print(f'  B = {np.array2string(m.carima_B, precision=6)}  (q^-1 B/A, ascending q^-1)',
           file=out)

@@ -36,8 +36,8 @@ Order and delay (``auto``): nk is the delay that minimizes the output-error loss
 order is the **simplest that fits as well**: among the candidates without spurious dynamics
 (:func:`spurious_dynamics`: a lightly damped pole pair beyond the excited band, a pole that
 cancels a zero) the best by Akaike's criterion N·log V + 2p, then the least (na, nb) whose
-loss is not significantly larger (F-test at :data:`F_LEVEL`; at equal or more parameters an
-AIC within :data:`AIC_SAME`) — :func:`_parsimonious`; on at most :data:`ORDER_SAMPLES`
+loss, with fewer parameters, is not significantly larger (F-test at :data:`F_LEVEL`) —
+:func:`_parsimonious`; on at most :data:`ORDER_SAMPLES`
 estimation samples, the chosen order then fitted on all.  Each candidate's AIC, loss,
 validation fit, flags and F-test are in ``candidates``.
 
@@ -510,12 +510,10 @@ class Identification:
 
 
 #: a more complex model is taken only if it lowers the loss significantly (F-test at this
-#: level); at as many parameters or more, a smaller na only within AIC_SAME of the best (AIC
-#: differences below 2 carry no evidence).  No minimum relative improvement on top: at a high
-#: signal-to-noise ratio a real B coefficient lowers the loss by 0.2 % only, and dropping it
-#: biases the model where the excitation is weak (the 99 % band then misses the plant)
+#: level).  No minimum relative improvement on top: at a high signal-to-noise ratio a real B
+#: coefficient lowers the loss by 0.2 % only, and dropping it biases the model where the
+#: excitation is weak (the 99 % band then misses the plant)
 F_LEVEL = 0.95
-AIC_SAME = 2.0
 #: candidate dynamics the data cannot support: a pole pair lighter than this damping ratio
 #: beyond the excited band, or a pole this close to a zero (in the z-plane: they cancel)
 ZETA_SPURIOUS = 0.05
@@ -559,27 +557,22 @@ def spurious_dynamics(model, band_edge):
 
 
 def _parsimonious(fits, n_est):
-    """The candidate of least (na, nb) whose fit is statistically the same as the best one's
-    (the least AIC among those without spurious dynamics): fewer parameters, an F-test at
-    :data:`F_LEVEL` that finds no significant loss; as many or more, an AIC within
-    :data:`AIC_SAME`.  Marks ``chosen`` and records the test (``versus_best``)."""
+    """The candidate of least (na, nb) with fewer parameters than the best one (the least AIC
+    among those without spurious dynamics) whose loss an F-test at :data:`F_LEVEL` finds not
+    significantly larger; else the best.  Marks ``chosen`` and records each test
+    (``versus_best``)."""
     ok = [(c, m) for c, m in fits if not c['flags']] or fits
     best_c, best_m = min(ok, key=lambda cm: cm[0]['aic'])
     chosen = (best_c, best_m)
     for c, m in sorted(ok, key=lambda cm: (cm[0]['na'], cm[0]['nb'])):
-        if c is best_c:
-            break
         dp = best_c['parameters'] - c['parameters']
-        if dp > 0:
-            dof = max(n_est - best_c['parameters'], 1)
-            f_stat = (c['ssr'] - best_c['ssr']) / dp / (best_c['ssr'] / dof)
-            f_crit = float(stats.f.ppf(F_LEVEL, dp, dof))
-            c['versus_best'] = {'F': float(f_stat), 'F_crit': f_crit}
-            same = f_stat < f_crit
-        else:
-            c['versus_best'] = {'aic_difference': c['aic'] - best_c['aic']}
-            same = c['aic'] - best_c['aic'] < AIC_SAME
-        if same:
+        if dp <= 0:
+            continue
+        dof = max(n_est - best_c['parameters'], 1)
+        f_stat = (c['ssr'] - best_c['ssr']) / dp / (best_c['ssr'] / dof)
+        f_crit = float(stats.f.ppf(F_LEVEL, dp, dof))
+        c['versus_best'] = {'F': float(f_stat), 'F_crit': f_crit}
+        if f_stat < f_crit:
             chosen = (c, m)
             break
     for c, _m in fits:

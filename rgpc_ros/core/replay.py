@@ -183,7 +183,8 @@ def _kind(schema):
 class _Decoders:
     """CDR → message, by schema name: JointState through the package's fast reader
     (:mod:`rgpc_ros.cdr`: a message with the last one's layout by its arrays alone), a
-    Float64MultiArray with an empty layout directly, everything else (and any JointState it does not take) through
+    Float64MultiArray with an empty layout directly, everything else (and any JointState it
+    does not take) through
     mcap_ros2's decoder built from the schema text stored in the recording."""
 
     def __init__(self, reader):
