@@ -218,21 +218,28 @@ def _regressor(u, y, na, nb, nk):
     return np.column_stack(cols) if cols else np.zeros((len(rows), 0)), y[rows]
 
 
-#: a regression whose column-scaled condition number exceeds this is rank deficient (solved
-#: through its Gram matrix: tall LAPACK factorizations crawl on a loaded machine, a 10×10 one
-#: does not; 1e7 keeps the squared condition within double precision)
-RANK_CONDITION = 1e7
+#: a regression whose column-scaled condition number exceeds this is rank deficient
+RANK_CONDITION = 1e10
+#: longer regressions are solved through their Gram matrix (tall LAPACK factorizations crawl
+#: on a loaded machine, a 10×10 one does not; refined twice, it is as accurate here)
+GRAM_ROWS = 10_000
 
 
 def _lstsq(phi, yy):
-    """(θ, condition) of min ‖yy − φθ‖ by the normal equations of the column-scaled φ."""
+    """(θ, condition) of min ‖yy − φθ‖ (θ None when rank deficient)."""
     scale = np.linalg.norm(phi, axis=0)
     scale[scale == 0] = 1.0
     ps = phi / scale
+    if len(ps) <= GRAM_ROWS:
+        sv = np.linalg.svd(ps, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+        if not cond < RANK_CONDITION:
+            return None, cond
+        return np.linalg.lstsq(phi, yy, rcond=None)[0], cond
     gram = ps.T @ ps
     lam = np.linalg.eigvalsh(gram)
     cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else np.inf
-    if not cond < RANK_CONDITION:
+    if not cond < min(RANK_CONDITION, 1e7):      # the normal equations square it
         return None, cond
     th = linalg.solve(gram, ps.T @ yy, assume_a='pos')
     for _ in range(2):                 # iterative refinement: the accuracy of a QR solve
