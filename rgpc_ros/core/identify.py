@@ -35,8 +35,9 @@ Order and delay (``auto``): nk is the delay that minimizes the output-error loss
 (na_max, na_max, nk) model on the estimation part; then every (na, nb ≤ na) is fitted and the
 order is the **simplest that fits as well**: among the candidates without spurious dynamics
 (:func:`spurious_dynamics`: a lightly damped pole pair beyond the excited band, a pole that
-cancels a zero) the best by Akaike's criterion N·log V + 2p, then the least (na, nb) whose
-loss, with fewer parameters, is not significantly larger (F-test at :data:`F_LEVEL`) —
+cancels a zero) the best by Akaike's criterion N·log V + 2p, then the least (na, nb) with
+fewer parameters and at least its B coefficients whose loss is not significantly larger
+(F-test at :data:`F_LEVEL`) —
 :func:`_parsimonious`; on at most :data:`ORDER_SAMPLES`
 estimation samples, the chosen order then fitted on all.  Each candidate's AIC, loss,
 validation fit, flags and F-test are in ``candidates``.
@@ -565,15 +566,17 @@ def spurious_dynamics(model, band_edge):
 
 def _parsimonious(fits, n_est):
     """The candidate of least (na, nb) with fewer parameters than the best one (the least AIC
-    among those without spurious dynamics) whose loss an F-test at :data:`F_LEVEL` finds not
-    significantly larger; else the best.  Marks ``chosen`` and records each test
+    among those without spurious dynamics), and at least its B coefficients, whose loss an
+    F-test at :data:`F_LEVEL` finds not significantly larger; else the best.  Only poles are
+    pruned: a B coefficient dropped biases the model where the excitation is weak, an extra
+    pole pair is what the data cannot support.  Marks ``chosen`` and records each test
     (``versus_best``)."""
     ok = [(c, m) for c, m in fits if not c['flags']] or fits
     best_c, best_m = min(ok, key=lambda cm: cm[0]['aic'])
     chosen = (best_c, best_m)
     for c, m in sorted(ok, key=lambda cm: (cm[0]['na'], cm[0]['nb'])):
         dp = best_c['parameters'] - c['parameters']
-        if dp <= 0:
+        if dp <= 0 or c['nb'] < best_c['nb']:
             continue
         dof = max(n_est - best_c['parameters'], 1)
         f_stat = (c['ssr'] - best_c['ssr']) / dp / (best_c['ssr'] / dof)
