@@ -31,10 +31,15 @@ Why this is consistent:
   the plant and the direct PEM is again consistent; the residual whiteness test below is the
   check that the noise model is adequate.
 
-Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a (na_max,
-na_max, nk) model on the estimation part; then (na, nb ≤ na) is chosen by Akaike's criterion
-N·log V + 2p of the PEM fit on the estimation part (the validation fit of each candidate is
-reported).
+Order and delay (``auto``): nk is the delay that minimizes the output-error loss of a
+(na_max, na_max, nk) model on the estimation part; then every (na, nb ≤ na) is fitted and the
+order is the **simplest that fits as well**: among the candidates without spurious dynamics
+(:func:`spurious_dynamics`: a lightly damped pole pair beyond the excited band, a pole that
+cancels a zero) the best by Akaike's criterion N·log V + 2p, then the least (na, nb) with
+fewer parameters and at least its B coefficients whose loss is not significantly larger
+(F-test at :data:`F_LEVEL`) — :func:`_parsimonious`; on at most :data:`ORDER_SAMPLES`
+estimation samples, the chosen order then fitted on all.  Each candidate's AIC, loss,
+validation fit, flags and F-test are in ``candidates``.
 
 Validation, on the held-out last part of the record (the model simulated over the whole
 record, so initial conditions are exact): fit % = 100·(1 − ‖y − ŷ‖/‖y − ȳ‖); residual
@@ -67,7 +72,8 @@ from .statespace import warp
 
 __all__ = ['IdentificationError', 'IdData', 'PemModel', 'Identification', 'check_data',
            'fit_arx', 'fit_pem', 'select_delay', 'validate_model', 'identify',
-           'continuous_equivalent', 'propose_w3', 'etfe', 'CHI2_99_2', 'W3_MARGIN', 'W3_FLOOR']
+           'continuous_equivalent', 'propose_w3', 'etfe', 'excited_band', 'spurious_dynamics',
+           'CHI2_99_2', 'W3_MARGIN', 'W3_FLOOR']
 
 CHI2_99_2 = float(np.sqrt(stats.chi2.ppf(0.99, 2)))   #: 99 % radius factor of a 2-D Gaussian
 W3_MARGIN = 1.5            #: |W3| ≥ margin × estimated relative error (stated in the report)
@@ -96,6 +102,7 @@ class IdData:
     r: np.ndarray = None
     limits: tuple = (-np.inf, np.inf)
     excitation: str = ''
+    known_by: str = ''        #: how the experiment is known (record, a flag, inferred)
 
     @property
     def closed_loop(self):
@@ -211,17 +218,44 @@ def _regressor(u, y, na, nb, nk):
     return np.column_stack(cols) if cols else np.zeros((len(rows), 0)), y[rows]
 
 
+#: a regression whose column-scaled condition number exceeds this is rank deficient
+RANK_CONDITION = 1e10
+#: longer regressions are solved through their Gram matrix (tall LAPACK factorizations crawl
+#: on a loaded machine, a 10×10 one does not; refined twice, it is as accurate here)
+GRAM_ROWS = 10_000
+
+
+def _lstsq(phi, yy):
+    """(θ, condition) of min ‖yy − φθ‖ (θ None when rank deficient)."""
+    scale = np.linalg.norm(phi, axis=0)
+    scale[scale == 0] = 1.0
+    ps = phi / scale
+    if len(ps) <= GRAM_ROWS:
+        sv = np.linalg.svd(ps, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+        if not cond < RANK_CONDITION:
+            return None, cond
+        return np.linalg.lstsq(phi, yy, rcond=None)[0], cond
+    gram = ps.T @ ps
+    lam = np.linalg.eigvalsh(gram)
+    cond = float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else np.inf
+    if not cond < min(RANK_CONDITION, 1e7):      # the normal equations square it
+        return None, cond
+    th = linalg.solve(gram, ps.T @ yy, assume_a='pos')
+    for _ in range(2):                 # iterative refinement: the accuracy of a QR solve
+        th = th + linalg.solve(gram, ps.T @ (yy - ps @ th), assume_a='pos')
+    return th / scale, cond
+
+
 def fit_arx(u, y, na, nb, nk):
     """Least-squares ARX; returns (A, B, loss).  IdentificationError when rank deficient."""
     phi, yy = _regressor(u, y, na, nb, nk)
-    sv = np.linalg.svd(phi, compute_uv=False)
-    if sv.size == 0 or sv[-1] <= 1e-10 * sv[0]:
+    th, cond = _lstsq(phi, yy) if phi.size else (None, np.inf)
+    if th is None:
         raise IdentificationError(
             f'order the data cannot support: na={na} nb={nb} nk={nk} is not identifiable '
-            f'from this input (regression rank deficient, condition '
-            f'{sv[0] / max(sv[-1], 1e-300):.1e}); '
+            f'from this input (regression rank deficient, condition {cond:.1e}); '
             'lower the order or excite more frequencies')
-    th, *_ = np.linalg.lstsq(phi, yy, rcond=None)
     e = yy - phi @ th
     return np.concatenate([[1.0], th[:na]]), th[na:], float(np.mean(e ** 2))
 
@@ -247,7 +281,10 @@ def fit_pem(u, y, na, nb, nk, te, n_est=None, noise_order=0):
     # B re-fitted by least squares with A fixed (a better start than ARX's biased B)
     xs = signal.lfilter([1.0], a0, ue)
     cols = [np.concatenate([np.zeros(nk + i), xs[:n_est - nk - i]]) for i in range(nb)]
-    b0 = np.linalg.lstsq(np.column_stack(cols), ye, rcond=None)[0]
+    b0, _ = _lstsq(np.column_stack(cols), ye)
+    if b0 is None:
+        raise IdentificationError(f'order the data cannot support: na={na} nb={nb} nk={nk} '
+                                  '(B not identifiable from this input)')
     nc = int(noise_order)
     x0 = np.concatenate([a0[1:], b0, np.zeros(2 * nc)])
     scale = max(np.std(ye), 1e-12)
@@ -321,7 +358,8 @@ def _xcorr(a, b, lags):
     b = b - b.mean()
     n = len(a)
     den = n * a.std() * b.std()
-    return np.array([a[t:] @ b[:n - t] / den for t in lags])
+    full = signal.correlate(a, b, mode='full', method='fft')    # index n − 1 + τ
+    return np.array([full[n - 1 + t] / den for t in lags])
 
 
 def validate_model(model, u, y, n_est, noise_order=0):
@@ -478,6 +516,79 @@ class Identification:
                 'candidates': self.candidates}
 
 
+#: a more complex model is taken only if it lowers the loss significantly (F-test at this
+#: level).  No minimum relative improvement on top: at a high signal-to-noise ratio a real B
+#: coefficient lowers the loss by 0.2 % only, and dropping it biases the model where the
+#: excitation is weak (the 99 % band then misses the plant)
+F_LEVEL = 0.95
+#: candidate dynamics the data cannot support: a pole pair lighter than this damping ratio
+#: beyond the excited band, or a pole this close to a zero (in the z-plane: they cancel)
+ZETA_SPURIOUS = 0.05
+CANCEL_DISTANCE = 0.02
+#: the automatic delay and order are chosen on at most this many estimation samples
+ORDER_SAMPLES = 8000
+#: the excited band ends where this fraction of the excitation's power is reached
+BAND_POWER = 0.95
+
+
+def excited_band(data):
+    """ω [rad/s] below which :data:`BAND_POWER` of the excitation's power lies (the input u
+    open loop, the reference closed loop; Welch)."""
+    x = np.asarray(data.r if data.closed_loop else data.u, float)
+    f, pxx = signal.welch(x - x.mean(), fs=1.0 / data.te, nperseg=min(1024, len(x) // 4))
+    c = np.cumsum(pxx)
+    if c[-1] <= 0:
+        return float(np.pi / data.te)
+    return float(2 * np.pi * f[min(np.searchsorted(c, BAND_POWER * c[-1]), len(f) - 1)])
+
+
+def spurious_dynamics(model, band_edge):
+    """What in ``model`` the data cannot support, in words (empty: nothing): a lightly damped
+    pole pair (ζ < :data:`ZETA_SPURIOUS`) above the excited band, a pole within
+    :data:`CANCEL_DISTANCE` of a zero (z-plane)."""
+    out = []
+    poles = model.poles()
+    for p in poles[poles.imag > 1e-9]:
+        s = np.log(p) / model.te
+        zeta = -s.real / abs(s)
+        if zeta < ZETA_SPURIOUS and s.imag > band_edge:
+            out.append(f'pole pair ζ = {zeta:.3g} at {s.imag:.0f} rad/s, beyond the excited '
+                       f'band ({band_edge:.0f} rad/s)')
+    zeros = np.roots(model.Bq) if model.nb > 1 else np.zeros(0)
+    for p in poles:
+        if zeros.size:
+            d = float(np.min(np.abs(zeros - p)))
+            if d < CANCEL_DISTANCE:
+                out.append(f'pole {p:.4g} cancels a zero (distance {d:.2g})')
+    return out
+
+
+def _parsimonious(fits, n_est):
+    """The candidate of least (na, nb) with fewer parameters than the best one (the least AIC
+    among those without spurious dynamics), and at least its B coefficients, whose loss an
+    F-test at :data:`F_LEVEL` finds not significantly larger; else the best.  Only poles are
+    pruned: a B coefficient dropped biases the model where the excitation is weak, an extra
+    pole pair is what the data cannot support.  Marks ``chosen`` and records each test
+    (``versus_best``)."""
+    ok = [(c, m) for c, m in fits if not c['flags']] or fits
+    best_c, best_m = min(ok, key=lambda cm: cm[0]['aic'])
+    chosen = (best_c, best_m)
+    for c, m in sorted(ok, key=lambda cm: (cm[0]['na'], cm[0]['nb'])):
+        dp = best_c['parameters'] - c['parameters']
+        if dp <= 0 or c['nb'] < best_c['nb']:
+            continue
+        dof = max(n_est - best_c['parameters'], 1)
+        f_stat = (c['ssr'] - best_c['ssr']) / dp / (best_c['ssr'] / dof)
+        f_crit = float(stats.f.ppf(F_LEVEL, dp, dof))
+        c['versus_best'] = {'F': float(f_stat), 'F_crit': f_crit}
+        if f_stat < f_crit:
+            chosen = (c, m)
+            break
+    for c, _m in fits:
+        c['chosen'] = c is chosen[0]
+    return chosen[1]
+
+
 def _grid(te, n=400):
     return np.logspace(np.log10(0.1), np.log10(np.pi / te * (1 - 1e-6)), n)
 
@@ -491,26 +602,34 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
     check_data(data, n_params=sum(order[:2]) + 2 * noise_order if order else 0)
     candidates = []
     if order is None:
-        nk, _ = select_delay(u, y, data.te, nk_max, n_est, na_max)
-        best = None
+        # delay and order from the first ORDER_SAMPLES estimation samples (the structure is
+        # plain there; a long record then only costs the final fit)
+        n_sel = min(n_est, ORDER_SAMPLES)
+        nk, _ = select_delay(u, y, data.te, nk_max, n_sel, na_max)
+        edge = excited_band(data)
+        fits = []
         for na in range(1, na_max + 1):
             for nb in range(1, na + 1):
                 try:
-                    m = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
+                    m = fit_pem(u, y, na, nb, nk, data.te, n_sel, noise_order)
                     continuous_equivalent(m)       # a candidate must have one
                 except IdentificationError:
                     continue
                 if np.any(np.abs(m.poles()) >= 1.0):
                     continue
-                aic = n_est * np.log(m.sigma2) + 2 * (na + nb)
-                fitv = validate_model(m, u, y, n_est, noise_order)['fit_pct']
-                candidates.append({'na': na, 'nb': nb, 'nk': nk, 'aic': float(aic),
-                                   'fit_pct': fitv})
-                if best is None or aic < best[0]:
-                    best = (aic, m)
-        if best is None:
+                p = na + nb + 2 * noise_order
+                ssr = m.sigma2 * max(n_sel - p, 1)
+                cand = {'na': na, 'nb': nb, 'nk': nk, 'parameters': p,
+                        'aic': float(n_sel * np.log(m.sigma2) + 2 * p), 'ssr': float(ssr),
+                        'fit_pct': validate_model(m, u, y, n_est, noise_order)['fit_pct'],
+                        'flags': spurious_dynamics(m, edge)}
+                candidates.append(cand)
+                fits.append((cand, m))
+        if not fits:
             raise IdentificationError(f'no model order up to na = {na_max} fits this data')
-        model = best[1]
+        model = _parsimonious(fits, n_sel)
+        if n_sel < n_est:
+            model = fit_pem(u, y, model.na, model.nb, nk, data.te, n_est, noise_order)
     else:
         na, nb, nk = (int(v) for v in order)
         if na < 0 or nb < 1 or nk < 1:
@@ -533,14 +652,16 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
                           candidates, n_est, data, delay)
 
 
-def parameter_yaml(ident, base, source=''):
+def parameter_yaml(ident, base, source='', rig=True):
     """ROS 2 parameter YAML: ``base`` (flat validated params) with the identified plant and
-    the proposed W3; the experiment's excitation switched off.  The simulated rig
-    (``plant`` node section) keeps the recording's plant."""
+    the proposed W3; the experiment's excitation switched off.  With ``rig`` (the recording
+    carries its plant: the simulated rig) the ``plant`` node section keeps the recording's
+    plant; without, no such section is written (the recording does not say what the rig
+    was)."""
     import yaml
     flat = dict(base)
     rig = {'num': list(flat['plant.num']), 'den': list(flat['plant.den']),
-           'delay': int(flat.get('plant.delay', 0))}
+           'delay': int(flat.get('plant.delay', 0))} if rig else None
     flat.update(ident.plant_params())
     flat['model.num'], flat['model.den'] = [], []
     flat['hinf.w3.num'] = [float(v) for v in ident.w3_num]
@@ -564,7 +685,10 @@ def parameter_yaml(ident, base, source=''):
             'its nk - 1 samples of dead time.\n'
             f'# hinf.w3: covers {ident.margin} x the estimated relative model error '
             '(99 % parameter band + continuous representation error) up to pi/Te.\n'
-            '# The `plant` section keeps the simulated rig (plant_node) on the recorded plant.\n')
-    doc = {'/**': {'ros__parameters': tree},
-           'plant': {'ros__parameters': {'plant': rig}}}
+            + ('# The `plant` section keeps the simulated rig (plant_node) on the recorded '
+               'plant.\n' if rig else '# The recording does not say what the rig was: no `plant` '
+               'section.\n'))
+    doc = {'/**': {'ros__parameters': tree}}
+    if rig:
+        doc['plant'] = {'ros__parameters': {'plant': rig}}
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
