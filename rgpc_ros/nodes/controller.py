@@ -414,11 +414,10 @@ class ControllerNode(LifecycleNode):
         self._commanders_at = now
         if self.take_over:                    # commands whoever is there
             self.other_commanders = self._other_command_publishers()
-            if self.other_commanders:
-                self.get_logger().warning(
-                    f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; '
-                    'take_over is true: commanding (the plant hands over once it is silent '
-                    'or gone)')
+            self.get_logger().warning(
+                f'take_over is true: commanding (other commanders on {COMMAND}: '
+                f'{", ".join(self.other_commanders) or "none seen yet"}; the plant hands the '
+                'actuator over once its holder is silent or gone)')
             return True
         if now - self._born < DISCOVERY_SETTLE or \
                 not self.get_publishers_info_by_topic(MEASUREMENT):
