@@ -389,13 +389,16 @@ class ControllerNode(LifecycleNode):
 
     # -- one commander per actuator -------------------------------------------------------
     def _other_command_publishers(self):
-        """Full names of the other publishers of the command topic (a node with this one's
-        name counts when it has more than one publisher there: another process)."""
+        """Full names of the other nodes publishing on the command topic.  A publisher under
+        this node's own name is not counted: node names are unique in a ROS graph, so it is
+        this controller's previous process — killed with its host, its DDS participant still
+        in the graph until its lease ends (≈ 20 s) — and a restarted controller must take over
+        from it; a live twin under the same name is still refused by the plant's claim (its
+        identity's token differs)."""
         mine = self.get_fully_qualified_name()
-        names = [full_name(i) for i in self.get_publishers_info_by_topic(
-            self.pub_cmd.topic_name)]
-        others = [n for n in names if n != mine]
-        return sorted(set(others)) + ([mine] if names.count(mine) > 1 else [])
+        names = {full_name(i) for i in self.get_publishers_info_by_topic(
+            self.pub_cmd.topic_name)}
+        return sorted(names - {mine})
 
     def _on_report(self, msg):
         """The plant's diagnostics name the commander holding the actuator: a running loop's
@@ -426,8 +429,10 @@ class ControllerNode(LifecycleNode):
             self._plant_seen_at = now
         others = self._other_command_publishers()
         holder, at = self._plant_commander or ('', -math.inf)
-        if holder and holder != self.identity and now - at < 2 * PLANT_REPORT_WAIT:
-            others = sorted(set(others) | {holder.split('#', 1)[0]})
+        holder_node = holder.split('#', 1)[0]
+        if holder and holder != self.identity and now - at < 2 * PLANT_REPORT_WAIT and \
+                holder_node != self.get_fully_qualified_name():   # (not a previous self)
+            others = sorted(set(others) | {holder_node})
         if not others and self._plant_commander is None and \
                 now - self._plant_seen_at < PLANT_REPORT_WAIT:
             return False                      # a running plant reports within a second
