@@ -38,8 +38,9 @@ CONDITION_PER_SAMPLE = 32
 RESTART_SEED_SAMPLES, HISTORY_MIN = 64, 16
 #: default length of the (k, u, y) history [samples]
 HISTORY_DEFAULT = 1000
-#: the most lost samples the laws are advanced through one by one (real time); a longer gap
-#: is a new start at the operating point (validation.REAL_TIME_WINDOW)
+#: the most lost samples the laws are advanced through one by one (real time); across a longer
+#: gap they are not advanced (the gate does not take a sample that far ahead either:
+#: validation.REAL_TIME_WINDOW)
 GAP_MAX = 50
 
 
