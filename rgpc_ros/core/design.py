@@ -193,9 +193,7 @@ def _plants_and_weights(p):
 def _primary_stage(p, model, dmodel, weights):
     """The primary GPC on the design model, refused (DesignError) unless its loop on the
     analysis plant is stable and not near-marginal: (GPC design, Law)."""
-    tuning = GPCTuning(p['gpc.n1'], p['gpc.n2'], p['gpc.nu'], p['gpc.lambda'],
-                       tuple(p['gpc.t_filter']))
-    g = design_gpc(dmodel.A, dmodel.B, tuning)
+    g = design_gpc(dmodel.A, dmodel.B, _tuning(p))
     law = Law('primary', model.te, g.R, g.S, g.T, g.lead, info={'gains': g.gains.tolist()})
     _require_stable(law, model, 'primary GPC',
                     hint=lambda: _dead_time_hint(p, model, dmodel) + _coefficient_order_hint(p))
@@ -245,14 +243,15 @@ def _coefficient_order_hint(p):
 
 def _primary_pole_radius(p, model):
     """Closed-loop pole radius of the primary GPC of ``p`` on the analysis plant."""
-    dplant = ContinuousPlant.from_params(p) if not p['model.num'] else \
-        ContinuousPlant.from_lists(p['model.num'], p['model.den'], 'model')
-    dmodel = discretize(dplant, p['plant.te'], p['model.discretization'],
-                        p['model.extra_delay'], field='model')
-    g = design_gpc(dmodel.A, dmodel.B, GPCTuning(p['gpc.n1'], p['gpc.n2'], p['gpc.nu'],
-                                                 p['gpc.lambda'], tuple(p['gpc.t_filter'])))
+    _, _, dmodel, _ = _plants_and_weights(p)
+    g = design_gpc(dmodel.A, dmodel.B, _tuning(p))
     poles = closed_loop_poles(Law('primary', model.te, g.R, g.S, g.T, g.lead), model)
     return float(np.max(np.abs(poles))) if poles.size else 0.0
+
+
+def _tuning(p):
+    return GPCTuning(p['gpc.n1'], p['gpc.n2'], p['gpc.nu'], p['gpc.lambda'],
+                     tuple(p['gpc.t_filter']))
 
 
 def _hinf_stage(p, plant, model, weights, laws, failures):
