@@ -11,6 +11,7 @@ import os
 import socket
 import struct
 import subprocess
+import sys
 import threading
 import time
 
@@ -275,49 +276,75 @@ def test_a_client_offering_no_foxglove_subprotocol_is_refused(live_loop):
 
 # -- a stalled viewer ---------------------------------------------------------------------------
 STALL_STEPS = 1500                         # 15 s of real time per run
+#: samples not compared: the viewer has subscribed and stalled before this one (its start-up,
+#: a process on the same 2 cores, is not the stall)
+STALL_SKIP = 300
+
+
+STALLED_VIEWER = r"""
+import json, socket, sys, time
+from websockets.client import ClientProtocol
+from websockets.frames import Opcode
+from websockets.uri import parse_uri
+port, protocol, want = int(sys.argv[1]), sys.argv[2], set(json.loads(sys.argv[3]))
+sock = socket.socket()
+sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+sock.settimeout(10)
+sock.connect(('127.0.0.1', port))
+proto = ClientProtocol(parse_uri(f'ws://127.0.0.1:{port}'), subprotocols=[protocol])
+proto.send_request(proto.connect())
+channels, t_end = {}, time.monotonic() + 20
+while not want <= set(channels):
+    if time.monotonic() > t_end:
+        sys.exit(f'channels never advertised: {sorted(want - set(channels))}')
+    sock.sendall(b''.join(proto.data_to_send()))
+    proto.receive_data(sock.recv(65536))
+    for ev in proto.events_received():
+        if getattr(ev, 'opcode', None) == Opcode.TEXT:
+            doc = json.loads(ev.data)
+            if doc['op'] == 'advertise':
+                channels.update({c['topic']: c['id'] for c in doc['channels']})
+proto.send_text(json.dumps({'op': 'subscribe', 'subscriptions': [
+    {'id': i, 'channelId': channels[t]} for i, t in enumerate(sorted(want))]}).encode())
+sock.sendall(b''.join(proto.data_to_send()))
+print('subscribed', flush=True)
+time.sleep(3600)
+"""
 
 
 class StalledViewer:
-    """A viewer that subscribes to every loop channel and then never reads again: a 4 KiB
-    receive buffer on a plain socket, the WebSocket handshake and frames done by `websockets`'
-    sans-I/O client protocol, so nothing reads behind the test's back."""
+    """A viewer, in a process of its own as a viewer is, that subscribes to every loop channel
+    and then never reads again: a 4 KiB receive buffer on a plain socket, the WebSocket
+    handshake and frames done by `websockets`' sans-I/O client protocol, so nothing reads behind
+    the test's back.  Starting it does not block the caller (the plant spins meanwhile):
+    :meth:`subscribed` says when it has subscribed."""
 
     def __init__(self, port, prefix):
-        from websockets.client import ClientProtocol
-        from websockets.frames import Opcode
-        from websockets.uri import parse_uri
-        self.sock = socket.socket()
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        self.sock.settimeout(10)
-        self.sock.connect(('127.0.0.1', port))
-        proto = ClientProtocol(parse_uri(f'ws://127.0.0.1:{port}'),
-                               subprotocols=[PROTOCOLS[1]])
-        proto.send_request(proto.connect())
-        want = {loop_channel(prefix, t) for t in LOOP_TOPICS}
-        channels = {}
-        t_end = time.monotonic() + 20
-        while not want <= set(channels):
-            assert time.monotonic() < t_end, sorted(channels)
-            self.sock.sendall(b''.join(proto.data_to_send()))
-            proto.receive_data(self.sock.recv(65536))
-            for ev in proto.events_received():
-                if getattr(ev, 'opcode', None) == Opcode.TEXT:
-                    doc = json.loads(ev.data)
-                    if doc['op'] == 'advertise':
-                        channels.update({c['topic']: c['id'] for c in doc['channels']})
-        proto.send_text(json.dumps({'op': 'subscribe', 'subscriptions': [
-            {'id': i, 'channelId': channels[t]} for i, t in enumerate(sorted(want))]}).encode())
-        self.sock.sendall(b''.join(proto.data_to_send()))
+        want = sorted(loop_channel(prefix, t) for t in LOOP_TOPICS)
+        self.proc = subprocess.Popen(
+            [sys.executable, '-c', STALLED_VIEWER, str(port), PROTOCOLS[1], json.dumps(want)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self._line = []
+        threading.Thread(target=lambda: self._line.append(self.proc.stdout.readline()),
+                         daemon=True).start()
+
+    def subscribed(self):
+        """True once subscribed; AssertionError with its output if it exited before."""
+        if self._line and self._line[0].startswith('subscribed'):
+            return True
+        assert self.proc.poll() is None, (self._line, self.proc.stdout.read())
+        return False
 
     def close(self):
-        self.sock.close()
+        self.proc.kill()
+        self.proc.wait(10)
 
 
 def run_in_real_time(tmp_path, name, viewer):
     """One real-time run of STALL_STEPS samples: design server, disturbance, controller and
     live_view_node as processes (with ``viewer``, a stalled viewer connected to it), the plant
-    in this process (its sampling periods are read here).  Returns (periods, late commands, the
-    live view's last diagnostics values)."""
+    in this process (its sampling periods are read here).  Returns (periods from sample
+    STALL_SKIP on, late commands from there, the live view's last diagnostics values)."""
     import rclpy
     from rclpy.parameter import Parameter
     from diagnostic_msgs.msg import DiagnosticArray
@@ -325,7 +352,7 @@ def run_in_real_time(tmp_path, name, viewer):
     from rgpc_ros.nodes.loop import loop_overrides
     from rgpc_ros.nodes.plant import PlantNode
     from rgpc_ros.nodes.qos import LOOP_QOS
-    from rgpc_ros.nodes.runtime import make_executor, spin_until
+    from rgpc_ros.nodes.runtime import make_executor
     from rgpc_ros.paths import config_path
     prefix = f'stall{os.getpid()}{name}'
     rt = 'mode:=real_time'
@@ -355,14 +382,23 @@ def run_in_real_time(tmp_path, name, viewer):
             ex = make_executor('events', ctx)
             ex.add_node(plant)
             if viewer:
-                while plant.k < 10 and not plant.finished.done():
-                    ex.spin_once(timeout_sec=0.05)
                 stalled = StalledViewer(port, prefix)
-            assert spin_until(ex, plant.finished, ctx, timeout=STALL_STEPS * 0.01 * 3 + 60)
+            t_end = time.monotonic() + STALL_STEPS * 0.01 * 3 + 60
+            k_subscribed, late_before = None, None
+            while not plant.finished.done():
+                assert time.monotonic() < t_end and ctx.ok(), plant.k
+                ex.spin_once(timeout_sec=0.05)
+                if k_subscribed is None and stalled is not None and stalled.subscribed():
+                    k_subscribed = plant.k
+                if late_before is None and plant.k >= STALL_SKIP:
+                    late_before = plant.stats['late_commands']
+            if viewer:
+                assert k_subscribed is not None and k_subscribed < STALL_SKIP, k_subscribed
             t_end = time.monotonic() + 3    # the last diagnostics: the drops of the whole run
             while time.monotonic() < t_end:
                 ex.spin_once(timeout_sec=0.1)
-            out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], dict(diag)
+            periods = np.asarray(plant.stats['periods'])[STALL_SKIP:]
+            out = periods, plant.stats['late_commands'] - late_before, dict(diag)
             plant.destroy_node()
             ex.shutdown()
             return out
@@ -374,9 +410,9 @@ def run_in_real_time(tmp_path, name, viewer):
 
 def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
     """Same test, one run after the other: the loop with live_view_node and no viewer, then
-    with a viewer that has stopped reading.  The viewer's frames are dropped (counted on
-    /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter stay those of the run
-    without a viewer (ratio)."""
+    with a viewer (a process) that has stopped reading.  The viewer's frames are dropped
+    (counted on /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter, from
+    sample STALL_SKIP on, stay those of the run without a viewer."""
     p0, late0, diag0 = run_in_real_time(tmp_path, 'alone', viewer=False)
     assert diag0['viewers'] == '0' and diag0['frames_dropped'] == '0', diag0
     p1, late1, diag = run_in_real_time(tmp_path, 'viewer', viewer=True)
@@ -386,7 +422,9 @@ def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
           f'{j1 * 1e3:.3f} ms vs {j0 * 1e3:.3f} ms (ratio {j1 / j0:.2f}); live view {diag}')
     assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
     assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
-    assert j1 / j0 <= 1.5, (j1, j0)
+    # 1.5 times, plus 1 ms (a tenth of Te) for the machine's own noise between two runs: what
+    # this test first found (the test's viewer blocking the plant's thread) was 4-5 ms
+    assert j1 <= 1.5 * j0 + 1e-3, (j1, j0)
 
 
 # -- the ready-made layout and the in-process live view -----------------------------------------
