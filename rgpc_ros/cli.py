@@ -189,24 +189,11 @@ def cmd_design(args, out):
 
 def _print_verdict(ld, out):
     """One verdict line per law (core/verify.py), then its warnings."""
+    from .core.verify import verdict_text
     v = ld.get('verdict')
     if not v:
         return
-    gm = v.get('gain_margin_db')
-    pm = v.get('phase_margin_deg')
-    bounds = (f'max |W1·Sd| {v["w1sd_peak"]:.4g}, max |W3·Sc| {v["w3sc_peak"]:.4g}')
-    if v.get('gamma') is None:         # the primary GPC: designed without the weights
-        head = (f'{"stable" if v["stable"] else "UNSTABLE"}, no H∞ bound claimed (mixed peak '
-                f'{v["mixed_peak"]:.6g}; {bounds})')
-    else:
-        spec = ('stable, |W1·Sd| < 1, |W3·Sc| < 1' if v.get('gamma_label')
-                else 'stable, mixed peak ≤ γ')
-        head = (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} ({spec}): peak '
-                f'{v["mixed_peak"]:.6g} vs {v.get("gamma_label") or "γ"} {v["gamma"]:.6g}; '
-                f'{bounds}')
-    print(f'  verdict: {head}; pole radius {v["closed_loop_pole_radius"]:.6f}, GM '
-          f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
-          f' modulus margin {v["modulus_margin"]:.3f}', file=out)
+    print(f'  verdict: {verdict_text(v)}', file=out)
     if 'axis_pole_shift' in ld:
         print(f'  note: {ld["axis_pole_shift"]["note"]}', file=out)
     for w in v.get('warnings', []):
@@ -227,6 +214,8 @@ def cmd_analyze(args, out):
             ('w1sd_peak', 'max|W1·Sd|'), ('w3sc_peak', 'max|W3·Sc|'),
             ('mixed_peak', 'mixed peak'), ('gain_margin_db', 'gain margin [dB]'),
             ('phase_margin_deg', 'phase margin [deg]'), ('modulus_margin', 'modulus margin'),
+            ('disk_margin', 'disk margin α'), ('disk_gain_margin_db', '  disk GM [±dB]'),
+            ('disk_phase_margin_deg', '  disk PM [±deg]'),
             ('closed_loop_pole_radius', 'closed-loop pole radius'),
             ('max_tracking_difference', 'max|Gc − Gc0|')]
     print(f'{"":26s}' + ''.join(f'{n:>22s}' for n in names), file=out)

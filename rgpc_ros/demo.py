@@ -18,7 +18,7 @@ import numpy as np
 from .core.config import validate
 from .core.errors import RgpcError
 from .core.laws import LAW_NAMES
-from .domains import claim_domain_id
+from .domains import claim_domain_id, exit_if_security_unavailable
 
 __all__ = ['main', 'run_law', 'claims']
 
@@ -178,6 +178,7 @@ def main(argv=None):
                     help='serve the runs to Foxglove/Lichtblick on ws://127.0.0.1:PORT '
                          '(doc/live-view.md; best with --real-time)')
     args = ap.parse_args(argv)
+    exit_if_security_unavailable('demo')
     t_start = time.monotonic()
     # DDS discovery on this machine, on a domain of this run's own unless the user chose one
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

@@ -9,10 +9,11 @@ No rclpy here.
 
 import fcntl
 import os
+import sys
 import tempfile
 
 __all__ = ['DEFAULT_DOMAIN_ID', 'MAX_DOMAIN_ID', 'ensure_local_discovery', 'claim_domain_id',
-           'release_domain_id']
+           'release_domain_id', 'security_unavailable', 'exit_if_security_unavailable']
 
 #: domain of the node entry points when ROS_DOMAIN_ID is not set (README, "Discovery stays on
 #: this machine")
@@ -64,3 +65,60 @@ def release_domain_id(domain_id):
     fh = _held.pop(domain_id, None)
     if fh is not None:
         fh.close()
+
+
+#: rmw_fastrtps_shared_cpp carries this text only when its Fast DDS has no security plugins
+#: (rmw_fastrtps_shared_cpp participant.cpp, compiled under ``#if !HAVE_SECURITY``)
+_NO_SECURITY_TEXT = b"doesn't have the security libraries"
+_RMW_SHARED_LIB = 'librmw_fastrtps_shared_cpp.so'
+
+
+def _rmw_library_dirs():
+    """Where a ROS install or the PyPI wheels keep their libraries, in rcl's search order."""
+    dirs = [d for d in os.environ.get('LD_LIBRARY_PATH', '').split(os.pathsep) if d]
+    dirs += [os.path.join(p, 'lib') for p in
+             os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    return dirs + [os.path.join(sys.prefix, 'lib')]
+
+
+def security_unavailable(environ=None):
+    """One line saying why secure DDS cannot run here, or None when it may.
+
+    With ``ROS_SECURITY_ENABLE=true`` (rcl's exact test) and Fast DDS as the middleware, the
+    Fast DDS of the PyPI wheels has no security plugins: rclpy then fails with an opaque
+    ``RCLError`` (strategy Enforce, or a keystore given), or — strategy Permissive without a
+    keystore — runs unsecured without a word.  Whether the Fast DDS at hand was built with
+    security is read from its rmw library itself; a ROS install with sros2 (a Fast DDS built
+    with ``-DSECURITY=ON``) or another middleware is left to rcl.  No rclpy here: call it
+    before ``rclpy.init``.
+    """
+    env = os.environ if environ is None else environ
+    if env.get('ROS_SECURITY_ENABLE') != 'true':
+        return None
+    rmw = env.get('RMW_IMPLEMENTATION', '') or 'rmw_fastrtps_cpp'
+    if not rmw.startswith('rmw_fastrtps'):
+        return None
+    for d in _rmw_library_dirs():
+        path = os.path.join(d, _RMW_SHARED_LIB)
+        try:
+            with open(path, 'rb') as fh:
+                built_without = _NO_SECURITY_TEXT in fh.read()
+        except OSError:
+            continue
+        if not built_without:
+            return None
+        return ('ROS_SECURITY_ENABLE=true, but this Fast DDS (' + path + ') was built without '
+                'security plugins (the PyPI wheels are): secure DDS needs a ROS 2 install with '
+                'sros2 or a Fast DDS built with -DSECURITY=ON; unset ROS_SECURITY_ENABLE to run '
+                'unsecured')
+    return None
+
+
+def exit_if_security_unavailable(prog=None):
+    """Entry points, before ``rclpy.init``: the line of :func:`security_unavailable` on
+    stderr and exit code 2 — instead of rclpy's opaque error or a silently unsecured run."""
+    why = security_unavailable()
+    if why is not None:
+        prog = prog or os.path.basename(sys.argv[0] or 'rgpc_ros')
+        print(f'{prog}: error: {why}', file=sys.stderr)
+        raise SystemExit(2)

@@ -9,8 +9,9 @@ sample at the plant) goes through one check here before anything is computed fro
 3. **stamp** — a sample index in ``[0, k_max(Te)]`` (the stamp's seconds fit builtin_interfaces'
    int32) that is the one expected: the node's rule (:class:`SampleGate`, or the plant's own
    window for disturbance samples) — lock-step: exactly the next sample; real time: after the
-   last one answered and at most :data:`REAL_TIME_WINDOW` samples ahead; never a sample
-   answered before (duplicates are not answered).
+   last one answered and at most :data:`REAL_TIME_WINDOW` samples ahead — plus, after a
+   silence, the samples the plant's clock has run through meanwhile; never a sample answered
+   before (duplicates are not answered).
 
 A check returns the decoded values or raises :class:`Refused` with a short ``reason`` (the
 key it is counted under) and a ``detail`` saying what was wrong.  :class:`Refusals` counts
@@ -18,6 +19,7 @@ them by reason and tells the node when to log (throttled per reason).  The node 
 its last good value.
 """
 
+import json
 import math
 import time
 from collections import Counter
@@ -28,7 +30,8 @@ __all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
            'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
            'LAYOUT_REASONS', 'sample_index', 'measurement', 'measurement_values', 'command',
            'disturbance', 'disturbance_window', 'accepted_measurement', 'accepted_command',
-           'verdict']
+           'verdict', 'DESIGN_MAX_BYTES', 'DESIGN_MAX_DEPTH', 'DESIGN_ID_MAX', 'json_depth',
+           'design_announcement']
 
 #: largest sample index whose stamp k·Te still fits builtin_interfaces/Time (int32 seconds)
 _INT32_MAX = 2 ** 31 - 1
@@ -46,7 +49,7 @@ LOG_THROTTLE = 2.0
 
 #: reasons a message is refused, each counted under its own key
 REASONS = ('names', 'lengths', 'non_finite', 'out_of_bounds', 'stamp_range', 'not_expected',
-           'duplicate', 'stale', 'late', 'too_far_ahead')
+           'duplicate', 'stale', 'late', 'too_far_ahead', 'second_commander', 'malformed')
 
 #: refusals that say the message is not one of this loop's (not answered even at its sample)
 LAYOUT_REASONS = ('names', 'lengths')
@@ -153,6 +156,64 @@ def disturbance_window(names, position, y_abs_max):
     return [(float(v[i]), float(v[i + 1])) for i in range(0, 2 * n, 2)]
 
 
+#: largest /rgpc/design announcement read [bytes] (the design server's summary is < 2 KB)
+DESIGN_MAX_BYTES = 65_536
+#: deepest nesting of JSON arrays and objects read in an announcement (the summary has 3)
+DESIGN_MAX_DEPTH = 16
+#: longest design_id read [characters] (``<64 hex>@<ns>`` has 84)
+DESIGN_ID_MAX = 256
+#: announcement refusals, each counted under ``refused.design.<reason>``
+DESIGN_REASONS = ('too_large', 'too_deep', 'not_json', 'schema', 'not_served')
+
+
+def json_depth(text):
+    """Deepest nesting of arrays and objects in JSON ``text``, by one scan without recursion
+    (brackets inside strings do not count); for text that is not JSON the count is still
+    finite.  Checked before ``json.loads``, whose recursion a deep text exhausts."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == '\\':
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in '[{':
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+        elif ch in ']}':
+            depth -= 1
+    return deepest
+
+
+def design_announcement(text):
+    """The design_id of a /rgpc/design announcement (the design server's JSON summary);
+    raises :class:`Refused` for one too large (:data:`DESIGN_MAX_BYTES`), too deep
+    (:data:`DESIGN_MAX_DEPTH`), not JSON, or not an object with a non-empty string
+    ``design_id`` of at most :data:`DESIGN_ID_MAX` characters."""
+    if len(text) > DESIGN_MAX_BYTES:
+        raise Refused('too_large', f'announcement of {len(text)} bytes, more than '
+                      f'{DESIGN_MAX_BYTES}')
+    depth = json_depth(text)
+    if depth > DESIGN_MAX_DEPTH:
+        raise Refused('too_deep', f'announcement nested {depth} deep, more than '
+                      f'{DESIGN_MAX_DEPTH}')
+    try:
+        summary = json.loads(text)
+    except ValueError as exc:
+        raise Refused('not_json', f'announcement is not JSON ({exc})') from None
+    design_id = summary.get('design_id') if isinstance(summary, dict) else None
+    if not isinstance(design_id, str) or not 0 < len(design_id) <= DESIGN_ID_MAX:
+        raise Refused('schema', 'announcement without a design_id string of 1 … '
+                      f'{DESIGN_ID_MAX} characters')
+    return design_id
+
+
 _DIST_PAIR = [D_NAME, ETA_NAME]
 _MEAS_NAMES = [Y_MEASURED, Y_TRUE]
 _CMD_NAMES = [ACTUATOR]
@@ -215,8 +276,9 @@ class SampleGate:
         self.window = int(window)
         self.last = None          #: last sample index answered
 
-    def check(self, k):
-        """Raise :class:`Refused` unless ``k`` is the sample to answer now."""
+    def check(self, k, window=None):
+        """Raise :class:`Refused` unless ``k`` is the sample to answer now (``window``: how
+        far ahead this time; default :attr:`window`)."""
         last = self.last
         if last is None:
             return
@@ -224,8 +286,9 @@ class SampleGate:
             raise Refused('duplicate', f'sample {k} was answered already')
         if k < last:
             raise Refused('stale', f'sample {k} is before the last answered, {last}')
-        if k > last + self.window:
-            want = f'{last + 1}' if self.window == 1 else f'{last + 1} … {last + self.window}'
+        window = self.window if window is None else int(window)
+        if k > last + window:
+            want = f'{last + 1}' if window == 1 else f'{last + 1} … {last + window}'
             raise Refused('not_expected', f'sample {k}, expected {want}')
 
     def answered(self, k):

@@ -40,12 +40,15 @@ def node_env():
 
 class NodeProcess:
     """One node process; ``log`` is its combined stdout/stderr so far.  ``env``: the process
-    variables over :func:`node_env` (default: none, this process's domain)."""
+    variables over :func:`node_env` (default: none, this process's domain); ``wrap``: a command
+    prefix the node runs under (e.g. ``ip netns exec <ns>``: test/netns_helpers.py);
+    ``ros_args``: further --ros-args rules (e.g. ``['-r', '__node:=controller2']``)."""
 
     def __init__(self, module, log_path, params=(), param_files=(PAPER,), prefix=None,
-                 env=None):
+                 env=None, wrap=(), ros_args=()):
         self.module, self.log_path = module, str(log_path)
-        args = [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args']
+        args = list(wrap) + [sys.executable, '-m', f'rgpc_ros.nodes.{module}', '--ros-args',
+                             *ros_args]
         if prefix:
             args += remaps(prefix)
         for f in param_files:
@@ -104,23 +107,29 @@ class LoopProcesses:
     Every node gets ``param_files`` (default config/paper.yaml), then ``params`` (``-p``
     rules for every node), then its own ``-p`` rules given to :meth:`start`; its names are
     remapped under ``prefix`` if one is given (:func:`remaps`); it logs into
-    ``logdir/<module>.log``; ``env``: environment variables over :func:`node_env`.
+    ``logdir/<name>.log``; ``env``: environment variables over :func:`node_env`; ``wrap``: a
+    command prefix for every node (:class:`NodeProcess`).
     On exit every node still running gets SIGINT (all at once, the last started first), then
     SIGKILL after ``timeout`` s.  ``codes[module]`` is each node's exit code once stopped."""
 
     def __init__(self, logdir, params=(), param_files=(PAPER,), prefix=None, env=None,
-                 timeout=20):
+                 timeout=20, wrap=()):
         self.logdir, self.params, self.param_files = logdir, list(params), param_files
-        self.prefix, self.env, self.timeout = prefix, env, timeout
+        self.prefix, self.env, self.timeout, self.wrap = prefix, env, timeout, list(wrap)
         self.procs, self.codes = {}, {}
 
-    def start(self, module, *params):
-        """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`."""
-        assert module not in self.procs, module
-        self.procs[module] = NodeProcess(
-            module, os.path.join(self.logdir, f'{module}.log'), self.params + list(params),
-            self.param_files, self.prefix, self.env)
-        return self.procs[module]
+    def start(self, module, *params, name=None, node_name=None):
+        """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`,
+        kept (and logged) as ``name`` (default: ``node_name``, else the module; another name
+        for a second process of one module, e.g. a restarted controller); ``node_name``: the
+        node runs under that name (``-r __node:=``, a second node of one module)."""
+        key = name or node_name or module
+        assert key not in self.procs, key
+        self.procs[key] = NodeProcess(
+            module, os.path.join(self.logdir, f'{key}.log'), self.params + list(params),
+            self.param_files, self.prefix, self.env, self.wrap,
+            ros_args=['-r', f'__node:={node_name}'] if node_name else ())
+        return self.procs[key]
 
     def __getitem__(self, module):
         return self.procs[module]

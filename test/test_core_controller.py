@@ -50,7 +50,7 @@ def test_answers_equal_the_exact_simulation_bit_for_bit(law, setup):
     ex = simulate(d.laws[law], d.plant, d.te, sc, method='exact')
     np.testing.assert_array_equal(u, ex.u)
     assert ctl.counts == {'bad_measurements': 0, 'missed_measurements': 0,
-                          'applied_corrections': 0, 'restarts': 0}
+                          'applied_corrections': 0, 'restarts': 0, 'new_runs': 0}
 
 
 def test_lost_samples_are_advanced_through_with_the_held_command(setup):

@@ -150,7 +150,9 @@ def test_controller_restarted_mid_run_reseeds_without_a_kick(rig):
     rig.remove(ctrl)
     k_dead = plant.k
     assert rig.spin(lambda: plant.stats['missed_commands'] >= 1, 10)
-    ctrl2 = rig.add(ControllerNode, law='robustified_integral')
+    # the stalled controller is still in the graph: its replacement takes over explicitly
+    # (doc/faults.md: one commander per actuator)
+    ctrl2 = rig.add(ControllerNode, law='robustified_integral', take_over=True)
     assert rig.spin(lambda: plant.done, 60)
     u = np.array(plant.log)[:, 3]
     assert ctrl2.counts['samples'] > 200
@@ -164,7 +166,7 @@ def test_real_time_plant_holds_last_command_when_controller_goes(rig):
     rig.add(DesignServer)
     rig.add(DisturbanceNode)
     ctrl = rig.add(ControllerNode, law='robustified')
-    plant = rig.add(PlantNode, mode='real_time', steps=-1)
+    plant = rig.add(PlantNode, mode='real_time', steps=-1, timeout_action='hold')
     assert rig.spin(lambda: plant.k >= 60, 20)
     rig.remove(ctrl)
     late0 = plant.stats['late_commands']
@@ -173,6 +175,22 @@ def test_real_time_plant_holds_last_command_when_controller_goes(rig):
     assert rig.spin(lambda: plant.stats['late_commands'] >= late1 + 30, 10)
     assert plant.u == u_last                                  # held, and every miss counted
     assert all(math.isfinite(r[3]) for r in plant.log)
+
+
+def test_real_time_plant_holds_the_mean_command_after_command_timeout(rig):
+    # the default timeout_action (hold_mean): after command_timeout (5 periods) the actuator
+    # holds the mean of the commands applied over the last second, not one noisy sample
+    rig.add(DesignServer)
+    rig.add(DisturbanceNode)
+    ctrl = rig.add(ControllerNode, law='primary', mode='real_time')
+    plant = rig.add(PlantNode, mode='real_time', steps=-1)
+    assert rig.spin(lambda: plant.k >= 400, 30)
+    rig.remove(ctrl)
+    applied = list(plant._applied)
+    assert rig.spin(lambda: plant.stats['command_timeouts'] == 1, 10)
+    mean = math.fsum(applied) / len(applied)
+    assert abs(plant.u - mean) <= 0.05 * max(abs(u) for u in applied), (plant.u, mean)
+    assert plant.u != applied[-1]
 
 
 def test_plant_silent_safe_output_then_resume(rig):

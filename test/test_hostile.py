@@ -60,15 +60,22 @@ class Observer:
         n.create_subscription(JointState, MEASUREMENT, self._on_meas, deep)
         n.create_subscription(JointState, COMMAND, self._on_cmd, deep)
         n.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, deep)
-        self.pub = {MEASUREMENT: n.create_publisher(JointState, MEASUREMENT, 10),
-                    COMMAND: n.create_publisher(JointState, COMMAND, 10),
-                    DISTURBANCE: n.create_publisher(JointState, DISTURBANCE, WINDOW_QOS),
-                    TICK: n.create_publisher(Header, TICK, 10)}
+        self.pub = {}
         self.ex = make_executor('single_threaded', self.ctx)
         self.ex.add_node(n)
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def arm(self):
+        """The hostile publishers, once the loop runs (a controller that sees another
+        publisher on its command topic before it commands does not join: doc/faults.md)."""
+        n = self.node
+        self.pub = {MEASUREMENT: n.create_publisher(JointState, MEASUREMENT, 10),
+                    COMMAND: n.create_publisher(JointState, COMMAND, 10),
+                    DISTURBANCE: n.create_publisher(JointState, DISTURBANCE, WINDOW_QOS),
+                    TICK: n.create_publisher(Header, TICK, 10)}
+        time.sleep(1.0)                 # discovery: the first hostile message must arrive
 
     def _spin(self):
         while not self._stop and self.ctx.ok():
@@ -142,6 +149,7 @@ def hostile(tmp_path_factory):
                           90)
             dead = procs.ended()
             assert ok and not dead, (obs.k, dead)
+            obs.arm()
             yield obs, procs, path
         finally:
             obs.close()

@@ -14,7 +14,8 @@ from scipy.optimize import brentq, minimize_scalar
 from .polynomials import DELTA, evaluate, padd, pmul, pshift, roots
 from .statespace import warp
 
-__all__ = ['frequency_grid', 'loop_responses', 'peak', 'analyze_law', 'margins']
+__all__ = ['frequency_grid', 'loop_responses', 'peak', 'analyze_law', 'margins',
+           'loop_system', 'disk_margins']
 
 
 def frequency_grid(te, n=2000, w_min=1e-3):
@@ -184,6 +185,55 @@ def _db(g):
     return float(20 * np.log10(g)) if 0 < g < np.inf else None
 
 
+def loop_system(law, model):
+    """The loop L = G·K as a python-control discrete ``StateSpace`` (sample time
+    ``model.te`` s): G = q⁻¹B/A (ascending q⁻¹, read as descending powers of z once padded to
+    one length) times the law's feedback part from its minimal realization
+    (:func:`rgpc_ros.core.export.feedback_realization`)."""
+    import control
+    from .export import feedback_realization
+    num, den = np.asarray(model.qB, float), np.asarray(model.A, float)
+    n = max(num.size, den.size)
+    G = control.tf(np.pad(num, (0, n - num.size)), np.pad(den, (0, n - den.size)), model.te)
+    a, b, c, d = feedback_realization(law)
+    K = control.ss(a, b, c, d, model.te) if a.size else control.ss([], [], [], d, model.te)
+    return control.ss(G) * K
+
+
+def disk_margins(law, model, w, L=None, n_local=61):
+    """Balanced disk margin of the loop (skew σ = 0), by python-control's ``disk_margins``.
+
+    α = min over ω of 1/|S − ½| = 2|1 + L|/|1 − L| (S = 1/(1 + L); Seiler, Packard & Gahinet,
+    "An introduction to disk margins", IEEE CSM 2020): the loop stays stable for any
+    simultaneous gain and phase change of L by a factor (1 + δ/2)/(1 − δ/2), |δ| < α.  The
+    disk's real-axis ends give the disk gain margin (1 + α/2)/(1 − α/2) (in dB: the gain may be
+    multiplied or divided by it) and the disk phase margin 2·arctan(α/2) (deg, either sign).
+
+    ``w``: the analysis grid in rad/s below π/Te; ``L``: the loop already evaluated on it.
+    python-control evaluates its ``StateSpace`` loop (:func:`loop_system`) frequency by
+    frequency (≈ 0.5 ms each), so it is given the grid point of least 2|1 + L|/|1 − L| and
+    ``n_local`` points between its neighbours.  Returns ``disk_margin`` (α),
+    ``disk_margin_w`` (rad/s), ``disk_gain_margin_db``, ``disk_phase_margin_deg``.
+    """
+    import warnings
+    import control
+    w = np.asarray(w, float)
+    L = _loop(law, model, w) if L is None else np.asarray(L, complex)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        alpha = 2 * np.abs(1 + L) / np.abs(1 - L)
+    i = int(np.nanargmin(alpha))
+    local = np.unique(np.concatenate([[w[i]], np.geomspace(w[max(i - 1, 0)],
+                                                           w[min(i + 1, len(w) - 1)],
+                                                           n_local)]))
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)     # L = 1 exactly: α = inf
+        dm, dgm, dpm = control.disk_margins(loop_system(law, model), local, skew=0.0,
+                                            returnall=True)
+    j = int(np.argmin(dm))
+    return {'disk_margin': float(dm[j]), 'disk_margin_w': float(local[j]),
+            'disk_gain_margin_db': float(dgm[j]), 'disk_phase_margin_deg': float(dpm[j])}
+
+
 def _loop(law, model, w):
     z = np.exp(1j * np.asarray(w, float) * model.te)
     return evaluate(model.qB, z) / evaluate(model.A, z) * law.feedback(z)
@@ -223,7 +273,9 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
     dict
         ``sd_peak``/``sc_peak`` (and their ω in rad/s, also on the warped axis),
         ``w1sd_peak``, ``w3sc_peak``, ``mixed_peak``, margins as python-control reports them
-        (``gain_margin_db``, ``phase_margin_deg``, ``modulus_margin`` …), ``stable``,
+        (``gain_margin_db``, ``phase_margin_deg``, ``modulus_margin`` …), the balanced disk
+        margin (:func:`disk_margins`: ``disk_margin``, ``disk_gain_margin_db``,
+        ``disk_phase_margin_deg``), ``stable``,
         ``closed_loop_pole_radius``, hidden modes.
 
     Examples
@@ -270,6 +322,7 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
         out['w3sc_below_1_everywhere'] = bool(np.all(np.abs(grid['W3Sc']) < 1))
     out.update(margins(r['G'] * r['K'], w, loop=lambda ww: _loop(law, model, ww),
                        w_nyquist=np.pi / te))
+    out.update(disk_margins(law, model, w, r['G'] * r['K']))
     poles = closed_loop_poles(law, model)
     out['closed_loop_pole_radius'] = float(np.max(np.abs(poles))) if poles.size else 0.0
     out['stable'] = bool(out['closed_loop_pole_radius'] < 1.0)

@@ -38,9 +38,9 @@ CONDITION_PER_SAMPLE = 32
 RESTART_SEED_SAMPLES, HISTORY_MIN = 64, 16
 #: default length of the (k, u, y) history [samples]
 HISTORY_DEFAULT = 1000
-#: the most lost samples the laws are advanced through one by one (real time); across a longer
-#: gap they are not advanced (the gate does not take a sample that far ahead either:
-#: validation.REAL_TIME_WINDOW)
+#: the most lost samples the laws are advanced through one by one (real time, ≈ 2.5 ms of
+#: Python for all four laws); after a longer gap every law starts anew at the operating point
+#: (the held command and the measured y), as a restarted controller does (≈ 20 ms, once)
 GAP_MAX = 50
 
 
@@ -107,7 +107,7 @@ class Controller:
         self.last_k = -1               # the last sample answered
         self._resume_from = None       # safe output commanded while the plant was silent
         self.counts = {'bad_measurements': 0, 'missed_measurements': 0,
-                       'applied_corrections': 0, 'restarts': 0}
+                       'applied_corrections': 0, 'restarts': 0, 'new_runs': 0}
 
     # -- laws ---------------------------------------------------------------------------------
     @property
@@ -183,6 +183,16 @@ class Controller:
         return rt
 
     # -- one sample ---------------------------------------------------------------------------
+    def new_run(self):
+        """The plant started a new run (it restarted: stamps back to k = 0, at rest): the
+        history and the last sample are forgotten and every law starts anew at rest, the law
+        asked for driving — as a controller started with the run."""
+        self.history.clear()
+        self.last_k, self._resume_from, self.incoming = -1, None, None
+        if self.switcher is not None:
+            self._start(self.law_name)
+        self.counts['new_runs'] += 1
+
     def silent(self, u_safe):
         """The plant is silent and the actuator is told ``u_safe`` (once per silence): every
         law is conditioned on it, and the next :meth:`answer` blends away from it."""
@@ -195,6 +205,12 @@ class Controller:
         ``u_held``: the command u(k − 1) the plant reports it held (NaN: unknown)."""
         self.swapped_in = ()
         sw = self.switcher
+        gap = k - 1 - self.last_k
+        if self.last_k >= 0 and gap > GAP_MAX and math.isfinite(y):
+            # a long silence (a partition, a frozen controller): the laws' memory is of another
+            # time, so they start anew at the operating point, from the command held
+            self.counts['missed_measurements'] += gap
+            self.history.clear()
         if not self.history and k > 0:
             # (re)started mid-run: the laws start at the operating point (the held command
             # u(k−1) is in the measurement) and the command blends from the held one
@@ -216,7 +232,6 @@ class Controller:
             # act as a delay, lost samples as a faster clock, neither designed for.  In
             # lock-step neither happens (the command is exact, no sample is skipped).
             held = u_held if math.isfinite(u_held) else sw.law.last_u
-            gap = k - 1 - self.last_k
             corrected, advanced = sw.advance_through_gap(held, gap if gap <= GAP_MAX else 0)
             self.counts['applied_corrections'] += corrected
             self.counts['missed_measurements'] += advanced

@@ -37,8 +37,8 @@ from scipy import linalg, signal
 from .analysis import frequency_grid, loop_responses
 from .polynomials import DELTA, evaluate, pmul, pshift
 
-__all__ = ['LawExport', 'export_law', 'realize_law', 'form_accuracy', 'export_document',
-           'POLYNOMIAL_WARNING', 'INPUTS', 'OUTPUT']
+__all__ = ['LawExport', 'export_law', 'realize_law', 'feedback_realization', 'form_accuracy',
+           'export_document', 'POLYNOMIAL_WARNING', 'INPUTS', 'OUTPUT']
 
 INPUTS = ('w(t+lead)', 'y(t)')
 OUTPUT = 'u(t)'
@@ -147,6 +147,14 @@ def realize_law(law):
     bw[n1:n1 + n2] += b2u * duw
     by[n1:n1 + n2] += b2y + b2u * duy
     return a, np.hstack([bw, by]), cu, np.array([[duw, duy]])
+
+
+def feedback_realization(law):
+    """(a, b, c, d) of the law's feedback part K (input y(t), output −u(t): u = F w − K y),
+    from its minimal realization in real Schur form — the law that runs, no polynomial
+    product formed."""
+    a, b, c, d = _minimal_schur(*realize_law(law))
+    return a, -b[:, 1:2], c, -d[:, 1:2]
 
 
 def _minimal_schur(a, b, c, d, tol=1e-12):

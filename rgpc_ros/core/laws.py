@@ -17,7 +17,7 @@ from .polynomials import DELTA, common_roots, deflate_roots, evaluate, pmul, roo
 from .rst import RuntimeLaw
 
 __all__ = ['Law', 'LAW_NAMES', 'SPEC_KEYS', 'minimal_form', 'spec_values', 'spec_names',
-           'specs_from_values']
+           'specs_from_values', 'verdict_name']
 
 #: Names of the laws a design produces, in presentation order.
 LAW_NAMES = ('primary', 'robustified', 'robustified_integral', 'hinf')
@@ -167,6 +167,12 @@ def spec_values(name, spec):
 def spec_names(laws=LAW_NAMES):
     """Every served value name a runtime spec of ``laws`` may have (what a client asks for)."""
     return [f'{law}.{key}' for law in laws for key in SPEC_KEYS]
+
+
+def verdict_name(law):
+    """Name of the served value carrying law ``law``'s verdict (JSON text,
+    :func:`rgpc_ros.core.verify.verify_law`)."""
+    return f'{law}.verdict'
 
 
 def specs_from_values(values, laws=LAW_NAMES):

@@ -29,8 +29,7 @@ from .errors import RgpcError
 
 __all__ = ['RecordingError', 'message_definition', 'msg_dependencies', 'type_hash', 'qos_yaml',
            'McapRecorder', 'read_messages', 'ReadResult', 'RecordingReader', 'recording_files',
-           'write_bag_metadata',
-           'stamp_ns_of_cdr']
+           'write_bag_metadata', 'merge_bag_metadata', 'stamp_ns_of_cdr']
 
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}   # RMW_DURATION_INFINITE
 #: rosbag2_cpp's PRIMITIVE_TYPES (LocalMessageDefinitionSource): every other field type is a
@@ -189,6 +188,10 @@ class McapRecorder:
         if metadata:
             self._writer.add_metadata('rgpc', {k: str(v) for k, v in metadata.items()})
 
+    def add_metadata(self, name, values):
+        """A metadata record ``name`` (string → string) in the file."""
+        self._writer.add_metadata(name, {k: str(v) for k, v in values.items()})
+
     def add_topic(self, topic, type_name, qos):
         """Register a channel (schema from the installed .msg files)."""
         if type_name not in self._schemas:
@@ -283,6 +286,38 @@ def write_bag_metadata(path, meta):
     with open(os.path.join(os.path.dirname(os.path.abspath(path)), 'metadata.yaml'), 'w',
               encoding='utf-8') as fh:
         yaml.safe_dump(meta, fh, sort_keys=False)
+
+
+def merge_bag_metadata(metas):
+    """One rosbag2 metadata of several files written one after the other into one directory
+    (``bag_metadata()`` of each, in order): a split bag, as ``ros2 bag record`` writes one —
+    rosbag2 readers then read every file of the directory."""
+    infos = [m['rosbag2_bagfile_information'] for m in metas]
+    out = dict(infos[-1])
+    counts, topics = {}, {}
+    for info in infos:
+        for t in info['topics_with_message_count']:
+            name = t['topic_metadata']['name']
+            topics.setdefault(name, t['topic_metadata'])
+            counts[name] = counts.get(name, 0) + t['message_count']
+    first = min(i['starting_time']['nanoseconds_since_epoch'] for i in infos)
+    last = max(i['starting_time']['nanoseconds_since_epoch'] + i['duration']['nanoseconds']
+               for i in infos)
+    lost = {}
+    for info in infos:
+        for t, n in json.loads(info['custom_data']['messages_lost_by_topic']).items():
+            lost[t] = lost.get(t, 0) + n
+    out.update({
+        'duration': {'nanoseconds': last - first},
+        'starting_time': {'nanoseconds_since_epoch': first},
+        'message_count': sum(i['message_count'] for i in infos),
+        'topics_with_message_count': [{'topic_metadata': meta, 'message_count': counts[name]}
+                                      for name, meta in topics.items()],
+        'relative_file_paths': [p for i in infos for p in i['relative_file_paths']],
+        'files': [f for i in infos for f in i['files']],
+        'custom_data': {'messages_lost': str(sum(lost.values())),
+                        'messages_lost_by_topic': json.dumps(lost, sort_keys=True)}})
+    return {'rosbag2_bagfile_information': out}
 
 
 @dataclass

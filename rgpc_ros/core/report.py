@@ -193,12 +193,22 @@ def parameters_markdown(params):
                                          width=100) + '```'
 
 
+def _disk_cells(a):
+    if a.get('disk_margin') is None:
+        return '— | — | —'
+    return (f'{a["disk_margin"]:.3f} ({a["disk_margin_w"]:.4g} rad/s) | '
+            f'{a["disk_gain_margin_db"]:.2f} | {a["disk_phase_margin_deg"]:.1f}')
+
+
 def margins_markdown(analysis):
-    """Markdown table of the margins of every law (python-control's conventions)."""
+    """Markdown table of the margins of every law (python-control's conventions; the disk
+    margin is the balanced one, skew 0: the gain may change by ±GM dB and the phase by ±PM
+    degrees at the same time)."""
     def db(v):
         return '∞' if v is None else f'{v:.2f}'
     lines = ['| law | gain margin [dB] (at ω) | lower GM [dB] | upper GM [dB] | phase margin '
-             '[deg] (at ω) | modulus margin min abs(1 + L) |', '|---|---|---|---|---|---|']
+             '[deg] (at ω) | modulus margin min abs(1 + L) | disk margin α (at ω) | '
+             'disk GM [±dB] | disk PM [±deg] |', '|---|---|---|---|---|---|---|---|---|']
     for n, a in analysis.items():
         gw, pw = a.get('gain_margin_w'), a.get('phase_margin_w')
         pm = a.get('phase_margin_deg')
@@ -206,7 +216,8 @@ def margins_markdown(analysis):
             f'| {n} | {db(a.get("gain_margin_db"))}' + (f' ({gw:.4g} rad/s)' if gw else '')
             + f' | {db(a.get("gain_margin_lower_db"))} | {db(a.get("gain_margin_upper_db"))} | '
             + ('—' if pm is None else f'{pm:.1f}') + (f' ({pw:.4g} rad/s)' if pw else '')
-            + f' | {a.get("modulus_margin", float("nan")):.3f} |')
+            + f' | {a.get("modulus_margin", float("nan")):.3f} | '
+            + _disk_cells(a) + ' |')
     return '\n'.join(lines)
 
 

@@ -8,7 +8,8 @@ A law is served only when, on the analysis plant (the true plant sampled exactly
   it closes is within :data:`GAMMA_RTOL` of the γ the design reports.
 
 :func:`verify_law` returns the verdict (JSON-ready): ``spec_met``, the achieved peak, the
-bounds |W1·Sd| < 1 and |W3·Sc| < 1, the margins, and one-line ``warnings`` (γ ≥ 1, a bound
+bounds |W1·Sd| < 1 and |W3·Sc| < 1, the margins (classical and the balanced disk margin,
+:func:`rgpc_ros.core.analysis.disk_margins`), and one-line ``warnings`` (γ ≥ 1, a bound
 that fails, a likely ascending/descending coefficient slip, a near-marginal loop).
 """
 
@@ -17,7 +18,7 @@ import numpy as np
 from .analysis import analyze_law, frequency_grid
 
 __all__ = ['GAMMA_RTOL', 'verify_law', 'failure_reason', 'hinf_acceptor', 'slow_loop_check',
-           'weight_slip_hint', 'VERDICT_KEYS']
+           'weight_slip_hint', 'VERDICT_KEYS', 'verdict_text', 'disk_margin_text']
 
 #: An H∞-derived law is served when its achieved peak ≤ (1 + GAMMA_RTOL)·γ reported.
 GAMMA_RTOL = 0.01
@@ -31,7 +32,8 @@ VERDICT_KEYS = ('mixed_peak', 'mixed_peak_w', 'w1sd_peak', 'w3sc_peak',
                 'w1sd_below_1_everywhere', 'w3sc_below_1_everywhere', 'closed_loop_pole_radius',
                 'gain_margin', 'gain_margin_db', 'gain_margin_w', 'gain_margin_upper',
                 'gain_margin_upper_db', 'gain_margin_lower', 'gain_margin_lower_db',
-                'phase_margin_deg', 'phase_margin_w', 'modulus_margin', 'modulus_margin_w')
+                'phase_margin_deg', 'phase_margin_w', 'modulus_margin', 'modulus_margin_w',
+                'disk_margin', 'disk_margin_w', 'disk_gain_margin_db', 'disk_phase_margin_deg')
 
 
 def _grid(te):
@@ -60,6 +62,34 @@ def verify_law(law, model, weights, gamma=None, w=None, gamma_label='γ'):
                     f'{an["w1sd_peak"]:.4g}, max |W3·Sc| = {an["w3sc_peak"]:.4g})')
     v['warnings'] = warn
     return v
+
+
+def disk_margin_text(v):
+    """'disk margin α … (±… dB, ±…° at once)' of a verdict or analysis, '' without one."""
+    if v.get('disk_margin') is None:
+        return ''
+    return (f'disk margin α {v["disk_margin"]:.3f} (±{v["disk_gain_margin_db"]:.2f} dB, '
+            f'±{v["disk_phase_margin_deg"]:.1f}° at once)')
+
+
+def verdict_text(v):
+    """The verdict in one line: what the law claims and whether it holds (the primary GPC,
+    designed without the weights, claims no H∞ bound), the weighted peaks, the pole radius,
+    the classical margins and the balanced disk margin."""
+    gm, pm = v.get('gain_margin_db'), v.get('phase_margin_deg')
+    bounds = f'max |W1·Sd| {v["w1sd_peak"]:.4g}, max |W3·Sc| {v["w3sc_peak"]:.4g}'
+    if v.get('gamma') is None:
+        head = (f'{"stable" if v["stable"] else "UNSTABLE"}, no H∞ bound claimed (mixed peak '
+                f'{v["mixed_peak"]:.6g}; {bounds})')
+    else:
+        spec = ('stable, |W1·Sd| < 1, |W3·Sc| < 1' if v.get('gamma_label')
+                else 'stable, mixed peak ≤ γ')
+        head = (f'{"spec met" if v["spec_met"] else "SPEC NOT MET"} ({spec}): peak '
+                f'{v["mixed_peak"]:.6g} vs {v.get("gamma_label") or "γ"} {v["gamma"]:.6g}; '
+                f'{bounds}')
+    return (f'{head}; pole radius {v["closed_loop_pole_radius"]:.6f}, GM '
+            f'{"inf" if gm is None else f"{gm:.2f}"} dB, PM {"—" if pm is None else f"{pm:.1f}"}°,'
+            f' modulus margin {v["modulus_margin"]:.3f}; {disk_margin_text(v)}')
 
 
 def failure_reason(verdict, label):

@@ -53,7 +53,7 @@ from std_srvs.srv import Trigger
 from ..core.config import validate
 from ..core.design import design_all
 from ..core.errors import RgpcError
-from ..core.laws import spec_values
+from ..core.laws import spec_values, verdict_name
 from ..interface import DESIGN, GET_LAW, REDESIGN
 from . import parameters, runtime
 from .qos import LATCHED_QOS
@@ -351,6 +351,8 @@ def served_design(flat):
         if g is not None:
             values[f'{name}.gamma'] = float(g)
         values.update(_export_values(name, exports[name]))
+        if law.info.get('verdict'):
+            values[verdict_name(name)] = json.dumps(law.info['verdict'], default=float)
     values['laws'] = list(d.laws)
     return ServedDesign(values, list(d.laws), dict(d.failures),
                         {n: law.info.get('gamma') for n, law in d.laws.items()},

@@ -11,6 +11,10 @@ stamp is not a sample index, or lies more than ``DISTURBANCE_AHEAD_MAX`` samples
 was published, is refused and counted (it would make the node publish without end); the
 counts (``refused.tick.<reason>``) go out on /rgpc/diagnostics as status ``rgpc/disturbance``
 with the throttled log line of a refusal and at the next accepted tick.
+
+A tick stamped before the last one (the plant restarted: a new run begins at k = 0) starts the
+node over: the noise stream from its seed, the windows from that sample, so the new run gets
+the same d and η as the first (counted as ``restarts``, logged).
 """
 
 import math
@@ -65,6 +69,8 @@ class DisturbanceNode(Node):
         self.scenario = scenario_from(p)
         self.noise = NoiseStream(self.scenario, self.te)
         self.next_k = 0
+        self.last_tick = None        #: sample of the last tick taken
+        self.restarts = 0            #: how many times the plant's sample clock went back
         self.pub = self.create_publisher(JointState, DISTURBANCE, WINDOW_QOS)
         self._msg = JointState(name=[D_NAME, ETA_NAME])
         self.create_subscription(Header, TICK, self._on_tick, LOOP_QOS)
@@ -89,6 +95,16 @@ class DisturbanceNode(Node):
         msg.position = pos
         return msg
 
+    def _restart(self, k):
+        """The plant's sample clock went back to ``k``: a new run.  The noise is drawn
+        from its seed again, so sample j of every run carries the same η(j)."""
+        self.restarts += 1
+        self.get_logger().warning(f'tick for sample {k} after {self.last_tick}: the plant '
+                                  f'restarted, publishing from sample 0 again (restart '
+                                  f'{self.restarts})')
+        self.noise = NoiseStream(self.scenario, self.te)
+        self.next_k = 0
+
     def _tick_sample(self, msg):
         k = validation.sample_index(msg.stamp.sec, msg.stamp.nanosec, self.te)
         if k + self.window - self.next_k >= validation.DISTURBANCE_AHEAD_MAX:
@@ -105,6 +121,9 @@ class DisturbanceNode(Node):
                 self.get_logger().warning(line)
                 self.publish_diagnostics()
             return
+        if self.last_tick is not None and k < self.last_tick:
+            self._restart(k)
+        self.last_tick = k
         if self.refusals.as_dict() != self._diag_sent:
             self.publish_diagnostics()
         n = k + self.window - self.next_k + 1

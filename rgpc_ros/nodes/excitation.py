@@ -18,6 +18,7 @@ from .. import interface
 from ..core.excitation import excitation_from
 from ..interface import ACTUATOR, COMMAND, MEASUREMENT
 from . import parameters, runtime
+from .commander import commander_identity
 from .qos import LOOP_QOS
 
 __all__ = ['ExcitationNode', 'main']
@@ -43,6 +44,7 @@ class ExcitationNode(Node):
         self.pub_cmd = self.create_publisher(JointState, COMMAND, LOOP_QOS)
         self.create_subscription(JointState, MEASUREMENT, self._on_measurement, LOOP_QOS)
         self._cmd = JointState(name=[ACTUATOR])
+        self._cmd.header.frame_id = commander_identity(self)   # one commander per actuator
         self.samples = 0
         self.get_logger().info(f'open-loop {self.exc.shape} excitation: amplitude '
                                f'{self.exc.amplitude}, {self.exc.n} samples from '

@@ -20,9 +20,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..core.errors import RgpcError
-from ..domains import ensure_local_discovery
+from ..domains import ensure_local_discovery, exit_if_security_unavailable
 from ..interface import COMMAND
-from .parameters import overrides_from_flat
+from .parameters import overrides_from_flat, warn_unknown_overrides
 from .runtime import SPIN_SLICE, make_executor, shutdown, spin_until, spin_while_ok, \
     stop_on_signals
 
@@ -63,8 +63,9 @@ def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
              for name, cls in classes.items()}
     if recorder is not None:
         from .recorder import RecorderNode
+        # in one process the loop ends the recording (LoopRun.drain_recorder, then close)
         nodes['recorder'] = RecorderNode(parameter_overrides=ov.get('recorder', []), **kw,
-                                         **recorder)
+                                         **dict({'stop_after_run': False}, **recorder))
     return nodes
 
 
@@ -217,6 +218,7 @@ class LoopRun:
 def main(args=None):
     """Entry point: ``rgpc_loop [--ros-args …]``."""
     from rclpy.signals import SignalHandlerOptions
+    exit_if_security_unavailable()
     ensure_local_discovery()
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -225,6 +227,7 @@ def main(args=None):
     try:
         with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
+            warn_unknown_overrides(list(run.nodes.values()), sys.argv if args is None else args)
             _add_live_view(run, os.environ.get('RGPC_LOOP_LIVE'))
             run.spin(until=lambda: bool(stop))
             if run.context.ok():

@@ -2,6 +2,7 @@
 (descriptor with meaning and range, so rclpy enforces ranges), node-local parameters, the
 current values as a flat dict, and flat dicts / YAML as rclpy ``Parameter`` overrides."""
 
+import difflib
 import math
 
 from rclpy.exceptions import ParameterUninitializedException
@@ -11,7 +12,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from ..core.config import FIELD_BY_NAME, validate
 
 __all__ = ['descriptor', 'declare_fields', 'node_param', 'current_values', 'fields_with_prefix',
-           'shared_params', 'diagnostics_period', 'realtime_priority', 'overrides_from_flat']
+           'shared_params', 'diagnostics_period', 'realtime_priority', 'overrides_from_flat',
+           'command_line_overrides', 'unknown_override_lines', 'warn_unknown_overrides']
 
 _PARAMETER_TYPE = {'double': ParameterType.PARAMETER_DOUBLE,
                    'integer': ParameterType.PARAMETER_INTEGER,
@@ -120,3 +122,60 @@ def overrides_from_flat(flat):
         else:
             out.append(Parameter(name, value=v))
     return out
+
+
+#: parameters rclpy gives every node, and prefixes rclpy reads without a declaration
+_RCLPY_PREFIXES = ('qos_overrides.',)
+
+
+def command_line_overrides(argv, node_name=None):
+    """Names of the parameters set by ``-p``/``--param name:=value`` in the ``--ros-args``
+    parts of ``argv`` (rcl's syntax), in order; a node-qualified ``-p node:name:=value`` counts
+    only for ``node_name`` (its base name or fully qualified).  Parameter files are not read:
+    one file usually serves every node, each taking what it declares."""
+    out, in_ros, it = [], False, iter(argv or [])
+    for arg in it:
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg in ('-p', '--param'):
+            rule = next(it, '')
+            name = rule.split(':=', 1)[0]
+            if ':' in name:
+                node, name = name.split(':', 1)
+                if node_name is None or node not in (node_name, node_name.rsplit('/', 1)[-1]):
+                    continue
+            if name and name not in out:
+                out.append(name)
+    return out
+
+
+def unknown_override_lines(overrides, declared):
+    """One warning line per override name not in ``declared``, with a did-you-mean
+    (difflib's closest declared name, if any is close)."""
+    declared = sorted(set(declared))
+    lines = []
+    for name in overrides:
+        if name in declared or name.startswith(_RCLPY_PREFIXES):
+            continue
+        near = difflib.get_close_matches(name, declared, n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ''
+        lines.append(f"unknown parameter '{name}'{hint}: the -p override does nothing")
+    return lines
+
+
+def warn_unknown_overrides(nodes, argv):
+    """Warn once, on the first node's log, for each ``-p`` override of ``argv`` that no node
+    of ``nodes`` (the nodes of one process) declares; returns the lines."""
+    if not nodes:
+        return []
+    names, declared = [], set()
+    for n in nodes:
+        names += [x for x in command_line_overrides(argv, n.get_fully_qualified_name())
+                  if x not in names]
+        declared.update(n.list_parameters([], 0).names)     # depth 0: every name
+    lines = unknown_override_lines(names, declared)
+    for line in lines:
+        nodes[0].get_logger().warning(line)
+    return lines

@@ -6,7 +6,14 @@ deterministic and equals ``rgpc simulate`` sample for sample.  Real-time: a wall
 Te samples the plant; a command that has not arrived by the next sample instant is counted late
 (a missed deadline) and the last one is held; samples before the first command ever arrives are
 counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
-they are rare).  The counts end the ``run complete`` log line.
+they are rare).  When no command has been on time for ``command_timeout`` s (real-time
+default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen or dead controller) the plant says
+so once (``command_timeouts``) and ``timeout_action`` decides what the actuator holds until
+the next on-time command: ``hold_mean`` (real-time default) the mean of the commands applied
+over the last second — the operating point, where the last command of a noisy law is one
+sample of its noise (held for 2 s, one drove y from 1 to 2.2) —, ``hold`` the last command,
+``safe_output`` the ``safe_output`` parameter.  The measurement always reports the command
+held, so the controller resumes from it.  The counts end the ``run complete`` log line.
 
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
@@ -28,6 +35,7 @@ import time
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -41,8 +49,9 @@ from ..core.plant import ContinuousPlant, ZOHSimulator
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
+from .commander import CLAIM_TIMEOUT, CommandClaim
 from .graph import full_name
-from .qos import LOOP_QOS, WINDOW_QOS
+from .qos import LOOP_QOS, WINDOW_QOS, loop_qos
 
 __all__ = ['PlantNode', 'main']
 
@@ -55,6 +64,20 @@ CLOCK_EVERY = 1
 #: wall seconds between checks whether the peers are there (start), and between the log
 #: lines that say who is missing
 START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
+#: real time: default ``command_timeout`` in sample periods
+REAL_TIME_TIMEOUT_PERIODS = 5
+#: what the actuator holds after ``command_timeout`` in real time (module docstring)
+TIMEOUT_ACTIONS = ('hold_mean', 'hold', 'safe_output')
+#: seconds of applied commands whose mean ``hold_mean`` holds
+HOLD_MEAN_SECONDS = 1.0
+
+#: samples of (k, y, u) and of sampling periods kept in memory by a plant that runs for ever
+#: (``steps`` −1) when ``log_window`` is 0: 100 s at Te = 10 ms, ≈ 2 MB
+LOG_WINDOW = 10_000
+#: wall seconds between the plant's checks of a held foreign command (lock-step)
+CLAIM_POLL = 0.1
+#: wall seconds the finished plant waits for its last messages to be acknowledged
+FINAL_ACK_TIMEOUT = 2.0
 
 #: the shared parameters the plant reads: the whole true plant (dead time included), the run's
 #: length and the command/measurement bounds
@@ -83,9 +106,16 @@ class PlantNode(Node):
                      'below the disturbance window); 0 = 50'))
         clock = int(param(self, 'clock_every', 0, 'lock-step: samples between /clock messages '
                           '(the loop\'s time); 0 = 1 (every sample)'))
-        self.command_timeout = param(self, 'command_timeout', 0.0, 'lock-step: wall seconds to '
-                                 'wait for a command before holding the last one and going on '
-                                 '(0 = wait for ever)')
+        self.command_timeout = float(param(
+            self, 'command_timeout', -1.0, 'wall seconds without a command: lock-step, before '
+            'holding the last one and going on; real time, before timeout_action (0 = never; '
+            f'−1 = lock-step never, real time {REAL_TIME_TIMEOUT_PERIODS} periods)'))
+        self.timeout_action = param(self, 'timeout_action', 'hold_mean', 'real time, after '
+                                    'command_timeout: hold the mean command of the last '
+                                    'second, the last command, or safe_output',
+                                    TIMEOUT_ACTIONS)
+        self.safe_output = float(param(self, 'safe_output', 0.0, 'real time: the command '
+                                       'after command_timeout with timeout_action safe_output'))
         self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
         self.rt_priority = parameters.realtime_priority(self)
         self.nan_samples = {int(k) for k in param(
@@ -101,24 +131,38 @@ class PlantNode(Node):
                                          'for the peers before giving up (0 = wait for ever)'))
         self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
                                         'must be there on end before sample 0'))
+        self.claim_timeout = float(param(
+            self, 'claim_timeout', CLAIM_TIMEOUT, 'wall seconds without a command from the '
+            'commander holding the actuator before another may take it (doc/faults.md)'))
+        log_window = int(param(self, 'log_window', 0, 'samples of (k, y, u) and sampling '
+                               f'periods kept in memory (0 = the whole run; {LOG_WINDOW} '
+                               'when steps is −1)'))
         self.te = p['plant.te']
+        if self.command_timeout < 0:
+            self.command_timeout = (REAL_TIME_TIMEOUT_PERIODS * self.te
+                                    if self.mode == 'real_time' else 0.0)
         self._u_bounds = (p['limits.u_min'], p['limits.u_max'], p['limits.u_abs_max'])
         self.y_abs_max = p['limits.y_abs_max']
         self.n_steps = int(round(p['scenario.duration'] / self.te)) + 1 if steps == 0 else steps
         self.tick_every = tick if tick > 0 else TICK_EVERY
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
         self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
+        window = log_window if log_window > 0 else (
+            self.n_steps if self.n_steps >= 0 else LOG_WINDOW)
 
-        self.pub_meas = self.create_publisher(JointState, MEASUREMENT, LOOP_QOS)
+        self.pub_meas = self.create_publisher(JointState, MEASUREMENT,
+                                              loop_qos(self.mode, reader=False))
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
+        self._cmd_layout = wire.COMMAND_LAYOUT    # the holder's, read fastest
         self.sub_cmd = self.create_subscription(
             JointState, COMMAND,
-            lambda data: self._on_command(wire.joint_state(data, wire.COMMAND_LAYOUT)),
-            LOOP_QOS, raw=True)
+            self._on_command_data, loop_qos(self.mode, reader=True), raw=True)
+        self.claim = CommandClaim(self._command_publishers, self.claim_timeout)
+        self._held_foreign = None    # lock-step: a second commander's answer to the sample
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
                                                  WINDOW_QOS)
 
@@ -128,18 +172,23 @@ class PlantNode(Node):
         self._last_dist = (0.0, 0.0)  # last good (d, η): used when a sample is missing
         self.refusals = Refusals()
         self._diag_sent = {}
-        self.state = 'starting'      # starting | await_disturbance | await_command | done
-        self.log = deque(maxlen=1_000_000)    # (k, y_measured, y, u)
+        # starting | await_disturbance | await_command (lock-step) | running (real time) | done
+        self.state = 'starting'
+        self.log = deque(maxlen=window)    # (k, y_measured, y, u), the last ``window``
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
-                      'bad_commands': 0, 'missing_disturbance': 0,
-                      'periods': deque(maxlen=1_000_000)}
+                      'command_timeouts': 0, 'bad_commands': 0, 'missing_disturbance': 0,
+                      'periods': deque(maxlen=window)}
         self._pending_y = None
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
+        self._timed_out = False      # real time: past command_timeout, until a command is on time
+        self._applied = deque(maxlen=max(1, round(HOLD_MEAN_SECONDS / self.te)))  # (real time)
         self._t_prev = None
         self._start_timer = self.create_timer(START_POLL, self._try_start)
         if self.mode == 'lock_step' and self.command_timeout > 0:
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
+        if self.mode == 'lock_step':
+            self.create_timer(CLAIM_POLL, self._check_held_foreign)
         self._last_wait_log = time.monotonic()
         self._wait_t0 = time.monotonic()
         self._ready_since = None
@@ -222,6 +271,8 @@ class PlantNode(Node):
             note = runtime.prepare_real_time(self.rt_priority)
             if note:
                 self.get_logger().info(note)
+            self._last_cmd_wall = time.monotonic()
+            self.state = 'running'
             self.create_timer(self.te, self._real_time_sample)
 
     def _begin_sample(self):
@@ -314,18 +365,75 @@ class PlantNode(Node):
                           f'is waiting for one (plant at {self.k})')
         return k
 
+    def _on_command_data(self, data):
+        msg = wire.joint_state(data, self._cmd_layout)
+        if msg is None:
+            self._refuse('command', Refused('malformed', f'{len(data)} bytes that are no '
+                                            'sensor_msgs/JointState'))
+            return
+        self._on_command(msg)
+
+    def _command_publishers(self):
+        return [full_name(i) for i in self.get_publishers_info_by_topic(self.sub_cmd.topic_name)]
+
+    def _claimed(self, msg):
+        """Whether ``msg`` comes from the commander holding the actuator (the first one, or
+        the next once it has gone: :class:`~rgpc_ros.nodes.commander.CommandClaim`); a
+        second commander's command is refused, counted and its node named."""
+        identity = str(msg.header.frame_id)
+        ok, note = self.claim.check(identity)
+        if note and ok:
+            self.get_logger().info(note)
+        elif note:
+            self.get_logger().warning(note)
+        if ok:
+            self._cmd_layout = wire.command_layout(identity)
+            return True
+        self._refuse('command', Refused('second_commander', f'command from '
+                                        f'{identity or "(no identity)"}: '
+                                        f'{self.claim.holder or "(no identity)"} holds the '
+                                        'actuator'))
+        return False
+
+    def _check_held_foreign(self):
+        """Lock-step: a second commander's answer to the sample the plant waits for is
+        applied once the holder's claim lapses (a restarted controller answers each sample
+        once; without this the plant would wait for ever)."""
+        msg = self._held_foreign
+        if msg is None or not self.claim.lapsed():
+            return
+        self._held_foreign = None
+        if self.state == 'await_command' and self._stamp_or_none(msg) == self.k:
+            self._on_command(msg)
+
+    def _stamp_or_none(self, msg):
+        try:
+            return self._stamp(msg)
+        except Refused:
+            return None
+
     def _on_command(self, msg):
-        if self.mode == 'lock_step' and self.state == 'await_command':
-            # the hot path: the expected command, well formed, within the limits
+        if self.mode == 'lock_step' and self.state == 'await_command' and \
+                msg.header.frame_id == self.claim.holder:
+            # the hot path: the holder's expected command, well formed, within the limits
             u = validation.accepted_command(msg.name, msg.position, msg.effort, *self._u_bounds)
             st = msg.header.stamp
             if u is not None and st.sec * 1_000_000_000 + st.nanosec == \
                     interface.stamp_ns(self.k, self.te):
+                self.claim.check(self.claim.holder)
                 self._apply_and_advance(u)
                 return
         u, k, refusal, expected = validation.verdict(
             lambda: validation.command(msg.name, msg.position, msg.effort, *self._u_bounds),
             lambda: self._command_sample(msg))
+        # a command that would act, or a copy of a sample taken already, from another
+        # identity than the holder's: a second commander
+        acts = refusal is None or expected or (
+            refusal.reason in ('duplicate', 'stale') and msg.header.frame_id != self.claim.holder)
+        if acts and not self._claimed(msg):
+            if self.mode == 'lock_step' and expected:
+                self._held_foreign = msg
+            return
         if refusal is not None:
             self._refuse('command', refusal)
             if not expected:
@@ -366,10 +474,16 @@ class PlantNode(Node):
             cmd = self._latest_cmd
             if cmd is not None and cmd[0] == self.k - 1:
                 self.u = cmd[1]
+                self._applied.append(self.u)
+                self._last_cmd_wall = now
+                if self._timed_out:
+                    self._timed_out = False
+                    self.get_logger().info(f'commands back at sample {self.k - 1}: resuming')
             elif cmd is None:
                 self.stats['open_loop_samples'] += 1
             else:
                 self.stats['late_commands'] += 1
+                self._real_time_timeout(now)
             ym, y = self._pending_y
             self.log.append((self.k - 1, ym, y, self.u))
             self.sim.advance(self.u)
@@ -389,6 +503,22 @@ class PlantNode(Node):
         self._sample_done()
         self.k += 1
 
+    def _real_time_timeout(self, now):
+        """No on-time command for ``command_timeout`` s: say so once, and from then on hold
+        what ``timeout_action`` says until a command is on time again."""
+        if self.command_timeout <= 0 or now - self._last_cmd_wall <= self.command_timeout:
+            return
+        if not self._timed_out:
+            self._timed_out = True
+            self.stats['command_timeouts'] += 1
+            if self.timeout_action == 'safe_output':
+                self.u = self.safe_output
+            elif self.timeout_action == 'hold_mean' and self._applied:
+                self.u = math.fsum(self._applied) / len(self._applied)
+            self.get_logger().warning(f'no command on time for {self.command_timeout:g} s '
+                                      f'(sample {self.k - 1}): holding u = {self.u:.4g} '
+                                      f'({self.timeout_action})')
+
     # -- what goes out -------------------------------------------------------------------------
     def _tick(self):
         msg = self._tick_msg
@@ -406,16 +536,27 @@ class PlantNode(Node):
                 **self.refusals.as_dict()}
 
     def publish_diagnostics(self):
+        """The counters on /rgpc/diagnostics (status ``rgpc/plant``): WARN when a count
+        changed since the last report; ``state`` (``done`` once the run is complete: a
+        recorder closes its file on it), the ``commander`` holding the actuator and the
+        ``second_commanders`` refused."""
         counts = self.counts()
         changed = any(v != self._diag_sent.get(k, 0) for k, v in counts.items()
                       if k != 'samples')
         self._diag_sent = counts
+        second = self.claim.second_commanders()
+        if self.state == 'done':
+            message = f'run complete: {self.k} samples'
+        else:
+            message = f'{self.mode}, sample {self.k}' + (
+                ': misses or refusals since the last report' if changed else '')
+        if second and changed:
+            message += f'; second commander {", ".join(second)} refused'
         st = DiagnosticStatus(level=DiagnosticStatus.WARN if changed else DiagnosticStatus.OK,
-                              name='rgpc/plant', hardware_id='actuator',
-                              message=f'{self.mode}, sample {self.k}' +
-                              (': misses or refusals since the last report' if changed else ''))
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in
-                     {'mode': self.mode, **counts}.items()]
+                              name='rgpc/plant', hardware_id='actuator', message=message)
+        extra = {'mode': self.mode, 'state': self.state,
+                 'commander': self.claim.holder or '', 'second_commanders': ' '.join(second)}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in {**extra, **counts}.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = interface.stamp_of(self.k, self.te)
         self.pub_diag.publish(arr)
@@ -425,16 +566,42 @@ class PlantNode(Node):
             self.state = 'done'
             counts = ', '.join(f'{k} {v}' for k, v in self.stats.items() if k != 'periods')
             self.get_logger().info(f'run complete: {self.k} samples; {counts}')
+            self.publish_diagnostics()
             self.finished.set_result(self.k)
 
     @property
     def done(self):
         return self.state == 'done'
 
+    @property
+    def exit_code(self):
+        """The plant process's exit code: 0 after a complete run, 1 when it gave up
+        waiting for its peers."""
+        return 1 if self.state == 'failed' else 0
+
+    def drain(self, executor):
+        """Before the process ends: wait (at most FINAL_ACK_TIMEOUT s) until every reader
+        has acknowledged what the plant sent (reliable samples still in the writer are lost
+        when the process exits)."""
+        del executor
+        t_end = time.monotonic() + FINAL_ACK_TIMEOUT
+        for pub in (self.pub_meas, self.pub_tick, self.pub_clock, self.pub_diag):
+            left = t_end - time.monotonic()
+            if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.get_logger().warning('not every reader acknowledged the last samples '
+                                          f'within {FINAL_ACK_TIMEOUT:g} s')
+                return
+
+
+def _finished(nodes):
+    return nodes[0].finished.done()
+
 
 def main(args=None):
-    runtime.run([PlantNode], args)
+    """plant_node: exits when the run is complete (0; ``steps`` −1 runs for ever), when it
+    gave up waiting for its peers (1) or on Ctrl-C/SIGTERM."""
+    return runtime.run([PlantNode], args, until=_finished)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -1,12 +1,20 @@
-"""QoS of every rgpc topic, defined once by name, and the one way to pick a profile."""
+"""QoS of every rgpc topic, defined once by name, and the one way to pick a profile.
+
+The loop's per-sample topics (measurement, command) are decided per mode, on purpose
+(:func:`loop_qos`, doc/multi-host.md): lock-step needs every sample, in order, so writers and
+readers are reliable keep-all; real time needs the newest sample, so the loop's readers are
+best effort keep-last :data:`REAL_TIME_DEPTH` (a backlog — a partition, a frozen peer — is never
+queued for them, and one lost datagram never holds back the samples behind it until a
+heartbeat repairs it), while the writers stay reliable keep-last :data:`REAL_TIME_HISTORY`,
+so that a recorder (reliable) is repaired what it missed and the writer never blocks."""
 
 import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..interface import LATCHED_TOPICS
 
-__all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'qos_for',
-           'offered_is_latched']
+__all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'REAL_TIME_DEPTH',
+           'REAL_TIME_HISTORY', 'loop_qos', 'qos_for', 'offered_is_latched']
 
 #: Samples of the loop: nothing may be dropped or overwritten unread.  Reliable + keep-all: a
 #: sample stays in the writer until every matched reader has acknowledged it, so a lagging
@@ -15,6 +23,18 @@ __all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'qos_for',
 #: publish blocks (doc/recording.md).  ``depth`` is unused under keep-all.
 LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
+#: Real time: samples a loop reader (controller, plant) holds untaken — the newest few; the
+#: controller answers only the newest of them (the others are counted stale)
+REAL_TIME_DEPTH = 4
+#: Real time: samples a loop writer keeps for its reliable readers (a recorder) to repair —
+#: 10 s at Te = 10 ms; beyond that the oldest is overwritten, never waited for
+REAL_TIME_HISTORY = 1000
+_REAL_TIME_READER = QoSProfile(depth=REAL_TIME_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
+                               history=HistoryPolicy.KEEP_LAST,
+                               durability=DurabilityPolicy.VOLATILE)
+_REAL_TIME_WRITER = QoSProfile(depth=REAL_TIME_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
+                               history=HistoryPolicy.KEEP_LAST,
+                               durability=DurabilityPolicy.VOLATILE)
 #: Disturbance samples, published ahead of the loop in windows: the same guarantee.
 WINDOW_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
@@ -24,6 +44,16 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Queue depth of the recorder's subscriptions and the player's publishers.
 RECORD_DEPTH = 1000
+
+
+def loop_qos(mode, reader):
+    """The profile of a loop endpoint on /rgpc/measurement or /rgpc/command in ``mode``
+    ('lock_step': :data:`LOOP_QOS` both ways; 'real_time': best effort keep-last
+    :data:`REAL_TIME_DEPTH` for a ``reader``, reliable keep-last :data:`REAL_TIME_HISTORY` for
+    a writer)."""
+    if mode != 'real_time':
+        return LOOP_QOS
+    return _REAL_TIME_READER if reader else _REAL_TIME_WRITER
 
 
 def qos_for(topic=None, latched=None):

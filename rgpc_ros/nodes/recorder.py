@@ -20,22 +20,38 @@ drops one sample on the way to a busy recorder (a full transport buffer) every l
 that writer is held back until the writer repairs it, which Fast DDS does on its heartbeat
 (3 s by default).  A recording stopped within that window would miss the whole tail of one
 topic (seen: /rgpc/command 5623…5999 of 6000 while /rgpc/measurement was complete).
+
+One file per run (doc/faults.md): when the plant restarts — its sample clock goes back to
+sample 0 on /rgpc/measurement, /rgpc/tick or /clock after a later sample in this file — the
+file is closed whole and the next run goes to ``<stem>-2.mcap`` (then ``-3`` …) beside it.
+Every file has an ``rgpc_run`` metadata record (``run``: its number, ``file``, and for a
+later run ``previous_file`` and ``started_by``: what showed the restart); a file closed by a
+restart ends with an ``rgpc_run_end`` record (``reason``, ``next_file``).  ``metadata.yaml``
+lists every file of the directory (a split bag, read whole by rosbag2 readers).  As its own
+process, with ``stop_after_run`` (default) the recorder takes the rest of the run, closes the
+file and exits 0 once the plant reports its run complete (/rgpc/diagnostics ``state: done``).
 """
+
+import os
 
 import importlib
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from ..core.config import FIELD_BY_NAME
 from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
-from ..core.recording import stamp_ns_of_cdr
+from ..core.recording import merge_bag_metadata, stamp_ns_of_cdr, write_bag_metadata
 from ..core.loop_time import CLOCK_TOPICS
-from ..interface import LATCHED_TOPICS, STAMPED_TYPES, TOPIC_TYPES
+from ..interface import (CLOCK, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMENT,
+                         STAMPED_TYPES, TICK, TOPIC_TYPES)
 from . import parameters, runtime
 from .qos import qos_for
 from .snapshot import Snapshots
+from .wire import MEASUREMENT_LAYOUT
 
 __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
 
@@ -50,6 +66,8 @@ REPAIR_QUIET = 3.5
 #: seconds without any message after which a drain of a recording with no per-sample topic
 #: stops
 QUIET = 0.3
+#: the plant's sample clock: stamp 0 on one of these after a later stamp is a new run
+RUN_START_TOPICS = (MEASUREMENT, TICK, CLOCK)
 
 
 def msg_class(type_name):
@@ -68,11 +86,25 @@ def closing_logger(node):
     return rclpy.logging.get_logger(f'{node.get_name()}.shutdown')
 
 
+_TICK_ZERO = b'\x00\x01\x00\x00' + bytes(8) + b'\x02\x00\x00\x000\x00'
+
+
+def _plant_sample_zero(topic, data):
+    """Whether ``data`` is the plant's own message of sample 0 on ``topic`` (its layout byte
+    for byte: a foreign or garbled message stamped 0 does not start a new run)."""
+    if topic == MEASUREMENT:
+        return MEASUREMENT_LAYOUT.unpack(data) is not None
+    if topic == TICK:
+        return bytes(data[:len(_TICK_ZERO)]) == _TICK_ZERO
+    return len(data) == 12                     # /clock: encapsulation + Time
+
+
 class RecorderNode(Node):
     """See module docstring.  ``path`` and ``topics`` may be given as keyword arguments (they
     are the defaults of the parameters of the same name)."""
 
-    def __init__(self, name='recorder', path='', topics=None, metadata=None, **kwargs):
+    def __init__(self, name='recorder', path='', topics=None, metadata=None,
+                 stop_after_run=True, **kwargs):
         super().__init__(name, **kwargs)
         param = parameters.node_param
         self.path = param(self, 'path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
@@ -82,13 +114,21 @@ class RecorderNode(Node):
                                    'seconds between pushes of buffered data to the OS'))
         self.drain_timeout = float(param(self, 'drain_timeout', 10.0, 'on Ctrl-C/SIGTERM: wall '
                                          'seconds at most to write what was already sent'))
+        self.stop_after_run = bool(param(
+            self, 'stop_after_run', bool(stop_after_run), 'as its own process: close the file '
+            'and exit once the plant reports its run complete'))
         self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
-        meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
-                            extra=metadata or {})
-        self.rec = McapRecorder(self.path, metadata=meta)   # fails at once: RecordingError
-        self.snapshots = Snapshots.attach(self, meta)        # snapshot mode, or None
+        self._meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
+                                  extra=metadata or {})
+        self.rec = McapRecorder(self.path, metadata=self._meta)  # fails at once: RecordingError
+        self.rec.add_metadata('rgpc_run', {'run': 1, 'file': os.path.basename(self.path)})
+        self.runs = [self.path]      #: the files of this recording, one per run
+        self._closed_meta = []       # rosbag2 metadata of the files closed so far
+        self._run_stamps = {}        # RUN_START_TOPICS → last stamp in this file [ns]
+        self.run_complete = False    #: the plant reported its run complete
+        self.snapshots = Snapshots.attach(self, self._meta)   # snapshot mode, or None
         self.failed = None
         #: per-sample topic → (last stamp, the step between its last two stamps) in ns
         self.tails = {}
@@ -139,6 +179,14 @@ class RecorderNode(Node):
             return
         now = time.time_ns()
         pub = stamp_ns_of_cdr(data) if stamped else None
+        if topic in RUN_START_TOPICS and pub is not None:
+            if pub == 0 and self._run_stamps.get(topic, 0) > 0 and \
+                    _plant_sample_zero(topic, data):
+                self._new_run(f'{topic} stamp 0 after '
+                              f'{self._run_stamps[topic] / 1e9:.9g} s: the plant restarted')
+            self._run_stamps[topic] = pub
+        elif topic == DIAGNOSTICS and not self.run_complete:
+            self._note_run_complete(data)
         if pub is not None and topic in PER_SAMPLE_TOPICS:
             last = self.tails.get(topic)
             self.tails[topic] = (pub, pub - last[0] if last and pub > last[0] else
@@ -150,6 +198,50 @@ class RecorderNode(Node):
             self.rec.write(topic, data, now, pub if pub is not None else now)
         except RecordingError as exc:
             self._fail(exc)
+
+    def _note_run_complete(self, data):
+        try:
+            arr = deserialize_message(bytes(data), DiagnosticArray)
+        except Exception:  # noqa: BLE001 - not a DiagnosticArray we can read: not the plant's
+            return
+        for st in arr.status:
+            if st.name == 'rgpc/plant' and any(kv.key == 'state' and kv.value == 'done'
+                                               for kv in st.values):
+                self.run_complete = True
+                if self.stop_after_run:
+                    self.get_logger().info('the plant reports its run complete: taking the '
+                                           'rest, then closing the recording')
+
+    def _run_path(self, n):
+        stem, ext = os.path.splitext(self.path)
+        return f'{stem}-{n}{ext or ".mcap"}'
+
+    def _new_run(self, reason):
+        """Close this run's file whole and record the next run into a file of its own."""
+        n = len(self.runs) + 1
+        path = self._run_path(n)
+        old = self.rec
+        try:
+            old.add_metadata('rgpc_run_end', {'reason': reason,
+                                              'next_file': os.path.basename(path)})
+            old.close()
+            self._closed_meta.append(old.bag_metadata())
+            rec = McapRecorder(path, metadata=self._meta)
+            rec.add_metadata('rgpc_run', {'run': n, 'file': os.path.basename(path),
+                                          'previous_file': os.path.basename(old.path),
+                                          'started_by': reason})
+            for topic, t in old.topics.items():
+                rec.add_topic(topic, t.type_name, t.qos)
+            rec.lost = {t: 0 for t in old.lost}
+        except RecordingError as exc:
+            self._fail(exc)
+            return
+        self.rec = rec
+        self.runs.append(path)
+        self.tails, self._tail_at, self._run_stamps = {}, {}, {}
+        self.get_logger().warning(f'{reason}: run {n - 1} closed in {old.path} '
+                                  f'({sum(t.count for t in old.topics.values())} messages); '
+                                  f'run {n} records to {path}')
 
     def _flush(self):
         if self.failed:
@@ -223,20 +315,30 @@ class RecorderNode(Node):
             return
         try:
             self.rec.close()
+            if self._closed_meta:
+                write_bag_metadata(self.path, merge_bag_metadata(
+                    self._closed_meta + [self.rec.bag_metadata()]))
             lost = sum(self.lost.values())
             counts = ', '.join(f'{t} {n}' for t, n in self.counts.items() if n)
             log = closing_logger(self)
             (log.error if lost else log.info)(
-                f'closed {self.path}: {self.total} messages ({counts}); messages lost: {lost}'
+                f'closed {self.rec.path}'
+                + (f' (run {len(self.runs)} of this recording)' if len(self.runs) > 1 else '')
+                + f': {self.total} messages ({counts}); messages lost: {lost}'
                 + (' (' + ', '.join(f'{t} {n}' for t, n in self.lost.items() if n) + ')'
                    if lost else ''))
         except RecordingError as exc:
             self._fail(exc)
 
 
+def _run_over(nodes):
+    return nodes[0].stop_after_run and nodes[0].run_complete
+
+
 def main(args=None):
-    """recorder_node: the first Ctrl-C/SIGTERM drains what was already sent, then closes."""
-    runtime.run([RecorderNode], args)
+    """recorder_node: the first Ctrl-C/SIGTERM, or the plant's run complete
+    (``stop_after_run``), drains what was already sent, then closes."""
+    return runtime.run([RecorderNode], args, until=_run_over)
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -11,7 +11,8 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from ..domains import claim_domain_id, ensure_local_discovery, release_domain_id
+from ..domains import (claim_domain_id, ensure_local_discovery, exit_if_security_unavailable,
+                       release_domain_id)
 
 __all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok',
            'spin_until', 'stop_on_signals', 'run', 'shutdown', 'prepare_real_time']
@@ -108,17 +109,25 @@ def run(node_factories, args=None, executor='events', until=None):
     take what has already arrived, then close and shut down with the context still valid (no
     rosout errors, nothing raised inside a callback).  A second Ctrl-C stops at once.
 
-    Returns the process's exit code: 0, or 2 when a node refuses to start (a bad parameter,
-    an unreadable file: one line on stderr)."""
+    Returns the process's exit code: 0, 2 when a node refuses to start (a bad parameter,
+    an unreadable file: one line on stderr), or the largest ``exit_code`` of the nodes (a
+    plant that gave up waiting for its peers says 1).  ``ROS_SECURITY_ENABLE=true`` on a Fast
+    DDS without security plugins exits 2 with one line before rclpy starts
+    (:func:`rgpc_ros.domains.security_unavailable`).  Every ``-p`` override on the command
+    line that no node of the process declares is warned once
+    (:func:`rgpc_ros.nodes.parameters.warn_unknown_overrides`)."""
     import sys
     from rclpy.signals import SignalHandlerOptions
     from ..core.errors import RgpcError
+    from .parameters import warn_unknown_overrides
+    exit_if_security_unavailable()
     ensure_local_discovery()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = stop_on_signals()
     nodes, ex, code = [], None, 0
     try:
         nodes = [f() for f in node_factories]
+        warn_unknown_overrides(nodes, sys.argv if args is None else args)
         ex = make_executor(executor)
         for n in nodes:
             ex.add_node(n)
@@ -127,6 +136,7 @@ def run(node_factories, args=None, executor='events', until=None):
             drain = getattr(n, 'drain', None)
             if drain is not None:
                 drain(ex)
+        code = max([getattr(n, 'exit_code', 0) for n in nodes] + [0])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RgpcError, ValueError) as exc:

@@ -1,0 +1,193 @@
+"""The ros2_control profile's topics for a node: state in, command out, reference in, the
+sample trigger and the sampling-period check (message-free parts in :mod:`rgpc_ros.rig`).
+
+======================================  ============================  ============================
+topic (parameter, default)              type                          what
+======================================  ============================  ============================
+``state_topic`` (``/joint_states``)     sensor_msgs/JointState        in: ``joint``'s
+                                                                      ``state_interface``
+``command_topic``                       std_msgs/Float64MultiArray    out: u at ``joint``'s place
+(``/effort_controller/commands``)       (or JointState:               in ``command_joints``
+                                        ``command_type``)
+``~/reference``                         std_msgs/Float64MultiArray    in: data[0] = w, held
+======================================  ============================  ============================
+
+QoS: the state is read best effort, keep last 1 (it matches the reliable default of
+``joint_state_broadcaster`` and a best-effort sensor publisher alike, and a late sample is
+replaced by the newest); the command is written reliable, keep last 10 (what
+``forward_command_controller`` subscribes with, rclcpp's SystemDefaultsQoS).
+"""
+
+import math
+import time
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .. import rig
+from ..validation import Refused
+from . import parameters
+
+__all__ = ['RIG_STATE_QOS', 'RIG_COMMAND_QOS', 'RigIO', 'declare_profile']
+
+#: state in: matches reliable and best-effort publishers; only the newest sample matters
+RIG_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                           history=HistoryPolicy.KEEP_LAST,
+                           durability=DurabilityPolicy.VOLATILE)
+#: command out: what a forward_command_controller subscribes with
+RIG_COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+def declare_profile(node):
+    """Declare ``interface`` on ``node`` and return it (one of :data:`rgpc_ros.rig.PROFILES`)."""
+    return parameters.node_param(
+        node, 'interface', 'rgpc', 'I/O profile: rgpc (this package\'s /rgpc topics) or '
+        'ros2_control (a rig: JointState in, Float64MultiArray out; doc/ros2-control.md)',
+        rig.PROFILES)
+
+
+class RigIO:
+    """The ros2_control topics of ``node`` (declares their parameters at construction).
+
+    ``on_sample(y, step)`` is called once per sample with the controlled joint's value (NaN
+    for a non-finite or out-of-bounds value: the caller holds its command) and the samples
+    since the last one (``trigger: measurement``: from the stamps, :func:`rgpc_ros.rig.
+    sample_step`, > 1 when state messages were lost; ``timer``: 1); a message without the joint
+    is refused, counted in ``refusals`` (:class:`rgpc_ros.validation.Refusals`) and not a
+    sample.  ``stale_after`` > 0: the timer takes no sample from a state older than that [s]
+    (the caller's silence handling takes over).  Nothing is subscribed before :meth:`start`.
+    """
+
+    def __init__(self, node, te, y_abs_max, refusals, on_sample, reference=None,
+                 stale_after=0.0):
+        param = parameters.node_param
+        self.node, self.te, self.y_abs_max = node, float(te), float(y_abs_max)
+        self.stale_after = float(stale_after)
+        self._last_stamp_ns = None
+        self.refusals, self.on_sample, self.reference = refusals, on_sample, reference
+        self.joint = param(node, 'joint', 'actuator', 'the controlled joint (by name)')
+        self.state_topic = param(node, 'state_topic', '/joint_states',
+                                 'ros2_control: sensor_msgs/JointState with the joint')
+        self.state_interface = param(node, 'state_interface', 'position',
+                                     'ros2_control: which JointState array is measured',
+                                     rig.STATE_INTERFACES)
+        self.command_topic = param(node, 'command_topic', '/effort_controller/commands',
+                                   'ros2_control: where the command goes')
+        self.command_type = param(node, 'command_type', 'float64_multi_array',
+                                  'ros2_control: the command message', rig.COMMAND_TYPES)
+        self.command_joints = list(param(node, 'command_joints', [''],
+                                         'ros2_control: the downstream controller\'s joints, '
+                                         'in order ([\'\'] = only the controlled joint)'))
+        self.command_joints = [j for j in self.command_joints if j]
+        self.command_hold = list(param(node, 'command_hold', [0.0],
+                                       'ros2_control: the value sent to each other joint of '
+                                       'command_joints (same order; missing entries 0.0)'))
+        self.trigger = param(node, 'trigger', 'measurement', 'ros2_control: a sample per '
+                             'state message, or on this node\'s timer at Te with the newest',
+                             rig.TRIGGERS)
+        if self.command_joints and self.joint not in self.command_joints:
+            raise ValueError(f'command_joints {self.command_joints!r} do not name joint '
+                             f'{self.joint!r}')
+        self.period = rig.PeriodMonitor(te)
+        self.newest = None             # (monotonic receive time, y) of the newest state
+        self.samples = 0
+        self._sub = self._ref_sub = self._timer = None
+        msg_type = Float64MultiArray if self.command_type == 'float64_multi_array' \
+            else JointState
+        self.pub = node.create_publisher(msg_type, self.command_topic, RIG_COMMAND_QOS)
+        if reference is not None:
+            self._ref_sub = node.create_subscription(Float64MultiArray, '~/reference',
+                                                     self._on_reference, 10)
+
+    def start(self):
+        """Subscribe to the state (and start the timer of ``trigger: timer``), once."""
+        if self._sub is None:
+            self._sub = self.node.create_subscription(JointState, self.state_topic,
+                                                      self._on_state, RIG_STATE_QOS)
+            if self.trigger == 'timer':
+                self._timer = self.node.create_timer(self.te, self._on_timer)
+            self.node.get_logger().info(
+                f'ros2_control profile: {self.state_topic} [{self.joint}.'
+                f'{self.state_interface}] → {self.command_topic} ({self.command_type}), '
+                f'trigger {self.trigger}')
+
+    # -- in ---------------------------------------------------------------------------------
+    def _value(self, msg):
+        """y of a state message, NaN for a bad value; None (refused, counted) without the
+        joint."""
+        try:
+            y = rig.joint_value(msg.name, {'position': msg.position,
+                                           'velocity': msg.velocity, 'effort': msg.effort},
+                                self.joint, self.state_interface)
+            if not math.isfinite(y):
+                raise Refused('non_finite', f'state {self.joint}.{self.state_interface} = {y}')
+            if abs(y) > self.y_abs_max:
+                raise Refused('out_of_bounds', f'state {self.joint}.{self.state_interface} = '
+                              f'{y:.6g}, beyond {self.y_abs_max:g}')
+        except Refused as exc:
+            line = self.refusals.refuse('measurement', exc)
+            if line:
+                self.node.get_logger().warning(line)
+            return None if exc.reason in ('names', 'lengths') else math.nan
+        return y
+
+    def _on_state(self, msg):
+        try:
+            y = self._value(msg)
+            if y is None:
+                return
+            now = time.monotonic()
+            self.newest = (now, y)
+            line = self.period.add(now)        # the rig's period, whatever the trigger
+            if line:
+                self.node.get_logger().warning(line)
+            if self.trigger == 'measurement':
+                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                step = rig.sample_step(self._last_stamp_ns, ns, self.te)
+                self._last_stamp_ns = ns
+                self._sample(y, step)
+        except Exception as exc:  # noqa: BLE001 - nothing raises out of a callback
+            self.node.get_logger().error(f'state message not handled: {exc}')
+
+    def _on_timer(self):
+        if self.newest is not None and not (0 < self.stale_after < self.state_age):
+            self._sample(self.newest[1], 1)
+
+    def _sample(self, y, step):
+        self.samples += 1
+        self.on_sample(y, step)
+
+    def _on_reference(self, msg):
+        if len(msg.data) and math.isfinite(msg.data[0]):
+            self.reference.value = float(msg.data[0])
+        else:
+            self.node.get_logger().warning(f'reference refused: data {list(msg.data)[:4]!r} '
+                                           '(data[0] = w, finite)', throttle_duration_sec=2.0)
+
+    @property
+    def state_age(self):
+        """Wall seconds since the newest state message (inf before the first)."""
+        return math.inf if self.newest is None else time.monotonic() - self.newest[0]
+
+    # -- out --------------------------------------------------------------------------------
+    def publish(self, u):
+        """Send the command u to the rig."""
+        if self.command_type == 'float64_multi_array':
+            self.pub.publish(Float64MultiArray(data=rig.command_vector(
+                self.command_joints, self.joint, u, self.command_hold)))
+        else:
+            names = self.command_joints or [self.joint]
+            data = rig.command_vector(self.command_joints, self.joint, u, self.command_hold)
+            msg = JointState(name=names, position=data, effort=data)
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            self.pub.publish(msg)
+
+    def diagnostics(self):
+        """Key → value for the diagnostics: the measured period and its verdict."""
+        p = self.period.period
+        return {'interface': 'ros2_control', 'trigger': self.trigger,
+                'sampling_period_ms': '' if math.isnan(p) else f'{p * 1e3:.3f}',
+                'te_mismatch': self.period.mismatch}

@@ -1,0 +1,272 @@
+"""Nodes that misbehave (issue 26), each node a process of its own as a user starts them
+(config/paper.yaml): a plant that finishes, a plant killed mid-run and started again, a second
+controller started into a running loop, forged design announcements.  doc/faults.md is the
+table of these cases and what each node does."""
+
+import json
+import signal
+import time
+
+import pytest
+
+from rgpc_ros.core.recording import read_messages
+from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of
+
+from process_helpers import LoopProcesses
+from ros_helpers import process_env
+from test_hostile import Observer
+
+pytestmark = pytest.mark.timeout(600)
+
+#: wall seconds a loop may take to start (process start-up, the design: 41 s seen under load)
+START = 300
+
+TE = 0.01
+
+
+class Watcher(Observer):
+    """test_hostile's foreign peer, watching only: true y by sample, every command's sender
+    identity by sample, each node's last diagnostics (level and message too)."""
+
+    def _on_cmd(self, m):
+        k = sample_of(m.header.stamp, TE)
+        self.commands.setdefault(k, []).append(m.header.frame_id)
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {'level': st.level, 'message': st.message,
+                                  **{kv.key: kv.value for kv in st.values}}
+
+
+@pytest.fixture
+def watcher_env():
+    env = process_env()
+    watcher = Watcher(int(env['ROS_DOMAIN_ID']))
+    yield watcher, env
+    watcher.close()
+
+
+def _meta(path):
+    return read_messages(str(path))
+
+
+def _count(res, topic):
+    return sum(1 for m in res.messages if m[0] == topic)
+
+
+def test_finished_plant_exits_and_the_recorder_closes_its_file_whole(tmp_path):
+    """Issue 26 item 5: after "run complete" the plant process exits 0 and the recorder
+    process closes its MCAP whole and exits 0 (on main both stayed up, the file truncated)."""
+    path = tmp_path / 'rec' / 'run.mcap'
+    with LoopProcesses(tmp_path, env=process_env()) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        rec = procs.start('recorder', f'path:={path}')
+        plant = procs.start('plant', 'steps:=300', 'wait_for_nodes:=[recorder]')
+        assert plant.wait_log('commands from /controller', START), plant.log[-3000:]
+        assert plant.wait_exit(60) == 0, plant.log[-3000:]
+        assert 'run complete: 300 samples' in plant.log
+        assert rec.wait_exit(30) == 0, rec.log[-3000:]
+        assert procs['controller'].proc.poll() is None      # still serving a next run
+    res = _meta(path)
+    assert res.complete, res.note
+    assert _count(res, MEASUREMENT) == 300 and _count(res, COMMAND) == 300
+
+
+@pytest.mark.parametrize('restart_disturbance', [False, True],
+                         ids=['disturbance kept', 'disturbance restarted'])
+def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env,
+                                                           restart_disturbance):
+    """Issue 26 item 4: a lock-step plant SIGKILLed at k ≈ 1000 and started again runs its
+    new run to the end (on main the kept disturbance node ignored the tick of k = 0 and the
+    new plant hung); the recorder closes the first run's file and records the second into
+    run-2.mcap, each file saying which run it holds.  The controller is restarted with the
+    plant (a kept controller following the restarted plant is issue 22's)."""
+    watcher, env = watcher_env
+    path = tmp_path / 'rec' / 'run.mcap'
+    with LoopProcesses(tmp_path, env=env) as procs:
+        procs.start('design_server')
+        procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        rec = procs.start('recorder', f'path:={path}')
+        plant = procs.start('plant', 'steps:=-1', 'wait_for_nodes:=[recorder]')
+        assert watcher.wait(lambda: watcher.k >= 1000, START), (watcher.k, plant.log[-2000:])
+        plant.interrupt(signal.SIGKILL)
+        plant.finish()
+        # the last sample the dead plant sent, once every one in flight has reached the
+        # watcher (a quiet machine runs lock-step at thousands of samples per second)
+        seen = [watcher.k, time.monotonic()]
+
+        def settled():
+            if watcher.k != seen[0]:
+                seen[:] = [watcher.k, time.monotonic()]
+            return time.monotonic() - seen[1] > 1.0
+        assert watcher.wait(settled, 30)
+        k_killed = watcher.k
+        del procs.procs['plant']
+        assert procs.stop('controller') == 0
+        del procs.procs['controller'], procs.codes['controller']
+        if restart_disturbance:
+            assert procs.stop('disturbance') == 0
+            del procs.procs['disturbance'], procs.codes['disturbance']
+            procs.start('disturbance')
+        procs.start('controller', 'law:=primary')
+        plant2 = procs.start('plant', 'steps:=400', 'wait_for_nodes:=[recorder]')
+        assert plant2.wait_log('commands from /controller', START), plant2.log[-3000:]
+        assert plant2.wait_exit(60) == 0, plant2.log[-3000:]
+        assert 'run complete: 400 samples' in plant2.log
+        assert rec.wait_exit(30) == 0, rec.log[-3000:]
+        assert 'the plant restarted' in rec.log
+    first, second = _meta(path), _meta(path.parent / 'run-2.mcap')
+    assert first.complete and second.complete, (first.note, second.note)
+    assert first.metadata['rgpc_run']['run'] == '1'
+    assert first.metadata['rgpc_run_end']['next_file'] == 'run-2.mcap'
+    assert second.metadata['rgpc_run']['run'] == '2'
+    assert second.metadata['rgpc_run']['previous_file'] == 'run.mcap'
+    assert 'stamp 0' in second.metadata['rgpc_run']['started_by']
+    n1 = _count(first, MEASUREMENT)
+    assert k_killed - 50 <= n1 <= k_killed + 50, (n1, k_killed)
+    assert _count(second, MEASUREMENT) == 400 and _count(second, COMMAND) == 400
+    # the second file holds one run: its measurement stamps are 0 … 399, once each
+    ks = sorted(sample_of_cdr(m[4]) for m in second.messages if m[0] == MEASUREMENT)
+    assert ks == list(range(400))
+    from rosbags.rosbag2 import Reader
+    with Reader(path.parent) as reader:        # the directory: both files, one split bag
+        assert reader.message_count == len(first.messages) + len(second.messages)
+
+
+def sample_of_cdr(data):
+    from rgpc_ros.core.recording import stamp_ns_of_cdr
+    return round(stamp_ns_of_cdr(data) / (TE * 1e9))
+
+
+def _offline_y(duration, law='primary'):
+    """True y of ``rgpc simulate`` of config/paper.yaml run for ``duration`` s (reference)."""
+    from rgpc_ros.core.config import load_yaml, validate
+    from rgpc_ros.core.design import design_all, scenario_from
+    from rgpc_ros.core.simulate import simulate
+    from rgpc_ros.paths import config_path
+    p = validate(dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration}))
+    d = design_all(p)
+    return simulate(d.laws[law], d.plant, d.te, scenario_from(p)).y
+
+
+def _deviation(watcher, y_offline):
+    """max |y − y_offline| over the samples the watcher saw, and how many it saw."""
+    import numpy as np
+    ks = sorted(k for k in watcher.y if k < len(y_offline))
+    return float(np.max(np.abs(np.array([watcher.y[k] for k in ks]) - y_offline[ks]))), len(ks)
+
+
+def _primary_loop(procs, *plant_params):
+    """Design server, disturbance node, a controller running the primary law, the plant."""
+    procs.start('design_server')
+    procs.start('disturbance')
+    procs.start('controller', 'law:=primary')
+    return procs.start('plant', *plant_params)
+
+
+def _settled(watcher, procs):
+    """Wait for the loop to pass t = 6 s (noise on from 2.5 s) with no node ended."""
+    assert watcher.wait(lambda: watcher.k > 600, START), watcher.k
+    assert not procs.ended(), procs.ended()
+
+
+def _diag(watcher, node, key, default='0'):
+    return watcher.diag.get(f'rgpc/{node}', {}).get(key, default)
+
+
+def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
+    """Issue 26 item 1, in lock-step (deterministic whatever the machine's load): a second
+    controller started into the running loop (``-r __node:=controller2 -p law:=hinf``) does
+    not command — it names the one there and waits; a third one started with take_over:=true
+    commands, and the plant refuses it and names it (refused.command.second_commander,
+    WARN).  The run's true y equals the offline simulation of the primary law alone, sample
+    for sample (on main the plant took whichever command came first: the laws raced)."""
+    watcher, env = watcher_env
+    duration = 600.0
+    with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
+        plant = _primary_loop(procs, 'steps:=-1')
+        assert watcher.wait(lambda: watcher.k > 300, START), watcher.k
+        second = procs.start('controller', 'law:=hinf', node_name='controller2')
+        assert second.wait_log('not commanding while it is there', START), second.log[-2000:]
+        assert 'another commander on /rgpc/command: /controller' in second.log
+        third = procs.start('controller', 'law:=hinf', 'take_over:=true',
+                             node_name='controller3')
+        assert third.wait_log('take_over is true: commanding', START), third.log[-2000:]
+        assert watcher.wait(lambda: int(_diag(watcher, 'plant',
+                                              'refused.command.second_commander')) >= 20, 60), \
+            (watcher.k, watcher.diag.get('rgpc/plant'))
+        assert '/controller3' in _diag(watcher, 'plant', 'second_commanders', '')
+        k_refused = watcher.k
+        assert watcher.wait(lambda: watcher.k > k_refused + 300, 60), 'the loop stopped'
+        assert 'second commander /controller3' in plant.log
+        k_third = min(k for k, fs in watcher.commands.items()
+                      if any(f.startswith('/controller3#') for f in fs))
+        assert procs['controller'].proc.poll() is None
+    y_offline = _offline_y(duration)
+    dev, seen = _deviation(watcher, y_offline)
+    assert seen > 0.99 * (max(watcher.y) + 1), seen
+    senders = {f.split('#')[0] for fs in watcher.commands.values() for f in fs}
+    assert '/controller2' not in senders, senders           # it never commanded
+    assert dev <= 1e-9, dev
+    print(f'\nthird controller commanded from sample {k_third} of {len(y_offline)}, refused; '
+          f'max |y − y_offline| {dev:.2g}')
+
+
+NESTED_SMALL = '[' * 10_000 + ']' * 10_000         # 20 KB: under the size limit, too deep
+NESTED_BIG = '[' * 100_000 + ']' * 100_000         # 200 KB: killed the controller on main
+
+
+def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, watcher_env):
+    """Issue 26 item 2: nested, malformed, 5 MB, schema-less and forged /rgpc/design
+    announcements are refused and counted; the forged design_id (never served) is fetched at
+    most twice in the 5 s after it, then ignored; a flood of 1000 forged ids in 5 s makes few
+    fetches (on main: one 200 KB nested text killed the controller, a forged id made it fetch
+    ~33 times every 5 s for ever, 200 ids 200 fetches).  In lock-step (deterministic whatever
+    the machine's load) the loop runs on and its true y equals the offline simulation, sample
+    for sample: nothing was steered."""
+    from std_msgs.msg import String
+    from rgpc_ros.nodes.qos import LATCHED_QOS
+    watcher, env = watcher_env
+    duration = 600.0
+    with LoopProcesses(tmp_path, [f'scenario.duration:={duration}'], env=env) as procs:
+        _primary_loop(procs, 'steps:=-1')
+        _settled(watcher, procs)
+        pub = watcher.node.create_publisher(String, '/rgpc/design', LATCHED_QOS)
+        time.sleep(1.0)
+
+        def count(key):
+            return int(_diag(watcher, 'controller', key))
+
+        for text, reason in ((NESTED_BIG, 'too_large'), (NESTED_SMALL, 'too_deep'),
+                             ('{"design_id": "a", ', 'not_json'), ('x' * 5_000_000, 'too_large'),
+                             ('{"design_id": 5}', 'schema')):
+            before = count(f'refused.design.{reason}')
+            pub.publish(String(data=text))
+            assert watcher.wait(lambda: count(f'refused.design.{reason}') > before, 10), \
+                (reason, watcher.diag.get('rgpc/controller'))
+        fetches = count('design_fetches')
+        pub.publish(String(data=json.dumps({'design_id': 'forged@1', 'laws': []})))
+        time.sleep(5.0)
+        forged_fetches = count('design_fetches') - fetches
+        assert 1 <= forged_fetches <= 2, forged_fetches
+        assert count('refused.design.not_served') == 1, watcher.diag.get('rgpc/controller')
+        fetches = count('design_fetches')
+        for i in range(1000):
+            pub.publish(String(data=json.dumps({'design_id': f'forged@{i + 2}'})))
+            time.sleep(0.005)
+        time.sleep(0.5)
+        flood_fetches = count('design_fetches') - fetches
+        assert flood_fetches <= 8, flood_fetches
+        k_end = watcher.k
+        assert watcher.wait(lambda: watcher.k > k_end + 100, 20), 'the loop stopped'
+        assert procs['controller'].proc.poll() is None, procs['controller'].log[-3000:]
+        assert not procs.ended(), procs.ended()
+        assert 'refused design' in procs['controller'].log
+    y_offline = _offline_y(duration)
+    dev, seen = _deviation(watcher, y_offline)
+    assert dev <= 1e-9, dev
+    print(f'\nfetches: forged id {forged_fetches} in 5 s, 1000 forged ids in 5 s '
+          f'{flood_fetches}; {seen} samples, max |y − y_offline| {dev:.2g}')

@@ -1,0 +1,107 @@
+"""Real-time recovery on one host, the nodes as separate processes: a controller frozen
+(SIGSTOP) for 2 s and thawed answers the current sample at once, not the backlog (issue 26
+item 3: it used to work through 509 queued measurements while the plant held for 5 s); a plant
+restarted mid-run (stamps back to k = 0) is a new run the controller follows, in lock-step and
+in real time (issue 26 item 4: it deadlocked)."""
+
+import os
+import signal
+import time
+
+import pytest
+
+from process_helpers import LoopProcesses
+from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
+
+LAW = 'robustified'
+FREEZE_AT, FREEZE_FOR, RT_SECONDS = 8.0, 2.0, 16.0
+
+
+def _logs(loop):
+    return '\n'.join(f'--- {n}\n{log[-2500:]}' for n, log in loop.logs().items())
+
+
+@pytest.mark.timeout(240)
+def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
+    path = tmp_path / 'run.mcap'
+    params = ['mode:=real_time', f'scenario.duration:={RT_SECONDS}', REAL_TIME_PRIORITY]
+    with LoopProcesses(tmp_path, params, prefix=f'freeze{os.getpid()}') as nodes:
+        nodes.start('design_server')
+        ctrl = nodes.start('controller', f'law:={LAW}')
+        nodes.start('recorder', f'path:={path}')
+        nodes.start('disturbance')
+        plant = nodes.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+        assert plant.wait_log('starting:', timeout=120), _logs(nodes)
+        time.sleep(FREEZE_AT)
+        freeze_ns = time.time_ns()
+        ctrl.interrupt(signal.SIGSTOP)
+        time.sleep(FREEZE_FOR)
+        thaw_ns = time.time_ns()
+        ctrl.interrupt(signal.SIGCONT)
+        assert plant.wait_log('run complete:', timeout=RT_SECONDS + 30), _logs(nodes)
+        died = nodes.ended()
+        nodes.stop('recorder')
+        assert not died, (died, _logs(nodes))
+    logs = nodes.logs()
+    tl, counts = Timeline(path), plant_counts(logs['plant'])
+    k_freeze, k_thaw = tl.k_at(freeze_ns), tl.k_at(thaw_ns)
+    back = tl.back_on_time(k_thaw)
+    unfrozen = tl.error(k_freeze - 100, k_freeze)
+    after = tl.error(k_thaw, k_thaw + 100)
+    last_cmd = max((k for k in range(k_freeze - 10, k_thaw) if tl.on_time(k)))
+    held = [tl.meas[k][2] for k in range(last_cmd + 2, k_thaw)]
+    held_last = sum(1 for u in held if u == tl.cmd[last_cmd][2])
+    print(f'frozen at k {k_freeze}, thawed at k {k_thaw}; commands applied again from k {back}'
+          f' ({(back - k_thaw) * 0.01:.2f} s after the thaw); max |y − w| the second before '
+          f'{unfrozen:.3f}, the second after {after:.3f}; held the last command for '
+          f'{held_last} samples; plant: {counts}')
+    assert sorted(tl.meas) == list(range(tl.n))
+    # the plant held the last command for at most command_timeout (5 periods), then the mean
+    # of the last second's commands (timeout_action hold_mean) until the thaw, and said so
+    assert held_last <= 5 and len(set(held[held_last:])) == 1, held
+    assert counts['command_timeouts'] >= 1 and 'no command on time for 0.05 s' in logs['plant']
+    # commands back on the current sample within 0.1 s of the thaw, not a backlog answered
+    assert back - k_thaw <= 10, (back, k_thaw)
+    assert after <= 3 * unfrozen, (unfrozen, after)
+
+
+NEW_RUN = 300
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('mode, restart_disturbance', [
+    ('lock_step', True), ('real_time', True), ('real_time', False),
+    pytest.param('lock_step', False, marks=pytest.mark.xfail(
+        reason='the disturbance node following a restarted plant is issue 26 item 4 '
+               '(disturbance node: another branch); a lock-step plant waits for its window',
+        strict=False))])
+def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
+                                                              restart_disturbance):
+    params = [f'mode:={mode}', 'scenario.duration:=60.0', REAL_TIME_PRIORITY]
+    with LoopProcesses(tmp_path, params, prefix=f'restart{os.getpid()}') as nodes:
+        nodes.start('design_server')
+        ctrl = nodes.start('controller', f'law:={LAW}')
+        nodes.start('disturbance')
+        plant = nodes.start('plant', 'start_timeout:=90.0')
+        assert ctrl.wait_log('answering', timeout=120), _logs(nodes)
+        time.sleep(4.0)                        # the first run is well on
+        plant.interrupt(signal.SIGKILL)
+        plant.finish(10)
+        if restart_disturbance:
+            nodes.stop('disturbance')
+            nodes.start('disturbance', name='disturbance2')
+        plant2 = nodes.start('plant', f'steps:={NEW_RUN}', 'start_timeout:=60.0',
+                             name='plant2')
+        done = plant2.wait_log(f'run complete: {NEW_RUN} samples', timeout=90)
+        died = {m: c for m, c in nodes.ended().items() if m != 'plant'}
+        assert done, _logs(nodes)
+        assert not died, (died, _logs(nodes))
+    logs = nodes.logs()
+    assert 'the plant restarted, a new run' in logs['controller'], logs['controller'][-3000:]
+    counts = plant_counts(logs['plant2'])
+    print(f'{mode}: the new run of {NEW_RUN} samples: {counts}')
+    if mode == 'real_time':
+        # followed at once (the resync it had waited RESYNC_AFTER = 1 s: 100 late samples)
+        assert counts['late_commands'] <= 20 and counts['command_timeouts'] == 0, counts
+    else:
+        assert counts['missed_commands'] == 0, counts

@@ -1,0 +1,265 @@
+"""The controller in the ros2_control profile, as separate processes, around a rig written in
+the test from the ros2_control conventions only (test/rig_node.py: /joint_states with the
+controlled joint not first, ROS-time stamps, Float64MultiArray commands ordered as the effort
+controller's joints), and its lifecycle through the standard services.
+
+The rig simulates the paper's plant G(s) = 9000/(s³ + 30 s² + 700 s + 1000) under ZOH at its
+own rate (scipy, not this package); the laws come from the design server on
+config/paper.yaml (Te = 0.01 s).  Every name is under a namespace of this test's own."""
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from std_msgs.msg import Float64MultiArray
+
+from process_helpers import PAPER, ROOT, NodeProcess, node_env, remaps
+
+pytestmark = pytest.mark.timeout(400)
+TE = 0.01
+RIG = os.path.join(ROOT, 'test', 'rig_node.py')
+
+
+class Rig:
+    """test/rig_node.py as a process; its event lines parsed."""
+
+    def __init__(self, path, ns, *args):
+        self.path = str(path)
+        self._fh = open(self.path, 'w')
+        self.proc = subprocess.Popen([sys.executable, RIG, '--ns', ns, *args], cwd=ROOT,
+                                     env=node_env(), stdout=self._fh, stderr=subprocess.STDOUT)
+
+    def events(self, kind):
+        with open(self.path) as fh:
+            rows = [ln.split()[1:] for ln in fh if ln.startswith(kind + ' ')]
+        return np.array([[float(v) for v in r[:3]] for r in rows]).reshape(-1, 3 if kind ==
+                                                                           'cmd' else 2)
+
+    def commands(self):
+        return self.events('cmd')          # rows: monotonic, u held, data[0] (gripper)
+
+    def states(self):
+        return self.events('state')        # rows: monotonic, y
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(2)
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._fh.close()
+
+
+class Operator:
+    """What a user does from a shell (``ros2 lifecycle set``, ``ros2 topic pub``): the
+    standard lifecycle services and the reference topic, from an rclpy node of the test."""
+
+    def __init__(self, controller):
+        self.ctx = rclpy.Context()
+        self.ctx.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('operator', context=self.ctx)
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.get = self.node.create_client(GetState, f'{controller}/get_state')
+        self.change = self.node.create_client(ChangeState, f'{controller}/change_state')
+        self.avail = self.node.create_client(GetAvailableTransitions,
+                                             f'{controller}/get_available_transitions')
+        self.ref = self.node.create_publisher(Float64MultiArray, f'{controller}/reference', 10)
+
+    def call(self, client, request, timeout=60):
+        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        fut = client.call_async(request)
+        self.ex.spin_until_future_complete(fut, timeout_sec=timeout)
+        assert fut.done(), client.srv_name
+        return fut.result()
+
+    def state(self):
+        return self.call(self.get, GetState.Request()).current_state.label
+
+    def transition(self, tid):
+        t0 = time.monotonic()
+        ok = self.call(self.change, ChangeState.Request(transition=Transition(id=tid))).success
+        return ok, t0, time.monotonic()
+
+    def transitions(self):
+        res = self.call(self.avail, GetAvailableTransitions.Request())
+        return sorted(t.transition.label for t in res.available_transitions)
+
+    def reference(self, w):
+        self.ref.publish(Float64MultiArray(data=[float(w)]))
+
+    def close(self):
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+@pytest.fixture
+def rig_loop(tmp_path):
+    """``start(rig_args, **controller_params)`` → (rig, controller process, operator):
+    design server, controller (``interface: ros2_control``) and rig under namespace /ns."""
+    prefix = f'r2c{os.getpid()}x{time.monotonic_ns() % 100000}'
+    ns = f'/{prefix}'
+    made = []
+
+    def start(rig_args=(), **params):
+        server = NodeProcess('design_server', tmp_path / 'design_server.log', prefix=prefix)
+        made.append(server)
+        base = {'interface': 'ros2_control', 'joint': 'boom_cylinder', 'law': 'robustified',
+                'state_topic': f'{ns}/joint_states',
+                'command_topic': f'{ns}/effort_controller/commands',
+                'command_joints': '[gripper, boom_cylinder]', 'command_hold': '[0.25]'}
+        base.update(params)
+        args = [sys.executable, '-m', 'rgpc_ros.nodes.controller', '--ros-args', '-r',
+                f'__ns:={ns}'] + remaps(prefix) + ['--params-file', PAPER]
+        for k, v in base.items():
+            args += ['-p', f'{k}:={v}']
+        log = open(tmp_path / 'controller.log', 'w')
+        ctl = subprocess.Popen(args, cwd=ROOT, env=node_env(), stdout=log,
+                               stderr=subprocess.STDOUT)
+        ctl.log_path = tmp_path / 'controller.log'
+        made.append(ctl)
+        rig = Rig(tmp_path / 'rig.log', ns, *rig_args)
+        made.append(rig)
+        op = Operator(f'{ns}/controller')
+        made.append(op)
+        return rig, ctl, op
+
+    yield start
+    for m in reversed(made):
+        if isinstance(m, Operator):
+            m.close()
+        elif isinstance(m, Rig):
+            m.stop()
+        elif isinstance(m, NodeProcess):
+            m.stop()
+        else:
+            if m.poll() is None:
+                m.send_signal(2)
+            try:
+                m.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                m.kill()
+
+
+def ctl_log(ctl):
+    return open(ctl.log_path).read()
+
+
+def wait(cond, timeout, step=0.1):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(step)
+    return cond()
+
+
+def y_after(rig, t0, t1):
+    s = rig.states()
+    return s[(s[:, 0] >= t0) & (s[:, 0] < t1), 1]
+
+
+@pytest.mark.parametrize('trigger', ['measurement', 'timer'])
+def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
+    rig, ctl, op = rig_loop(trigger=trigger)
+    assert wait(lambda: 'verdict of robustified: spec met' in ctl_log(ctl), 150), ctl_log(ctl)
+    assert 'disk margin α 1.131' in ctl_log(ctl)
+    assert wait(lambda: len(rig.commands()) > 100, 30), ctl_log(ctl)
+    assert op.state() == 'active'
+    # the command: Float64MultiArray [gripper, boom_cylinder], the hold value for the gripper
+    cmd = rig.commands()
+    assert np.all(cmd[:, 2] == 0.25)
+    op.reference(1.0)
+    t_step = time.monotonic()
+    time.sleep(3.0)
+    y = y_after(rig, t_step + 2.0, t_step + 3.0)
+    assert y.size > 50 and np.max(np.abs(y - 1.0)) < 0.02, (y.min(), y.max())
+    # periods answered: commands per state message over the step's 3 s.  The state is read
+    # best effort, keep last 1: under load a late sample is replaced by the newest (the laws
+    # advance through the lost ones by the stamps), so not every state is answered
+    st, cm = rig.states(), rig.commands()
+    n_state = np.count_nonzero((st[:, 0] > t_step) & (st[:, 0] < t_step + 3))
+    n_cmd = np.count_nonzero((cm[:, 0] > t_step) & (cm[:, 0] < t_step + 3))
+    assert 0.8 < n_cmd / n_state < 1.02, (n_cmd, n_state)
+    u_before = cm[-1, 1]
+    # the ordinary sample-to-sample change of u and error of y just before (timer mode:
+    # the rig's and the controller's clocks beat, samples are now and then taken twice)
+    du_ordinary = np.max(np.abs(np.diff(cm[-100:, 1])))
+    e_ordinary = np.max(np.abs(y_after(rig, cm[-1, 0] - 1.0, cm[-1, 0]) - 1.0))
+    ok, t_req, t_done = op.transition(Transition.TRANSITION_DEACTIVATE)
+    assert ok and op.state() == 'inactive'
+    time.sleep(1.0)
+    cm = rig.commands()
+    late = cm[cm[:, 0] > t_done + TE, 0]
+    assert late.size == 0, late - t_done          # stopped within one period
+    after_req = cm[cm[:, 0] > t_req, 0]
+    print(f'{trigger}: answered {n_cmd}/{n_state}, max |y − w| 2–3 s after the step '
+          f'{np.max(np.abs(y - 1)):.2e}, deactivate: service answered in '
+          f'{(t_done - t_req) * 1e3:.1f} ms, {after_req.size} command(s) after the request'
+          + (f', the last {(after_req[-1] - t_req) * 1e3:.1f} ms after it' if after_req.size
+             else ''))
+    ok, t_act, _ = op.transition(Transition.TRANSITION_ACTIVATE)
+    assert ok and op.state() == 'active'
+    assert wait(lambda: np.count_nonzero(rig.commands()[:, 0] > t_act) > 50, 10)
+    cm = rig.commands()
+    after = cm[cm[:, 0] > t_act, 1]
+    # bumpless: the first commands change no more than u did sample to sample before
+    bound = max(0.01, 1.5 * du_ordinary)
+    assert abs(after[0] - u_before) < bound, (after[0], u_before, bound)
+    assert np.max(np.abs(np.diff(after[:50]))) < bound
+    y = y_after(rig, t_act, t_act + 0.5)
+    assert np.max(np.abs(y - 1.0)) < max(0.02, 1.5 * e_ordinary)
+
+
+def test_te_mismatch_is_warned(rig_loop):
+    rig, ctl, op = rig_loop(['--rate', '50'])          # the rig runs at 20 ms, Te = 10 ms
+    assert wait(lambda: 'sampling period' in ctl_log(ctl), 180), ctl_log(ctl)
+    line = [ln for ln in ctl_log(ctl).splitlines() if 'sampling period' in ln][0]
+    m = re.search(r'sampling period ([0-9.]+) ms differs from plant.te = 10 ms by', line)
+    assert '[WARN]' in line and m and float(m.group(1)) > 16, line      # the rig's 20 ms
+
+
+def test_missing_joint_nan_and_silence(rig_loop):
+    rig, ctl, op = rig_loop(['--drop-joint', '300:305', '--nan', '400:403',
+                             '--silent', '500:600'], measurement_timeout=0.3,
+                            safe_output=-0.5)
+    nan = 'refused measurement: state boom_cylinder.position = nan'
+    # the scripted silence (ticks 500–600) comes after the NaN: the rig back after that one
+    # (a rig stalled by load may be silent once more, earlier)
+    assert wait(lambda: 'rig back: resuming' in ctl_log(ctl).partition(nan)[2], 200), \
+        ctl_log(ctl)
+    log = ctl_log(ctl)
+    assert "refused measurement: joint 'boom_cylinder' not in the state message" in log
+    assert 'no measurement for 0.3 s: plant silent, commanding safe output -0.5' in \
+        log.partition(nan)[2]
+    cm = rig.commands()
+    assert np.count_nonzero(cm[:, 1] == -0.5) >= 5         # the safe output while silent
+    assert np.all(np.isfinite(cm[:, 1]))
+
+
+def test_lifecycle_through_the_standard_services(rig_loop):
+    rig, ctl, op = rig_loop(autostart='false')
+    assert op.state() == 'unconfigured'
+    assert op.transitions() == ['configure', 'shutdown']
+    time.sleep(2.0)
+    assert len(rig.commands()) == 0 and 'loaded design' not in ctl_log(ctl)
+    assert op.transition(Transition.TRANSITION_CONFIGURE)[0] and op.state() == 'inactive'
+    assert wait(lambda: 'verdict of robustified' in ctl_log(ctl), 150), ctl_log(ctl)
+    time.sleep(1.0)
+    assert len(rig.commands()) == 0                        # configured: not commanding
+    assert 'activate' in op.transitions()
+    assert op.transition(Transition.TRANSITION_ACTIVATE)[0] and op.state() == 'active'
+    assert wait(lambda: len(rig.commands()) > 20, 20)
+    assert op.transition(Transition.TRANSITION_DEACTIVATE)[0]
+    assert op.transition(Transition.TRANSITION_CLEANUP)[0] and op.state() == 'unconfigured'
+    assert op.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)[0]
+    assert op.state() == 'finalized'
+    assert State.PRIMARY_STATE_FINALIZED == 4
