@@ -30,7 +30,8 @@ stamps that advance one by one beyond the window are followed whatever their val
 Real time answers the newest sample, never a backlog (doc/multi-host.md): the measurement is
 read best effort keep-last (:func:`rgpc_ros.nodes.qos.loop_qos`), and each callback first takes
 every measurement still waiting and answers only the newest acceptable one (the others are
-counted as ``stale_measurements``).  After a silence — a partition, a frozen controller — the
+counted as ``stale_measurements``; every law still learns their y and the command held, nothing
+is sent for them).  After a silence — a partition, a frozen controller — the
 window ahead grows by the samples the plant's clock ran through meanwhile, so the current
 sample is answered at once; the laws learn the command the plant reports it held and advance
 through the gap, or, after more than GAP_MAX samples, start anew at the operating point
@@ -593,21 +594,28 @@ class ControllerNode(LifecycleNode):
 
     def _on_measurement(self, msg):
         checked = self._checked(msg)
+        behind = []                         # real time: taken, learnt from, not answered
         for newer in self._waiting():       # real time: only the newest is answered
             if checked is not None:
                 self.gate.answered(checked[0])   # (a copy of it behind is refused)
             later = self._checked(newer)
             if later is not None:
-                self._counts['stale_measurements'] += checked is not None
+                if checked is not None:
+                    behind.append(checked)
                 checked = later
         if checked is None:
             return
-        k, y, u_held = checked
         self._last_meas_wall = time.monotonic()
         self._resync_msg, self._resync_run = None, 0
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
+        # the samples behind the newest: every law takes their y and the command the plant
+        # held (as if answered, nothing sent), so its memory is the plant's, not a guess
+        for k, y, u_held in behind:
+            self.core.answer(k, y, u_held)
+        self._counts['stale_measurements'] += len(behind)
+        k, y, u_held = checked
         self.gate.answered(k)
         self._answer(k, y, u_held)
 

@@ -23,9 +23,12 @@ __all__ = ['LOOP_QOS', 'WINDOW_QOS', 'LATCHED_QOS', 'RECORD_DEPTH', 'REAL_TIME_D
 #: publish blocks (doc/recording.md).  ``depth`` is unused under keep-all.
 LOOP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_ALL, durability=DurabilityPolicy.VOLATILE)
-#: Real time: samples a loop reader (controller, plant) holds untaken — the newest few; the
-#: controller answers only the newest of them (the others are counted stale)
-REAL_TIME_DEPTH = 4
+#: Real time: samples a loop reader (controller, plant) holds untaken — the newest second of
+#: them: the controller answers only the newest and learns from the others (counted stale); a
+#: flood of copies from a foreign publisher must not push the plant's own samples out before
+#: the reader takes them (a depth of 4 lost most of them to 20 000 copies, and a lost sample
+#: is one the laws can only guess)
+REAL_TIME_DEPTH = 100
 #: Real time: samples a loop writer keeps for its reliable readers (a recorder) to repair —
 #: 10 s at Te = 10 ms; beyond that the oldest is overwritten, never waited for
 REAL_TIME_HISTORY = 1000
