@@ -199,6 +199,9 @@ class ControllerNode(LifecycleNode):
         self.plant_silent = False
         self._last_meas_wall = time.monotonic()
         self._last_poll = time.monotonic()
+        #: the plant's silence is timed from the later of the last measurement and the end of a
+        #: stall of this process (frozen, starved: the silence was this controller's own)
+        self._silence_from = self._last_poll
         self.switch_log = []           # (first sample run by the new law, old, new)
 
         self.add_on_set_parameters_callback(self._on_set)
@@ -255,7 +258,8 @@ class ControllerNode(LifecycleNode):
         now = time.monotonic()
         self._watch_commanders(now)
         # the controller itself did not run (frozen, starved): not a silence of the plant's
-        stalled = now - self._last_poll > max(self.timeout, 4 * POLL_PERIOD)
+        if now - self._last_poll > max(self.timeout, 4 * POLL_PERIOD):
+            self._silence_from = now
         self._last_poll = now
         msg = self._follow_candidate(now)
         if msg is not None:
@@ -269,8 +273,8 @@ class ControllerNode(LifecycleNode):
                 self._retry = min(self.retry_max, self._retry * 2)
                 return
             self._fetch()
-        if self.timeout > 0 and self.core.last_k >= 0 and not stalled and \
-                now - self._last_meas_wall > self.timeout:
+        if self.timeout > 0 and self.core.last_k >= 0 and \
+                now - max(self._last_meas_wall, self._silence_from) > self.timeout:
             if not self.plant_silent:
                 self.plant_silent = True
                 self._counts['plant_silent'] += 1
@@ -567,7 +571,20 @@ class ControllerNode(LifecycleNode):
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 return
-            yield wire.joint_state(taken[0], wire.MEASUREMENT_LAYOUT)
+            msg = self._decoded(taken[0])
+            if msg is not None:
+                yield msg
+
+    def _decoded(self, data):
+        """A serialized /rgpc/measurement as a JointState, or None: bytes that are no JointState
+        at all are refused and counted (``malformed``), never raised."""
+        msg = wire.joint_state(data, wire.MEASUREMENT_LAYOUT)
+        if msg is None:
+            line = self.refusals.refuse('measurement', validation.Refused(
+                'malformed', f'{len(data)} bytes that are no sensor_msgs/JointState'))
+            if line:
+                self.get_logger().warning(line)
+        return msg
 
     def _checked(self, msg):
         """(k, y, u_held) of a measurement to answer, or None when it is not answered.
@@ -626,14 +643,9 @@ class ControllerNode(LifecycleNode):
         if not self._active:
             self._last_meas_wall = time.monotonic()
             return
-        msg = wire.joint_state(data, wire.MEASUREMENT_LAYOUT)
-        if msg is None:
-            line = self.refusals.refuse('measurement', validation.Refused(
-                'malformed', f'{len(data)} bytes that are no sensor_msgs/JointState'))
-            if line:
-                self.get_logger().warning(line)
-            return
-        self._on_measurement(msg)
+        msg = self._decoded(data)
+        if msg is not None:
+            self._on_measurement(msg)
 
     def _on_rig_sample(self, y, step=1):
         """One sample of the ros2_control profile (:class:`RigIO`), ``step`` samples after
