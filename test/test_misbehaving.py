@@ -202,7 +202,8 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
         k_refused = watcher.k
         assert watcher.wait(lambda: watcher.k > k_refused + 300, 60), 'the loop stopped'
         assert 'second commander /controller3' in plant.log
-        k_third = min(k for k, fs in watcher.commands.items()
+        commands = dict(watcher.commands)      # (the watcher's thread adds to it meanwhile)
+        k_third = min(k for k, fs in commands.items()
                       if any(f.startswith('/controller3#') for f in fs))
         assert procs['controller'].proc.poll() is None
     y_offline = _offline_y(duration)
