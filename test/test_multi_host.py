@@ -96,6 +96,7 @@ def test_lock_step_with_static_peers_across_a_router(two_hosts, tmp_path):  # no
 # -- real time: a partition ------------------------------------------------------------------
 RT_SECONDS = 22.0          # the run: the link cut at 10 s for 2 s, then 10 s to judge recovery
 CUT_AT, CUT_FOR = 10.0, 2.0
+RECOVERY = 100             # samples (1 s) the loop has after a fault before it is judged
 
 
 def cut_link(net, rig, ctl):
@@ -141,12 +142,14 @@ def run_real_time(net, d, fault, static_peers=False):
 def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     k_cut, k_heal = tl.k_at(cut_ns), tl.k_at(heal_ns)
     before = tl.error(500, k_cut)
-    after = tl.error(tl.n - 1000, tl.n)
+    # recovered: from 1 s after the heal (the plant drifted while it held the mean command,
+    # and the loop brings it back) to the end, as close to w as before the cut
+    after = tl.error(k_heal + RECOVERY, tl.n)
     missing = [k for k in range(tl.n) if k not in tl.cmd]
     late = [k for k in range(k_heal + 1, tl.n - 1) if not tl.on_time(k)]
     back = tl.back_on_time(k_heal)
     print(f'cut at k {k_cut}, healed at k {k_heal}; max |y − w| before {before:.3f}, '
-          f'last 10 s {after:.3f}; missing commands {len(missing)} '
+          f'from 1 s after the heal {after:.3f}; missing commands {len(missing)} '
           f'({missing[:1]}…{missing[-1:]}); not on time after the heal {len(late)}; '
           f'on time from k {back} ({(back - k_heal) * 0.01:.2f} s after the heal); '
           f'plant: {counts}')
@@ -181,10 +184,10 @@ def test_controller_host_restart_mid_run(two_hosts, tmp_path):  # noqa: F811
                                                        restart_controller)
     k_gone, k_back = tl.k_at(gone_ns), tl.k_at(back_ns)
     before = tl.error(500, k_gone)
-    after = tl.error(tl.n - 500, tl.n)
     back = tl.back_on_time(k_gone)
+    after = tl.error(back + RECOVERY, tl.n)
     print(f'controller killed at k {k_gone}, the new one answering by k {k_back}; commands '
-          f'applied again from k {back}; max |y − w| before {before:.3f}, last 5 s '
+          f'applied again from k {back}; max |y − w| before {before:.3f}, from 1 s after '
           f'{after:.3f}; plant: {counts}')
     assert sorted(tl.meas) == list(range(tl.n))
     assert back <= k_back + 100, (back, k_back)
