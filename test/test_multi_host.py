@@ -5,6 +5,7 @@ and controller on the other, as a user runs them (doc/multi-host.md).
 - lock-step, 3000 samples: every k on measurement, command and /clock in the rig's recording,
   and the run equals the offline simulation sample for sample (the network changes nothing);
 - the same with ROS_STATIC_PEERS across a router, where multicast discovery does not reach;
+- the design server started after the others, the recorder on the controller's host;
 - real time with the link cut for 2 s at t = 10 s (test_partition*).
 """
 
@@ -93,10 +94,39 @@ def test_lock_step_with_static_peers_across_a_router(two_hosts, tmp_path):  # no
     check_equals_simulation(path, LOCK_STEP_SAMPLES)
 
 
+@pytest.mark.timeout(300)
+def test_late_design_server_and_a_recorder_on_the_far_host(two_hosts, tmp_path):  # noqa: F811
+    """Issue 22's other network faults, lock-step: the design server reachable only once the
+    loop's other nodes run (the controller waits for it, then joins), and the recorder on the
+    controller's host, across the link from the plant.  Every sample is in that recording and
+    the run equals the simulation."""
+    net = two_hosts()
+    path = tmp_path / 'run.mcap'
+    steps = LOCK_STEP_SAMPLES
+    rig, ctl = split_loop(net, tmp_path, [f'scenario.duration:={(steps - 1) * 0.01:.2f}'])
+    with rig, ctl:
+        controller = ctl.start('controller', f'law:={LAW}')
+        ctl.start('recorder', f'path:={path}')
+        rig.start('disturbance')
+        plant = rig.start('plant', 'wait_for_nodes:=[recorder]', 'start_timeout:=90.0')
+        assert controller.wait_log('waiting for the design service', 60), _logs(rig, ctl)
+        assert plant.wait_log('waiting for', 60), _logs(rig, ctl)
+        time.sleep(3.0)                     # the loop's other nodes up, no design server
+        assert 'run complete' not in plant.log
+        ctl.start('design_server')
+        done = plant.wait_log(f'run complete: {steps} samples', timeout=200)
+        ctl.stop('recorder')
+        assert done, _logs(rig, ctl)
+        assert not rig.ended(), _logs(rig, ctl)
+    assert ctl.codes['recorder'] == 0, _logs(rig, ctl)
+    check_equals_simulation(path, steps)
+
+
 # -- real time: a partition ------------------------------------------------------------------
-RT_SECONDS = 22.0          # the run: the link cut at 10 s for 2 s, then 10 s to judge recovery
+RT_SECONDS = 24.0          # the run: the link cut at 10 s for 2 s, then 12 s (the last 10 judged)
 CUT_AT, CUT_FOR = 10.0, 2.0
 RECOVERY = 100             # samples (1 s) the loop has after a fault before it is judged
+JUDGED = 1000              # samples (10 s) at the end of a run over which recovery is judged
 
 
 def cut_link(net, rig, ctl):
@@ -142,14 +172,16 @@ def run_real_time(net, d, fault, static_peers=False):
 def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     k_cut, k_heal = tl.k_at(cut_ns), tl.k_at(heal_ns)
     before = tl.error(500, k_cut)
-    # recovered: from 1 s after the heal (the plant drifted while it held the mean command,
-    # and the loop brings it back) to the end, as close to w as before the cut
-    after = tl.error(k_heal + RECOVERY, tl.n)
+    # recovered (issue 22): over the last 10 s, which start 2 s after the heal (the plant
+    # drifted while it held the mean command, and the loop brings it back), as close to w as
+    # before the cut
+    assert tl.n - JUDGED >= k_heal + RECOVERY, (tl.n, k_heal)
+    after = tl.error(tl.n - JUDGED, tl.n)
     missing = [k for k in range(tl.n) if k not in tl.cmd]
     late = [k for k in range(k_heal + 1, tl.n - 1) if not tl.on_time(k)]
     back = tl.back_on_time(k_heal)
     print(f'cut at k {k_cut}, healed at k {k_heal}; max |y − w| before {before:.3f}, '
-          f'from 1 s after the heal {after:.3f}; missing commands {len(missing)} '
+          f'last 10 s {after:.3f}; missing commands {len(missing)} '
           f'({missing[:1]}…{missing[-1:]}); not on time after the heal {len(late)}; '
           f'on time from k {back} ({(back - k_heal) * 0.01:.2f} s after the heal); '
           f'plant: {counts}')

@@ -70,11 +70,7 @@ NEW_RUN = 300
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize('mode, restart_disturbance', [
-    ('lock_step', True), ('real_time', True), ('real_time', False),
-    pytest.param('lock_step', False, marks=pytest.mark.xfail(
-        reason='the disturbance node following a restarted plant is issue 26 item 4 '
-               '(disturbance node: another branch); a lock-step plant waits for its window',
-        strict=False))])
+    ('lock_step', True), ('lock_step', False), ('real_time', True), ('real_time', False)])
 def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
                                                               restart_disturbance):
     params = [f'mode:={mode}', 'scenario.duration:=60.0', REAL_TIME_PRIORITY]
