@@ -51,7 +51,8 @@ def fault_run(tmp_path_factory):
         nodes.start('disturbance')
         nodes.start('controller', 'law:=robustified', f'diagnostics_period:={DIAG_PERIOD}')
         rec = nodes.start('recorder', f'path:={d / "run" / "run.mcap"}',
-                          f'snapshot_seconds:={BEFORE}', f'snapshot_after:={AFTER}')
+                          f'snapshot_seconds:={BEFORE}', f'snapshot_after:={AFTER}',
+                          'stop_after_run:=false')   # (it answers ~/snapshot after the run)
         assert rec.wait_log('snapshot mode:', 120), rec.log
         plant = nodes.start('plant', f'steps:={STEPS}', f'nan_samples:=[{FAULT}]',
                             'wait_for_nodes:=[recorder]')

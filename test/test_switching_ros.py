@@ -51,8 +51,10 @@ def test_primary_to_hinf_under_noise_over_ros_is_bumpless_and_runs_the_served_la
     try:
         for name in NODES[:-1]:
             procs.start(name)
-        # the plant goes last, once the recorder listens (nothing of the run is missed)
-        assert wait_for(ex, lambda: node.count_subscribers('/rgpc/measurement') >= 2, 60)
+        # the plant goes last, once the recorder listens (nothing of the run is missed); the
+        # controller subscribes once it sees the plant (one commander per actuator), and the
+        # plant waits for that
+        assert wait_for(ex, lambda: node.count_subscribers('/rgpc/measurement') >= 1, 60)
         # and it starts only when this node's tick reader is there too (seen: a plant that
         # had not discovered it yet ran all 3001 samples before one tick reached it)
         procs.start('plant', 'wait_for_nodes:=[recorder,switch_test]',
