@@ -86,7 +86,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ..core.controller import HISTORY_DEFAULT, Controller
-from ..core.design import limits_from, scenario_from
+from ..core.simulate import limits_from, scenario_from
 from ..core.laws import LAW_NAMES, spec_names, specs_from_values, verdict_name
 from ..core.verify import verdict_text
 from ..rig import HeldReference
