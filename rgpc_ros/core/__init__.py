@@ -6,13 +6,28 @@ in s; times in s; frequencies in rad/s; the RST law is S(q⁻¹)Δu(t) = T(q⁻�
 R(q⁻¹)y(t).
 """
 
-from .config import FIELDS, load_yaml, shipped_params, validate
-from .design import Design, design_all, limits_from, scenario_from
-from .errors import (ConfigError, DesignError, InfeasibleProblemError, RgpcError,
-                     SingularProblemError, SolverTimeoutError)
-from .laws import LAW_NAMES, Law
-from .rst import RuntimeLaw
-from .simulate import Scenario, Signals, simulate, table1_metrics
+import importlib
+
+#: public name → the submodule that defines it; imported on first use (PEP 562), so a node that
+#: needs one submodule (the controller: rst, switching) does not pay for python-control's and
+#: scipy.signal's import (seconds per process)
+_HOMES = {'FIELDS': 'config', 'load_yaml': 'config', 'shipped_params': 'config',
+          'validate': 'config', 'Design': 'design', 'design_all': 'design',
+          'limits_from': 'design', 'scenario_from': 'design', 'ConfigError': 'errors',
+          'DesignError': 'errors', 'InfeasibleProblemError': 'errors', 'RgpcError': 'errors',
+          'SingularProblemError': 'errors', 'SolverTimeoutError': 'errors',
+          'LAW_NAMES': 'laws', 'Law': 'laws', 'RuntimeLaw': 'rst', 'Scenario': 'simulate',
+          'Signals': 'simulate', 'simulate': 'simulate', 'table1_metrics': 'simulate'}
+
+
+def __getattr__(name):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{home}', __name__), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = ['FIELDS', 'load_yaml', 'shipped_params', 'validate', 'Design', 'design_all',
            'limits_from', 'scenario_from', 'ConfigError', 'DesignError', 'InfeasibleProblemError',

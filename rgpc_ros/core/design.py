@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .analysis import analyze_law, closed_loop_poles
-from .config import record_from, youla_rho
+from .config import youla_rho
 from .errors import DesignError
 from .gpc import GPCTuning, design_gpc
 from .hinf import Weights, check_weight, design_hinf
@@ -25,8 +25,7 @@ from .statespace import ss_to_qpoly
 from .laws import LAW_NAMES, Law
 from .plant import ContinuousPlant, discretize
 from .polynomials import DELTA, pmul
-from .excitation import excitation_from
-from .simulate import Scenario
+from .simulate import limits_from, scenario_from  # noqa: F401 - (re-exported)
 from .verify import failure_reason, hinf_acceptor, slow_loop_check, verify_law, weight_slip_hint
 from .youla import q_from_controller, q_mixed_sensitivity, youla_polynomials
 
@@ -86,16 +85,6 @@ def _weight(p, key, shift):
         return None
     w = ContinuousPlant.from_lists(num, den or [1.0], name=f'hinf.{key}')
     return check_weight(key, w, shift)
-
-
-def scenario_from(p):
-    """:class:`Scenario` from validated flat parameters."""
-    return record_from(Scenario, p, excitation=excitation_from(p))
-
-
-def limits_from(p):
-    return {'u_min': p['limits.u_min'], 'u_max': p['limits.u_max'],
-            'du_max': p['limits.du_max']}
 
 
 def design_all(p):

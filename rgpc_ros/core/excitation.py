@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy import signal
 
 from .config import parameter_record, record_from
 from .plant import ZOHSimulator
@@ -83,6 +82,7 @@ class Excitation:
             state = rng.integers(0, 2, nbits)
             if not state.any():
                 state[0] = 1
+            from scipy import signal   # (seconds to import: only where it is used)
             seq = signal.max_len_seq(nbits, state=state, length=bits)[0]
             return self.amplitude * (2.0 * np.repeat(seq, p)[:n] - 1.0)
         # multisine: Schroeder phases, peak-normalized

@@ -20,7 +20,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from .errors import ConfigError
 from .polynomials import as_poly, pshift, strip
@@ -134,6 +133,7 @@ def discretize(plant, te, method='zoh', extra_delay=0, field='plant'):
                           f'allowed: {", ".join(DISCRETIZATIONS)}')
     if int(extra_delay) != extra_delay or extra_delay < 0:
         raise ConfigError(f'model.extra_delay: expected an integer ≥ 0, got {extra_delay!r}')
+    from scipy import signal           # (seconds to import: only where it is used)
     numd, dend, _ = signal.cont2discrete((plant.num, plant.den), te, method=method)
     numd = np.atleast_2d(numd)[0]
     n = len(dend)
@@ -172,6 +172,7 @@ class ZOHSimulator:
             raise ConfigError('plant: a sampled loop needs a strictly proper plant or a dead '
                               'time: the plant is biproper (numerator degree = denominator '
                               'degree); set plant.delay ≥ 1')
+        from scipy import signal       # (seconds to import: only where it is used)
         a, b, c, d = signal.tf2ss(plant.num, plant.den)
         ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='zoh')
         self.ad, self.bd, self.cd = ad, bd[:, 0], cd[0]

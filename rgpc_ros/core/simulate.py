@@ -8,14 +8,13 @@ computes u(k) from y_m(k) and w(k + lead), and u(k) is held over [kTe, (k+1)Te).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
-from .config import parameter_record
+from .config import parameter_record, record_from
 from .plant import ZOHSimulator, discretize
 from .polynomials import DELTA, padd, pmul, pshift
 
-__all__ = ['Scenario', 'Signals', 'NoiseStream', 'ScenarioSignals', 'run_closed_loop',
-           'simulate', 'seed_at_rest', 'table1_metrics']
+__all__ = ['Scenario', 'scenario_from', 'limits_from', 'Signals', 'NoiseStream',
+           'ScenarioSignals', 'run_closed_loop', 'simulate', 'seed_at_rest', 'table1_metrics']
 
 
 @dataclass(frozen=True)
@@ -68,6 +67,18 @@ class Scenario:
             e = self._ref_excitation()
             return w if e is None else w + e.at(k + lead)
         return self.reference(np.asarray(k) * te + lead * te)
+
+
+def scenario_from(p):
+    """:class:`Scenario` from validated flat parameters."""
+    from .excitation import excitation_from     # (excitation builds on this module)
+    return record_from(Scenario, p, excitation=excitation_from(p))
+
+
+def limits_from(p):
+    """The actuator limits of validated flat parameters: u_min, u_max, du_max."""
+    return {'u_min': p['limits.u_min'], 'u_max': p['limits.u_max'],
+            'du_max': p['limits.du_max']}
 
 
 class NoiseStream:
@@ -200,6 +211,7 @@ def _simulate_linear(law, plant, te, scenario):
     Pc u = A T w⁺ − A R (d + η) − A v and y = q⁻¹B/A · u + d, Pc = A S + q⁻¹B R (u-form S).
     The reference enters with its past as the law sees it at rest (w⁺ before t = 0).
     """
+    from scipy import signal           # (seconds to import: only where it is used)
     sig = ScenarioSignals(scenario, te)
     n, t, d, eta = sig.n, sig.t, sig.d, sig.eta
     m = discretize(plant, te)
@@ -227,6 +239,7 @@ def _simulate_linear(law, plant, te, scenario):
 def _modal_filter(ss, x):
     """y = C(zI − A)⁻¹B x + D x, zero initial state, as a sum of first-order complex
     recursions (one lfilter each) on the eigenvectors of A."""
+    from scipy import signal
     a, b, c, d = ss
     lam, vec = np.linalg.eig(a)
     cv = (c @ vec).ravel()

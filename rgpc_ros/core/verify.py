@@ -14,7 +14,6 @@ that fails, a likely ascending/descending coefficient slip, a near-marginal loop
 
 import numpy as np
 
-from .analysis import analyze_law, frequency_grid
 
 __all__ = ['GAMMA_RTOL', 'verify_law', 'failure_reason', 'hinf_acceptor', 'slow_loop_check',
            'weight_slip_hint', 'VERDICT_KEYS']
@@ -35,11 +34,13 @@ VERDICT_KEYS = ('mixed_peak', 'mixed_peak_w', 'w1sd_peak', 'w3sc_peak',
 
 
 def _grid(te):
+    from .analysis import frequency_grid   # (python-control: imported where it is used)
     return frequency_grid(te, 1200)
 
 
 def verify_law(law, model, weights, gamma=None, w=None, gamma_label='γ'):
     """Verdict of one law as served (see module docstring); ``gamma`` None = no γ claimed."""
+    from .analysis import analyze_law
     an = analyze_law(law, model, weights, _grid(model.te) if w is None else w)
     v = {k: an.get(k) for k in VERDICT_KEYS}
     v['stable'] = bool(an['stable'])

@@ -43,7 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ..core.controller import HISTORY_DEFAULT, Controller
-from ..core.design import limits_from, scenario_from
+from ..core.simulate import limits_from, scenario_from
 from ..core.laws import LAW_NAMES, spec_names, specs_from_values
 from .. import interface, validation
 from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from ..core.design import scenario_from
+from ..core.simulate import scenario_from
 from ..core.simulate import NoiseStream
 from .. import interface, validation
 from ..interface import DIAGNOSTICS, DISTURBANCE, TICK, D_NAME, ETA_NAME
