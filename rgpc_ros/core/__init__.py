@@ -8,16 +8,18 @@ R(q⁻¹)y(t).
 
 import importlib
 
+# light (numpy only), and ``simulate`` must name the function, not its submodule
+from .simulate import Scenario, Signals, limits_from, scenario_from, simulate, table1_metrics
+
 #: public name → the submodule that defines it; imported on first use (PEP 562), so a node that
 #: needs one submodule (the controller: rst, switching) does not pay for python-control's and
 #: scipy.signal's import (seconds per process)
 _HOMES = {'FIELDS': 'config', 'load_yaml': 'config', 'shipped_params': 'config',
           'validate': 'config', 'Design': 'design', 'design_all': 'design',
-          'limits_from': 'design', 'scenario_from': 'design', 'ConfigError': 'errors',
+          'ConfigError': 'errors',
           'DesignError': 'errors', 'InfeasibleProblemError': 'errors', 'RgpcError': 'errors',
           'SingularProblemError': 'errors', 'SolverTimeoutError': 'errors',
-          'LAW_NAMES': 'laws', 'Law': 'laws', 'RuntimeLaw': 'rst', 'Scenario': 'simulate',
-          'Signals': 'simulate', 'simulate': 'simulate', 'table1_metrics': 'simulate'}
+          'LAW_NAMES': 'laws', 'Law': 'laws', 'RuntimeLaw': 'rst'}
 
 
 def __getattr__(name):
