@@ -422,9 +422,7 @@ def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
           f'{j1 * 1e3:.3f} ms vs {j0 * 1e3:.3f} ms (ratio {j1 / j0:.2f}); live view {diag}')
     assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
     assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
-    # 1.5 times, plus 1 ms (a tenth of Te) for the machine's own noise between two runs: what
-    # this test first found (the test's viewer blocking the plant's thread) was 4-5 ms
-    assert j1 <= 1.5 * j0 + 1e-3, (j1, j0)
+    assert j1 / j0 <= 1.5, (j1, j0)
 
 
 # -- the ready-made layout and the in-process live view -----------------------------------------
