@@ -6,29 +6,23 @@ in s; times in s; frequencies in rad/s; the RST law is S(q⁻¹)Δu(t) = T(q⁻�
 R(q⁻¹)y(t).
 """
 
-import importlib
-
-# light (numpy only), and ``simulate`` must name the function, not its submodule
+from .config import FIELDS, load_yaml, shipped_params, validate
+from .errors import (ConfigError, DesignError, InfeasibleProblemError, RgpcError,
+                     SingularProblemError, SolverTimeoutError)
+from .laws import LAW_NAMES, Law
+from .rst import RuntimeLaw
 from .simulate import Scenario, Signals, limits_from, scenario_from, simulate, table1_metrics
 
-#: public name → the submodule that defines it; imported on first use (PEP 562), so a node that
-#: needs one submodule (the controller: rst, switching) does not pay for python-control's and
-#: scipy.signal's import (seconds per process)
-_HOMES = {'FIELDS': 'config', 'load_yaml': 'config', 'shipped_params': 'config',
-          'validate': 'config', 'Design': 'design', 'design_all': 'design',
-          'ConfigError': 'errors',
-          'DesignError': 'errors', 'InfeasibleProblemError': 'errors', 'RgpcError': 'errors',
-          'SingularProblemError': 'errors', 'SolverTimeoutError': 'errors',
-          'LAW_NAMES': 'laws', 'Law': 'laws', 'RuntimeLaw': 'rst'}
+#: the names of :mod:`.design`, imported on first use (PEP 562): it brings python-control and
+#: scipy.signal (seconds per process), which a node that runs laws does not need
+_DESIGN_NAMES = ('Design', 'design_all')
 
 
 def __getattr__(name):
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
-    value = getattr(importlib.import_module(f'.{home}', __name__), name)
-    globals()[name] = value
-    return value
+    if name in _DESIGN_NAMES:
+        from . import design
+        return getattr(design, name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 __all__ = ['FIELDS', 'load_yaml', 'shipped_params', 'validate', 'Design', 'design_all',
