@@ -18,7 +18,19 @@ pytestmark = pytest.mark.timeout(120)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _start(tmp_path, name):
+@pytest.fixture
+def started():
+    """Processes a test started; any still running at its end is killed (a failed assertion
+    would otherwise leave a 100 000 s loop running after the test)."""
+    procs = []
+    yield procs
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+
+
+def _start(tmp_path, name, started):
     env = process_env()
     path = tmp_path / name / 'run.mcap'
     cfg = os.path.join(ROOT, 'config', 'paper.yaml')
@@ -34,6 +46,7 @@ def _start(tmp_path, name):
          '--params-file', str(node_cfg)],
         env=dict(env, RGPC_LOOP_RECORD='1'), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
+    started.append(proc)
     t0 = time.monotonic()
     while not (path.exists() and path.stat().st_size > 200_000):
         assert proc.poll() is None, proc.stdout.read()
@@ -42,8 +55,8 @@ def _start(tmp_path, name):
     return proc, path
 
 
-def test_sigterm_closes_cleanly(tmp_path):
-    proc, path = _start(tmp_path, 'term')
+def test_sigterm_closes_cleanly(tmp_path, started):
+    proc, path = _start(tmp_path, 'term', started)
     proc.send_signal(signal.SIGTERM)
     code = proc.wait(timeout=20)
     assert code == 0, proc.stdout.read()[-3000:]
@@ -54,8 +67,8 @@ def test_sigterm_closes_cleanly(tmp_path):
     assert n > 500
 
 
-def test_sigkill_recovers_complete_chunks(tmp_path):
-    proc, path = _start(tmp_path, 'kill')
+def test_sigkill_recovers_complete_chunks(tmp_path, started):
+    proc, path = _start(tmp_path, 'kill', started)
     time.sleep(0.5)
     proc.kill()
     proc.wait(timeout=10)
