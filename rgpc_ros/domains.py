@@ -8,6 +8,7 @@ No rclpy here.
 """
 
 import fcntl
+import gc
 import os
 import sys
 import tempfile
@@ -43,6 +44,18 @@ def claim_domain_id():
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.makedirs(_LOCK_DIR, exist_ok=True)
+    for _ in range(2):
+        domain = _claim_free()
+        if domain is not None:
+            return domain
+        # contexts of this process that are garbage still hold theirs (runtime.claimed_context
+        # gives a domain back when its context is collected)
+        gc.collect()
+    raise RuntimeError(f'every ROS domain ID in 1–{MAX_DOMAIN_ID} is held by another rgpc_ros '
+                       f'process (locks in {_LOCK_DIR})')
+
+
+def _claim_free():
     ids = [i for i in range(1, MAX_DOMAIN_ID + 1) if i != DEFAULT_DOMAIN_ID]
     start = os.getpid() % len(ids)
     for i in ids[start:] + ids[:start]:
@@ -56,8 +69,7 @@ def claim_domain_id():
             continue
         _held[i] = fh
         return i
-    raise RuntimeError(f'every ROS domain ID in 1–{MAX_DOMAIN_ID} is held by another rgpc_ros '
-                       f'process (locks in {_LOCK_DIR})')
+    return None
 
 
 def release_domain_id(domain_id):

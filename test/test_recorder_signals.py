@@ -30,6 +30,10 @@ def started():
             proc.wait(10)
 
 
+def _log(tmp_path, name):
+    return (tmp_path / f'{name}.log').read_text()[-3000:]
+
+
 def _start(tmp_path, name, started):
     env = process_env()
     path = tmp_path / name / 'run.mcap'
@@ -37,6 +41,9 @@ def _start(tmp_path, name, started):
     # a long lock-step loop with its recorder, in one process
     code = ('import sys; from rgpc_ros.nodes.loop import main; '
             'main(sys.argv)')
+    # the log is a file: the design server's forkserver outlives a killed loop and would
+    # hold a pipe open
+    log = open(tmp_path / f'{name}.log', 'w')
     node_cfg = tmp_path / f'{name}.yaml'
     node_cfg.write_text('/**:\n  ros__parameters:\n    scenario:\n      duration: 100000.0\n'
                         f'recorder:\n  ros__parameters:\n    path: {path}\n'
@@ -44,13 +51,14 @@ def _start(tmp_path, name, started):
     proc = subprocess.Popen(
         [sys.executable, '-c', code, '--ros-args', '--params-file', cfg,
          '--params-file', str(node_cfg)],
-        env=dict(env, RGPC_LOOP_RECORD='1'), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
+        env=dict(env, RGPC_LOOP_RECORD='1'), stdout=log, stderr=subprocess.STDOUT)
     started.append(proc)
     t0 = time.monotonic()
     while not (path.exists() and path.stat().st_size > 200_000):
-        assert proc.poll() is None, proc.stdout.read()
-        assert time.monotonic() - t0 < 60, 'recording did not grow'
+        assert proc.poll() is None, _log(tmp_path, name)
+        if time.monotonic() - t0 > 60:
+            size = path.stat().st_size if path.exists() else None
+            pytest.fail(f'recording did not grow (size {size}): {_log(tmp_path, name)}')
         time.sleep(0.1)
     return proc, path
 
@@ -59,7 +67,7 @@ def test_sigterm_closes_cleanly(tmp_path, started):
     proc, path = _start(tmp_path, 'term', started)
     proc.send_signal(signal.SIGTERM)
     code = proc.wait(timeout=20)
-    assert code == 0, proc.stdout.read()[-3000:]
+    assert code == 0, _log(tmp_path, 'term')
     res = read_messages(str(path))
     assert res.complete and not res.note
     assert (path.parent / 'metadata.yaml').is_file()

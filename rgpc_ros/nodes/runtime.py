@@ -7,6 +7,7 @@ and ignores SIGTERM, seen here), so everything here spins in bounded slices.
 import gc
 import os
 import time
+import weakref
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -25,12 +26,18 @@ SPIN_SLICE = 0.1
 
 def claimed_context():
     """An initialised rclpy context on a domain claimed for it alone
-    (:func:`rgpc_ros.domains.claim_domain_id`), given back when the context shuts down —
-    for tests, benchmarks and anything else that runs loops side by side on one machine."""
+    (:func:`rgpc_ros.domains.claim_domain_id`) — for tests, benchmarks and anything else that
+    runs loops side by side on one machine.
+
+    The domain is given back when the context object is collected, not when it shuts down: a
+    shut-down context's nodes stay in the DDS graph until they are destroyed or collected, and
+    a process that claimed the domain next saw them as peers (a finished test's publisher on
+    /rgpc/command was "another commander" to the next test's loop, which then never ran).
+    """
     domain = claim_domain_id()
     ctx = rclpy.Context()
     ctx.init(domain_id=domain)
-    ctx.on_shutdown(lambda: release_domain_id(domain))
+    weakref.finalize(ctx, release_domain_id, domain)
     return ctx
 
 
