@@ -14,7 +14,10 @@ from process_helpers import LoopProcesses
 from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
 
 LAW = 'robustified'
-FREEZE_AT, FREEZE_FOR, RT_SECONDS = 8.0, 2.0, 16.0
+#: frozen 5 s into the run (load step at 1.5 s and noise from 2.5 s already in) for 2 s; the
+#: run ends 11 s after the thaw, so its last 10 s start 1 s after it (issue 22's criterion)
+FREEZE_AT, FREEZE_FOR, RT_SECONDS = 5.0, 2.0, 18.0
+JUDGED, RECOVERY = 1000, 100
 
 
 def _logs(loop):
@@ -47,13 +50,16 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     k_freeze, k_thaw = tl.k_at(freeze_ns), tl.k_at(thaw_ns)
     back = tl.back_on_time(k_thaw)
     unfrozen = tl.error(k_freeze - 100, k_freeze)
-    after = tl.error(k_thaw, k_thaw + 100)
+    frozen = tl.error(k_freeze, k_thaw)
+    after = tl.error(k_thaw, k_thaw + RECOVERY)
+    last = tl.error(tl.n - JUDGED, tl.n)
     last_cmd = max((k for k in range(k_freeze - 10, k_thaw) if tl.on_time(k)))
     held = [tl.meas[k][2] for k in range(last_cmd + 2, k_thaw)]
     held_last = sum(1 for u in held if u == tl.cmd[last_cmd][2])
     print(f'frozen at k {k_freeze}, thawed at k {k_thaw}; commands applied again from k {back}'
           f' ({(back - k_thaw) * 0.01:.2f} s after the thaw); max |y − w| the second before '
-          f'{unfrozen:.3f}, the second after {after:.3f}; held the last command for '
+          f'{unfrozen:.3f}, frozen {frozen:.3f}, the second after {after:.3f}, the last 10 s '
+          f'{last:.3f}; held the last command for '
           f'{held_last} samples; plant: {counts}')
     assert sorted(tl.meas) == list(range(tl.n))
     # the plant held the last command for at most command_timeout (5 periods), then the mean
@@ -62,7 +68,12 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     assert counts['command_timeouts'] >= 1 and 'no command on time for 0.05 s' in logs['plant']
     # commands back on the current sample within 0.1 s of the thaw, not a backlog answered
     assert back - k_thaw <= 10, (back, k_thaw)
-    assert after <= 3 * unfrozen, (unfrozen, after)
+    # the commands the plant did not apply are those of the freeze (counted), none after
+    assert abs(counts['late_commands'] - (k_thaw - k_freeze)) <= 10, counts
+    # back on the reference: the last 10 s, from 1 s after the thaw (the drift the plant's
+    # held output made during the freeze decays in that second), as before the freeze
+    assert tl.n - JUDGED >= k_thaw + RECOVERY, (tl.n, k_thaw)
+    assert last <= 0.05 + unfrozen, (unfrozen, last)
 
 
 NEW_RUN = 300

@@ -64,6 +64,10 @@ CLOCK_EVERY = 1
 #: wall seconds between checks whether the peers are there (start), and between the log
 #: lines that say who is missing
 START_POLL, WAIT_LOG_PERIOD = 0.02, 2.0
+#: wall seconds between the diagnostics of a plant waiting to start (state ``starting``, no
+#: commander): a controller that sees the plant learns from them that nobody holds the
+#: actuator, instead of waiting PLANT_REPORT_WAIT for a running plant's report
+START_REPORT_PERIOD = 0.25
 #: real time: default ``command_timeout`` in sample periods
 REAL_TIME_TIMEOUT_PERIODS = 5
 #: what the actuator holds after ``command_timeout`` in real time (module docstring)
@@ -190,6 +194,7 @@ class PlantNode(Node):
         if self.mode == 'lock_step':
             self.create_timer(CLAIM_POLL, self._check_held_foreign)
         self._last_wait_log = time.monotonic()
+        self._start_report_at = -math.inf
         self._wait_t0 = time.monotonic()
         self._ready_since = None
         self.start_error = None       #: why the plant gave up waiting for its peers
@@ -243,6 +248,9 @@ class PlantNode(Node):
         if self.state != 'starting':
             return
         now = time.monotonic()
+        if now - self._start_report_at >= START_REPORT_PERIOD:
+            self._start_report_at = now
+            self.publish_diagnostics()
         missing = self.missing_peers()
         if missing:
             self._ready_since = None
@@ -547,6 +555,8 @@ class PlantNode(Node):
         second = self.claim.second_commanders()
         if self.state == 'done':
             message = f'run complete: {self.k} samples'
+        elif self.state == 'starting':
+            message = f'{self.mode}, waiting for its peers to start'
         else:
             message = f'{self.mode}, sample {self.k}' + (
                 ': misses or refusals since the last report' if changed else '')
