@@ -1,10 +1,9 @@
 """Nodes that misbehave (issue 26), each node a process of its own as a user starts them
-(config/paper.yaml): a plant that finishes, a plant killed mid-run and started again, a second
-controller started into a running loop, forged design announcements.  doc/faults.md is the
-table of these cases and what each node does."""
+(config/paper.yaml): a plant that finishes, a second controller started into a running loop,
+forged design announcements (a plant killed mid-run and started again: test_recovery).
+doc/faults.md is the table of these cases and what each node does."""
 
 import json
-import signal
 import time
 
 import pytest
@@ -72,73 +71,6 @@ def test_finished_plant_exits_and_the_recorder_closes_its_file_whole(tmp_path):
     res = _meta(path)
     assert res.complete, res.note
     assert _count(res, MEASUREMENT) == 300 and _count(res, COMMAND) == 300
-
-
-@pytest.mark.parametrize('restart_disturbance', [False, True],
-                         ids=['disturbance kept', 'disturbance restarted'])
-def test_restarted_plant_is_a_new_run_in_a_file_of_its_own(tmp_path, watcher_env,
-                                                           restart_disturbance):
-    """Issue 26 item 4: a lock-step plant SIGKILLed at k ≈ 1000 and started again runs its
-    new run to the end (on main the kept disturbance node ignored the tick of k = 0 and the
-    new plant hung); the recorder closes the first run's file and records the second into
-    run-2.mcap, each file saying which run it holds.  The controller is restarted with the
-    plant (a kept controller following the restarted plant is issue 22's)."""
-    watcher, env = watcher_env
-    path = tmp_path / 'rec' / 'run.mcap'
-    with LoopProcesses(tmp_path, env=env) as procs:
-        procs.start('design_server')
-        procs.start('disturbance')
-        procs.start('controller', 'law:=primary')
-        rec = procs.start('recorder', f'path:={path}')
-        plant = procs.start('plant', 'steps:=-1', 'wait_for_nodes:=[recorder]')
-        assert watcher.wait(lambda: watcher.k >= 1000, START), (watcher.k, plant.log[-2000:])
-        plant.interrupt(signal.SIGKILL)
-        plant.finish()
-        # the last sample the dead plant sent, once every one in flight has reached the
-        # watcher (a quiet machine runs lock-step at thousands of samples per second)
-        seen = [watcher.k, time.monotonic()]
-
-        def settled():
-            if watcher.k != seen[0]:
-                seen[:] = [watcher.k, time.monotonic()]
-            return time.monotonic() - seen[1] > 1.0
-        assert watcher.wait(settled, 30)
-        k_killed = watcher.k
-        del procs.procs['plant']
-        assert procs.stop('controller') == 0
-        del procs.procs['controller'], procs.codes['controller']
-        if restart_disturbance:
-            assert procs.stop('disturbance') == 0
-            del procs.procs['disturbance'], procs.codes['disturbance']
-            procs.start('disturbance')
-        procs.start('controller', 'law:=primary')
-        plant2 = procs.start('plant', 'steps:=400', 'wait_for_nodes:=[recorder]')
-        assert plant2.wait_log('commands from /controller', START), plant2.log[-3000:]
-        assert plant2.wait_exit(60) == 0, plant2.log[-3000:]
-        assert 'run complete: 400 samples' in plant2.log
-        assert rec.wait_exit(30) == 0, rec.log[-3000:]
-        assert 'the plant restarted' in rec.log
-    first, second = _meta(path), _meta(path.parent / 'run-2.mcap')
-    assert first.complete and second.complete, (first.note, second.note)
-    assert first.metadata['rgpc_run']['run'] == '1'
-    assert first.metadata['rgpc_run_end']['next_file'] == 'run-2.mcap'
-    assert second.metadata['rgpc_run']['run'] == '2'
-    assert second.metadata['rgpc_run']['previous_file'] == 'run.mcap'
-    assert 'stamp 0' in second.metadata['rgpc_run']['started_by']
-    n1 = _count(first, MEASUREMENT)
-    assert k_killed - 50 <= n1 <= k_killed + 50, (n1, k_killed)
-    assert _count(second, MEASUREMENT) == 400 and _count(second, COMMAND) == 400
-    # the second file holds one run: its measurement stamps are 0 … 399, once each
-    ks = sorted(sample_of_cdr(m[4]) for m in second.messages if m[0] == MEASUREMENT)
-    assert ks == list(range(400))
-    from rosbags.rosbag2 import Reader
-    with Reader(path.parent) as reader:        # the directory: both files, one split bag
-        assert reader.message_count == len(first.messages) + len(second.messages)
-
-
-def sample_of_cdr(data):
-    from rgpc_ros.core.recording import stamp_ns_of_cdr
-    return round(stamp_ns_of_cdr(data) / (TE * 1e9))
 
 
 def _offline_y(duration, law='primary'):

@@ -10,10 +10,14 @@ import time
 
 import pytest
 
+from rgpc_ros.core.recording import read_messages, stamp_ns_of_cdr
+from rgpc_ros.interface import COMMAND, MEASUREMENT
+
 from process_helpers import LoopProcesses
 from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
 
 LAW = 'robustified'
+TE = 0.01
 #: frozen 5 s into the run (load step at 1.5 s and noise from 2.5 s already in) for 2 s; the
 #: run ends 11 s after the thaw, so its last 10 s start 1 s after it (issue 22's criterion)
 FREEZE_AT, FREEZE_FOR, RT_SECONDS = 5.0, 2.0, 18.0
@@ -84,12 +88,21 @@ NEW_RUN = 300
     ('lock_step', True), ('lock_step', False), ('real_time', True), ('real_time', False)])
 def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
                                                               restart_disturbance):
+    """A plant SIGKILLed mid-run and started again (stamps back to k = 0), the controller kept,
+    the disturbance node kept or restarted: the controller follows the new run (issue 26 item
+    4: it deadlocked; the kept disturbance node ignored the tick of k = 0 and the new plant
+    hung).  In lock-step a recorder runs too: it closes the first run's file, whole, and
+    records the second into run-2.mcap, each file saying which run it holds."""
+    path = tmp_path / 'rec' / 'run.mcap'
     params = [f'mode:={mode}', 'scenario.duration:=60.0', REAL_TIME_PRIORITY]
+    recorded = mode == 'lock_step'
+    wait = ['wait_for_nodes:=[recorder]'] if recorded else []
     with LoopProcesses(tmp_path, params, prefix=f'restart{os.getpid()}') as nodes:
         nodes.start('design_server')
         ctrl = nodes.start('controller', f'law:={LAW}')
         nodes.start('disturbance')
-        plant = nodes.start('plant', 'start_timeout:=90.0')
+        rec = nodes.start('recorder', f'path:={path}') if recorded else None
+        plant = nodes.start('plant', 'start_timeout:=90.0', *wait)
         assert ctrl.wait_log('answering', timeout=120), _logs(nodes)
         time.sleep(4.0)                        # the first run is well on
         plant.interrupt(signal.SIGKILL)
@@ -97,12 +110,15 @@ def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
         if restart_disturbance:
             nodes.stop('disturbance')
             nodes.start('disturbance', name='disturbance2')
-        plant2 = nodes.start('plant', f'steps:={NEW_RUN}', 'start_timeout:=60.0',
+        plant2 = nodes.start('plant', f'steps:={NEW_RUN}', 'start_timeout:=60.0', *wait,
                              name='plant2')
         done = plant2.wait_log(f'run complete: {NEW_RUN} samples', timeout=90)
         died = {m: c for m, c in nodes.ended().items() if m != 'plant'}
         assert done, _logs(nodes)
         assert not died, (died, _logs(nodes))
+        if recorded:
+            assert rec.wait_exit(30) == 0, rec.log[-3000:]
+            assert 'the plant restarted' in rec.log
     logs = nodes.logs()
     assert 'the plant restarted, a new run' in logs['controller'], logs['controller'][-3000:]
     counts = plant_counts(logs['plant2'])
@@ -110,5 +126,24 @@ def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
     if mode == 'real_time':
         # followed at once (the resync it had waited RESYNC_AFTER = 1 s: 100 late samples)
         assert counts['late_commands'] <= 20 and counts['command_timeouts'] == 0, counts
-    else:
-        assert counts['missed_commands'] == 0, counts
+        return
+    assert counts['missed_commands'] == 0, counts
+    # the recorder: two files, one run each, linked; every sample of each run in its file
+    first, second = read_messages(str(path)), read_messages(str(path.parent / 'run-2.mcap'))
+    assert first.complete and second.complete, (first.note, second.note)
+    assert first.metadata['rgpc_run']['run'] == '1'
+    assert first.metadata['rgpc_run_end']['next_file'] == 'run-2.mcap'
+    assert second.metadata['rgpc_run']['run'] == '2'
+    assert second.metadata['rgpc_run']['previous_file'] == 'run.mcap'
+    assert 'stamp 0' in second.metadata['rgpc_run']['started_by']
+    k1, k2 = _samples(first, MEASUREMENT), _samples(second, MEASUREMENT)
+    assert len(k1) > 100 and k1 == list(range(len(k1)))          # the first run until the kill
+    assert k2 == list(range(NEW_RUN)) and _samples(second, COMMAND) == list(range(NEW_RUN))
+    from rosbags.rosbag2 import Reader
+    with Reader(path.parent) as reader:        # the directory: both files, one split bag
+        assert reader.message_count == len(first.messages) + len(second.messages)
+
+
+def _samples(res, topic):
+    """The samples k of ``topic`` in a recording, in the order recorded."""
+    return [round(stamp_ns_of_cdr(m[4]) / (TE * 1e9)) for m in res.messages if m[0] == topic]
