@@ -81,13 +81,6 @@ def check_equals_simulation(path, steps):
 
 
 @pytest.mark.timeout(300)
-def test_lock_step_across_two_hosts_equals_simulation(two_hosts, tmp_path):  # noqa: F811
-    net = two_hosts()
-    path = run_lock_step(net, tmp_path, LOCK_STEP_SAMPLES)
-    check_equals_simulation(path, LOCK_STEP_SAMPLES)
-
-
-@pytest.mark.timeout(300)
 def test_lock_step_with_static_peers_across_a_router(two_hosts, tmp_path):  # noqa: F811
     net = two_hosts(routed=True)
     path = run_lock_step(net, tmp_path, LOCK_STEP_SAMPLES, static_peers=True)
@@ -95,11 +88,14 @@ def test_lock_step_with_static_peers_across_a_router(two_hosts, tmp_path):  # no
 
 
 @pytest.mark.timeout(300)
-def test_late_design_server_and_a_recorder_on_the_far_host(two_hosts, tmp_path):  # noqa: F811
-    """Issue 22's other network faults, lock-step: the design server reachable only once the
-    loop's other nodes run (the controller waits for it, then joins), and the recorder on the
-    controller's host, across the link from the plant.  Every sample is in that recording and
-    the run equals the simulation."""
+def test_lock_step_across_two_hosts_with_a_late_design_server_equals_simulation(
+        two_hosts, tmp_path):  # noqa: F811
+    """Lock-step across two hosts (SUBNET discovery), with issue 22's other network faults in
+    the same run: the design server reachable only once the loop's other nodes run (the
+    controller waits for it, then joins), and the recorder on the controller's host, across
+    the link from the plant.  Every sample is in that recording and the run equals the
+    simulation sample for sample (the network changes nothing).  The recorder on the rig's
+    host: the static-peers run and the partition runs."""
     net = two_hosts()
     path = tmp_path / 'run.mcap'
     steps = LOCK_STEP_SAMPLES
