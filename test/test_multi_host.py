@@ -165,6 +165,11 @@ def run_real_time(net, d, fault, static_peers=False):
     return Timeline(path), cut_ns, heal_ns, logs, plant_counts(logs['plant'])
 
 
+def profile(tl, span=100):
+    """max |y − w| over each second of the run (what a failure shows first)."""
+    return [round(tl.error(k, min(k + span, tl.n)), 3) for k in range(0, tl.n, span)]
+
+
 def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     k_cut, k_heal = tl.k_at(cut_ns), tl.k_at(heal_ns)
     before = tl.error(500, k_cut)
@@ -181,6 +186,7 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
           f'({missing[:1]}…{missing[-1:]}); not on time after the heal {len(late)}; '
           f'on time from k {back} ({(back - k_heal) * 0.01:.2f} s after the heal); '
           f'plant: {counts}')
+    print('max |y − w| per second:', profile(tl), '; not on time after the heal:', late[:40])
     # every measurement sample is in the rig's recording
     assert sorted(tl.meas) == list(range(tl.n)), 'measurement samples missing'
     # within 1 s after the heal the commands are on the current sample (50 in a row)

@@ -66,8 +66,9 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
           f'{last:.3f}; held the last command for '
           f'{held_last} samples; plant: {counts}')
     assert sorted(tl.meas) == list(range(tl.n))
-    # the plant held the last command for at most command_timeout (5 periods), then the mean
-    # of the last second's commands (timeout_action hold_mean) until the thaw, and said so
+    # the plant held the last command for at most command_timeout (5 periods) — hold_mean
+    # holds the mean of the last second's commands from the first late sample — and the same
+    # value until the thaw, and said so
     assert held_last <= 5 and len(set(held[held_last:])) == 1, held
     assert counts['command_timeouts'] >= 1 and 'no command on time for 0.05 s' in logs['plant']
     # commands back on the current sample within 0.1 s of the thaw, not a backlog answered
@@ -78,6 +79,8 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     # held output made during the freeze decays in that second), as before the freeze
     assert tl.n - JUDGED >= k_thaw + RECOVERY, (tl.n, k_thaw)
     assert last <= 0.05 + unfrozen, (unfrozen, last)
+    # and the second right after the thaw (issue 26): within 3× the second before the freeze
+    assert after <= 3 * unfrozen, (unfrozen, after)
 
 
 NEW_RUN = 300

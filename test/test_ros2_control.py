@@ -37,10 +37,13 @@ class Rig:
                                      env=node_env(), stdout=self._fh, stderr=subprocess.STDOUT)
 
     def events(self, kind):
+        width = 3 if kind == 'cmd' else 2
         with open(self.path) as fh:
-            rows = [ln.split()[1:] for ln in fh if ln.startswith(kind + ' ')]
-        return np.array([[float(v) for v in r[:3]] for r in rows]).reshape(-1, 3 if kind ==
-                                                                           'cmd' else 2)
+            # (a last line the rig is still writing is left out)
+            rows = [ln.split()[1:] for ln in fh if ln.startswith(kind + ' ') and
+                    ln.endswith('\n')]
+        return np.array([[float(v) for v in r[:width]] for r in rows
+                         if len(r) >= width]).reshape(-1, width)
 
     def commands(self):
         return self.events('cmd')          # rows: monotonic, u held, data[0] (gripper)

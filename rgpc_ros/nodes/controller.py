@@ -340,6 +340,10 @@ class ControllerNode(LifecycleNode):
                 JointState, MEASUREMENT,
                 self._on_loop_message, loop_qos(self.mode, reader=True), raw=True)
             self.get_logger().info(f'answering {MEASUREMENT} with {self.law_name}')
+        # once now, before the first sample: the first report's one-time costs (numpy's
+        # percentile, the message types) took more than a period inside the loop, and the
+        # measurement of k = 100 went unanswered in every real-time run
+        self.publish_diagnostics()
 
     def _after_fetch(self):
         """After a fetch that loaded laws: done when it got the announced design; else one

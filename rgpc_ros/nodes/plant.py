@@ -4,7 +4,9 @@ Lock-step (default): sample k is published only when the command for sample k �
 applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is
 deterministic and equals ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at
 Te samples the plant; a command that has not arrived by the next sample instant is counted late
-(a missed deadline) and the last one is held; samples before the first command ever arrives are
+(a missed deadline) and the actuator holds what ``timeout_action`` says (``hold_mean``: the mean
+of the last second's commands from the first late sample; ``hold``, ``safe_output``: the last
+command until ``command_timeout``); samples before the first command ever arrives are
 counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
 they are rare).  When no command has been on time for ``command_timeout`` s (real-time
 default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen or dead controller) the plant says
@@ -491,6 +493,12 @@ class PlantNode(Node):
                 self.stats['open_loop_samples'] += 1
             else:
                 self.stats['late_commands'] += 1
+                if self.timeout_action == 'hold_mean' and self._applied:
+                    # from the first sample without its command, not only after the timeout:
+                    # one noise sample of an aggressive law held more periods kicks the actuator
+                    # (the paper's robustified law under its noise: held 4–5 periods before the
+                    # mean, y went to 2.3–2.7 during a 2 s freeze; ≈ 0.03 with the mean at once)
+                    self.u = self._held_mean()
                 self._real_time_timeout(now)
             ym, y = self._pending_y
             self.log.append((self.k - 1, ym, y, self.u))
@@ -511,6 +519,10 @@ class PlantNode(Node):
         self._sample_done()
         self.k += 1
 
+    def _held_mean(self):
+        """The mean of the commands applied on time over the last HOLD_MEAN_SECONDS."""
+        return math.fsum(self._applied) / len(self._applied)
+
     def _real_time_timeout(self, now):
         """No on-time command for ``command_timeout`` s: say so once, and from then on hold
         what ``timeout_action`` says until a command is on time again."""
@@ -522,7 +534,7 @@ class PlantNode(Node):
             if self.timeout_action == 'safe_output':
                 self.u = self.safe_output
             elif self.timeout_action == 'hold_mean' and self._applied:
-                self.u = math.fsum(self._applied) / len(self._applied)
+                self.u = self._held_mean()
             self.get_logger().warning(f'no command on time for {self.command_timeout:g} s '
                                       f'(sample {self.k - 1}): holding u = {self.u:.4g} '
                                       f'({self.timeout_action})')
