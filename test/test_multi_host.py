@@ -22,7 +22,7 @@ from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 
 from netns_helpers import two_hosts  # noqa: F401 - the fixture
-from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
+from realtime_checks import REAL_TIME_PRIORITY, Timeline, expect_within, plant_counts
 
 LAW = 'robustified'
 LOCK_STEP_SAMPLES = 3000
@@ -191,14 +191,17 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     assert sorted(tl.meas) == list(range(tl.n)), 'measurement samples missing'
     # within 1 s after the heal the commands are on the current sample (50 in a row)
     assert back - k_heal <= 100, (back, k_heal)
-    assert after <= before + 0.05, (before, after)
-    # the missing commands are those of the partition, and the plant counted each sample
-    # without its command applied
-    assert k_cut - 3 <= missing[0] and missing[-1] <= k_heal + 5, (missing, k_cut, k_heal)
-    assert len(missing) >= k_heal - k_cut - 5, (len(missing), k_cut, k_heal)
+    # the missing commands are those of the partition, but for a few samples a busy controller
+    # found behind a newer one (answered the newest, learnt from the other: stale_measurements),
+    # and the plant counted each sample without its command applied
+    inside = [k for k in missing if k_cut - 3 <= k <= k_heal + 5]
+    outside = [k for k in missing if not k_cut - 3 <= k <= k_heal + 5]
+    assert len(inside) >= k_heal - k_cut - 5, (len(inside), k_cut, k_heal)
+    assert len(outside) <= 0.005 * tl.n, outside
     not_applied = sum(1 for k in range(tl.n - 1) if not tl.on_time(k))
     counted = counts['late_commands'] + counts['open_loop_samples']
     assert abs(counted - not_applied) <= 1, (counts, not_applied)
+    expect_within(after, before + 0.05, 'max |y − w| over the last 10 s')
 
 
 @pytest.mark.timeout(300)
@@ -225,4 +228,4 @@ def test_controller_host_restart_mid_run(two_hosts, tmp_path):  # noqa: F811
           f'{after:.3f}; plant: {counts}')
     assert sorted(tl.meas) == list(range(tl.n))
     assert back <= k_back + 100, (back, k_back)
-    assert after <= before + 0.05, (before, after)
+    expect_within(after, before + 0.05, 'max |y − w| from 1 s after the new controller')

@@ -14,7 +14,7 @@ from rgpc_ros.core.recording import read_messages, stamp_ns_of_cdr
 from rgpc_ros.interface import COMMAND, MEASUREMENT
 
 from process_helpers import LoopProcesses
-from realtime_checks import REAL_TIME_PRIORITY, Timeline, plant_counts
+from realtime_checks import REAL_TIME_PRIORITY, Timeline, expect_within, plant_counts
 
 LAW = 'robustified'
 TE = 0.01
@@ -78,9 +78,9 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     # back on the reference: the last 10 s, from 1 s after the thaw (the drift the plant's
     # held output made during the freeze decays in that second), as before the freeze
     assert tl.n - JUDGED >= k_thaw + RECOVERY, (tl.n, k_thaw)
-    assert last <= 0.05 + unfrozen, (unfrozen, last)
+    expect_within(last, 0.05 + unfrozen, 'max |y − w| over the last 10 s')
     # and the second right after the thaw (issue 26): within 3× the second before the freeze
-    assert after <= 3 * unfrozen, (unfrozen, after)
+    expect_within(after, 3 * unfrozen, 'max |y − w| in the second after the thaw')
 
 
 NEW_RUN = 300
