@@ -114,25 +114,6 @@ class Viewer:
         self.ws.close()
 
 
-def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
-    """Defined (so run) before the tests of the module-wide ``live_loop``: that loop, five
-    processes in real time, runs until the module ends and loaded the machine under this
-    comparison.  Same test, one run after the other: the loop with live_view_node and no
-    viewer, then with a viewer (a process) that has stopped reading.  The viewer's frames are
-    dropped (counted on /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter,
-    from sample STALL_SKIP on, stay those of the run without a viewer."""
-    p0, late0, diag0 = run_in_real_time(tmp_path, 'alone', viewer=False)
-    assert diag0['viewers'] == '0' and diag0['frames_dropped'] == '0', diag0
-    p1, late1, diag = run_in_real_time(tmp_path, 'viewer', viewer=True)
-    j0 = float(np.percentile(np.abs(p0 - 0.01), 99))
-    j1 = float(np.percentile(np.abs(p1 - 0.01), 99))
-    print(f'stalled viewer: late commands {late1} vs {late0} alone; p99 jitter '
-          f'{j1 * 1e3:.3f} ms vs {j0 * 1e3:.3f} ms (ratio {j1 / j0:.2f}); live view {diag}')
-    assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
-    assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
-    assert j1 / j0 <= 1.5, (j1, j0)
-
-
 @pytest.fixture(scope='module')
 def live_loop(tmp_path_factory):
     """The loop in real time (up to 10 min of samples, stopped at the end) with live_view_node,
@@ -429,6 +410,23 @@ def run_in_real_time(tmp_path, name, viewer):
         if stalled is not None:
             stalled.close()
         ctx.try_shutdown()
+
+
+def test_a_stalled_viewer_changes_neither_late_commands_nor_jitter(tmp_path):
+    """Same test, one run after the other: the loop with live_view_node and no viewer, then
+    with a viewer (a process) that has stopped reading.  The viewer's frames are
+    dropped (counted on /rgpc/diagnostics), the loop's missed deadlines and p99 period jitter,
+    from sample STALL_SKIP on, stay those of the run without a viewer."""
+    p0, late0, diag0 = run_in_real_time(tmp_path, 'alone', viewer=False)
+    assert diag0['viewers'] == '0' and diag0['frames_dropped'] == '0', diag0
+    p1, late1, diag = run_in_real_time(tmp_path, 'viewer', viewer=True)
+    j0 = float(np.percentile(np.abs(p0 - 0.01), 99))
+    j1 = float(np.percentile(np.abs(p1 - 0.01), 99))
+    print(f'stalled viewer: late commands {late1} vs {late0} alone; p99 jitter '
+          f'{j1 * 1e3:.3f} ms vs {j0 * 1e3:.3f} ms (ratio {j1 / j0:.2f}); live view {diag}')
+    assert int(diag['viewers']) >= 1 and int(diag['frames_dropped']) > 0, diag
+    assert late1 <= late0 + 0.005 * STALL_STEPS, (late1, late0)
+    assert j1 / j0 <= 1.5, (j1, j0)
 
 
 # -- the ready-made layout and the in-process live view -----------------------------------------

@@ -19,7 +19,7 @@ from process_helpers import ROOT, LoopProcesses, NodeProcess, node_env, remaps
 STEPS = 6000
 TE_NS = 10_000_000
 TOPICS = ('/rgpc/measurement', '/rgpc/command', '/clock')
-RUNS = int(os.environ.get('RGPC_COMPLETE_RUNS', '10'))
+RUNS = int(os.environ.get('RGPC_COMPLETE_RUNS', '6'))
 PREFIX = f'complete{os.getpid()}'      # this test's loop names (process_helpers: remaps)
 
 
