@@ -497,7 +497,7 @@ class PlantNode(Node):
                     # from the first sample without its command, not only after the timeout:
                     # one noise sample of an aggressive law held more periods kicks the actuator
                     # (the paper's robustified law under its noise: held 4–5 periods before the
-                    # mean, y went to 2.3–2.7 during a 2 s freeze; ≈ 0.03 with the mean at once)
+                    # mean, y went to 2.3–2.7 during a 2 s freeze; 0.27–0.43 with the mean at once)
                     self.u = self._held_mean()
                 self._real_time_timeout(now)
             ym, y = self._pending_y
