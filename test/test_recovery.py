@@ -11,7 +11,7 @@ import time
 import pytest
 
 from rgpc_ros.core.recording import read_messages, stamp_ns_of_cdr
-from rgpc_ros.interface import COMMAND, MEASUREMENT
+from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of_ns
 
 from process_helpers import LoopProcesses
 from realtime_checks import REAL_TIME_PRIORITY, Timeline, expect_within, plant_counts
@@ -149,4 +149,4 @@ def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
 
 def _samples(res, topic):
     """The samples k of ``topic`` in a recording, in the order recorded."""
-    return [round(stamp_ns_of_cdr(m[4]) / (TE * 1e9)) for m in res.messages if m[0] == topic]
+    return [sample_of_ns(stamp_ns_of_cdr(m[4]), TE) for m in res.messages if m[0] == topic]
