@@ -122,6 +122,8 @@ class LiveServer:
                  parameters=None, name='rgpc_ros live view', log=None):
         if int(backlog) < 1:
             raise ValueError(f'backlog = {backlog}: must be at least 1 frame')
+        if not 0 <= int(port) <= 65535:
+            raise ValueError(f'port = {port}: must be 0 (any free port) … 65535')
         self.address, self.port, self.backlog = address, int(port), int(backlog)
         self.parameters, self.name = parameters, name
         self._log = log or (lambda level, text: None)
@@ -148,9 +150,10 @@ class LiveServer:
                                         name='live_view', daemon=True)
         self._thread.start()
         ready.wait(30)
-        if failure:
+        if failure or self._loop is None:
             self._thread.join(5)
-            raise LiveViewError(failure[0])
+            raise LiveViewError(failure[0] if failure else
+                                f'the server on {self.address}:{self.port} did not start')
         return self
 
     def stop(self):
@@ -216,7 +219,7 @@ class LiveServer:
             server = await serve(self._serve, self.address, self.port,
                                  subprotocols=list(SUBPROTOCOLS),
                                  max_size=1 << 20, compression=None, close_timeout=1.0)
-        except OSError as exc:
+        except (OSError, OverflowError) as exc:
             failure.append(f'cannot listen on {self.address}:{self.port}: {exc.strerror or exc}')
             return
         self.port = server.sockets[0].getsockname()[1]

@@ -1,5 +1,6 @@
 """The recorder as its own process: SIGTERM closes the file cleanly; after SIGKILL the
-complete chunks are recovered and the reader says so."""
+complete chunks are recovered and the reader says so; Ctrl-C while it leaves by itself after
+the run does not fail its exit."""
 
 import os
 import signal
@@ -11,6 +12,7 @@ import pytest
 
 from rgpc_ros.core.recording import read_messages
 
+from process_helpers import LoopProcesses
 from ros_helpers import process_env
 
 pytestmark = pytest.mark.timeout(120)
@@ -84,3 +86,34 @@ def test_sigkill_recovers_complete_chunks(tmp_path, started):
     assert not res.complete and 'recovered' in res.note
     n = sum(1 for m in res.messages if m[0] == '/rgpc/command')
     assert n > 500
+
+
+def test_ctrl_c_while_the_recorder_leaves_after_the_run(tmp_path):
+    """The recorder as its own process leaves by itself once the plant reports its run
+    complete (``stop_after_run``); a user's or a script's Ctrl-C that comes just then — here
+    one every 5 ms from the moment the recorder says the run is complete until it has exited,
+    so that some land in its drain, its close, its teardown and Python's finalization — must
+    not turn a whole file into a failed exit (it gave a KeyboardInterrupt traceback, exit 1,
+    or was killed by the signal, exit −2, after closing its file whole)."""
+    path = tmp_path / 'run.mcap'
+    with LoopProcesses(tmp_path, prefix=f'leave{os.getpid()}') as procs:
+        rec = procs.start('recorder', f'path:={path}')
+        procs.start('design_server')
+        procs.start('controller')
+        procs.start('disturbance')
+        procs.start('plant', 'steps:=300', 'wait_for_nodes:=[recorder]', 'start_timeout:=60.0')
+        assert rec.wait_log('the plant reports its run complete', 90), rec.log[-3000:]
+        signals = 0
+        t_end = time.monotonic() + 30
+        while rec.proc.poll() is None and time.monotonic() < t_end:
+            rec.interrupt()
+            signals += 1
+            time.sleep(0.005)
+        code = rec.finish(5)
+    log = rec.log
+    print(f'{signals} SIGINTs while the recorder left; exit {code}')
+    assert signals >= 2, log[-3000:]          # the storm reached the recorder's way out
+    assert code == 0, log[-3000:]
+    assert 'Traceback' not in log, log[-3000:]
+    assert 'closed' in log, log[-3000:]
+    assert read_messages(str(path)).complete

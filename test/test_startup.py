@@ -40,6 +40,26 @@ def test_secure_dds_without_plugins_is_one_line_and_exit_2(module, tmp_path):
     assert not os.listdir(tmp_path)         # the demo stopped before making its run folder
 
 
+#: a value each node entry point must refuse: out of a descriptor's range (rclpy refuses it at
+#: declare), or outside what the node accepts (its own check)
+REFUSED = {'rgpc_ros.nodes.player': ('rate:=-1.0', 'rate'),
+           'rgpc_ros.nodes.live_view': ('port:=70000', 'port')}
+
+
+@pytest.mark.parametrize('module', [m for m in ENTRY_POINTS if m != 'rgpc_ros.demo'])
+def test_a_refused_parameter_is_one_line_and_exit_2(module):
+    # rclpy's own refusal (InvalidParameterValueException) was a 20-line traceback and exit 1;
+    # python -m of four nodes and of rgpc_loop exited 0 whatever main returned; a live view on
+    # port 70000 said it listened there and served nothing
+    rule, name = REFUSED.get(module, ('plant.te:=-1.0', 'plant.te'))
+    r = subprocess.run([sys.executable, '-m', module, '--ros-args', '--params-file', PAPER,
+                        '-p', rule], env=node_env(), cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'error:' in lines[0] and name in lines[0], r.stderr[-2000:]
+
+
 def test_security_is_left_to_rcl_when_not_asked_or_another_middleware():
     assert security_unavailable({}) is None
     assert security_unavailable({'ROS_SECURITY_ENABLE': 'false'}) is None

@@ -375,8 +375,8 @@ def _reason(exc):
 
 
 def main(args=None):
-    runtime.run([DesignServer], args)
+    return runtime.run([DesignServer], args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

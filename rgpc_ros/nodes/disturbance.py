@@ -148,8 +148,8 @@ class DisturbanceNode(Node):
 
 
 def main(args=None):
-    runtime.run([DisturbanceNode], args)
+    return runtime.run([DisturbanceNode], args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -64,8 +64,8 @@ class ExcitationNode(Node):
 
 
 def main(args=None):
-    runtime.run([ExcitationNode], args)
+    return runtime.run([ExcitationNode], args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

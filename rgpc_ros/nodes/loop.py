@@ -24,7 +24,7 @@ from ..domains import ensure_local_discovery, exit_if_security_unavailable
 from ..interface import COMMAND
 from .parameters import overrides_from_flat, warn_unknown_overrides
 from .runtime import SPIN_SLICE, make_executor, shutdown, spin_until, spin_while_ok, \
-    stop_on_signals
+    stop_on_signals, ignore_signals_while_leaving
 
 __all__ = ['NODE_NAMES', 'build_loop', 'loop_overrides', 'LoopRun', 'main']
 
@@ -216,7 +216,9 @@ class LoopRun:
 
 
 def main(args=None):
-    """Entry point: ``rgpc_loop [--ros-args …]``."""
+    """Entry point: ``rgpc_loop [--ros-args …]``; the exit code: 0, 2 when a node refuses to
+    start (one line on stderr, as :func:`rgpc_ros.nodes.runtime.run`)."""
+    from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
     exit_if_security_unavailable()
     ensure_local_discovery()
@@ -227,18 +229,26 @@ def main(args=None):
     try:
         with LoopRun(recorder={} if record else None, open_loop=_open_loop(),
                      context=rclpy.get_default_context()) as run:
-            warn_unknown_overrides(list(run.nodes.values()), sys.argv if args is None else args)
-            _add_live_view(run, os.environ.get('RGPC_LOOP_LIVE'))
-            run.spin(until=lambda: bool(stop))
-            if run.context.ok():
-                if record:
-                    run.drain_recorder()
-                else:
-                    run.commander.publish_diagnostics()
+            try:
+                warn_unknown_overrides(list(run.nodes.values()),
+                                       sys.argv if args is None else args)
+                _add_live_view(run, os.environ.get('RGPC_LOOP_LIVE'))
+                run.spin(until=lambda: bool(stop))
+                if run.context.ok():
+                    if record:
+                        run.drain_recorder()
+                    else:
+                        run.commander.publish_diagnostics()
+            finally:
+                ignore_signals_while_leaving()    # the close below is never cut short
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (RgpcError, ValueError, ParameterException) as exc:
+        print(f'rgpc_loop: error: {exc}', file=sys.stderr)     # a node refused to start
+        return 2
     finally:
         rclpy.try_shutdown()
+    return 0
 
 
 
@@ -270,4 +280,4 @@ def _open_loop():
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

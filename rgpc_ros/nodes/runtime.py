@@ -16,7 +16,8 @@ from ..domains import (claim_domain_id, ensure_local_discovery, exit_if_security
                        release_domain_id)
 
 __all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok',
-           'spin_until', 'stop_on_signals', 'run', 'shutdown', 'prepare_real_time']
+           'spin_until', 'stop_on_signals', 'ignore_signals_while_leaving', 'run', 'shutdown',
+           'prepare_real_time']
 
 #: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
 EXECUTORS = ('events', 'single_threaded')
@@ -110,20 +111,37 @@ def stop_on_signals():
     return stop
 
 
+def ignore_signals_while_leaving():
+    """From here on the process only closes and exits: Ctrl-C/SIGTERM are ignored.
+
+    Without it a signal that comes while the process is already leaving (the recorder closing
+    after the plant's run complete, just as a user or a script presses Ctrl-C) either raises
+    KeyboardInterrupt in the middle of the teardown (a traceback, exit 1) or — once Python's
+    finalization has put the default handlers back — kills the process, whose files are whole
+    but whose exit code (−2) then says it failed.  The teardown is bounded (files closed,
+    nodes destroyed, the context shut down); SIGKILL still ends it."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
 def run(node_factories, args=None, executor='events', until=None):
     """A node process: local discovery, rclpy without its own signal handler, the nodes, spin
     until Ctrl-C/SIGTERM (or ``until(nodes)``), let every node that has ``drain(executor)``
     take what has already arrived, then close and shut down with the context still valid (no
-    rosout errors, nothing raised inside a callback).  A second Ctrl-C stops at once.
+    rosout errors, nothing raised inside a callback).  A second Ctrl-C stops the drain at
+    once; signals during the close are ignored (:func:`ignore_signals_while_leaving`).
 
-    Returns the process's exit code: 0, 2 when a node refuses to start (a bad parameter,
-    an unreadable file: one line on stderr), or the largest ``exit_code`` of the nodes (a
+    Returns the process's exit code: 0, 2 when a node refuses to start (a bad parameter —
+    one of ours or one rclpy refuses, e.g. out of its descriptor's range —, an unreadable
+    file: one line on stderr), or the largest ``exit_code`` of the nodes (a
     plant that gave up waiting for its peers says 1).  ``ROS_SECURITY_ENABLE=true`` on a Fast
     DDS without security plugins exits 2 with one line before rclpy starts
     (:func:`rgpc_ros.domains.security_unavailable`).  Every ``-p`` override on the command
     line that no node of the process declares is warned once
     (:func:`rgpc_ros.nodes.parameters.warn_unknown_overrides`)."""
     import sys
+    from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
     from ..core.errors import RgpcError
     from .parameters import warn_unknown_overrides
@@ -146,7 +164,7 @@ def run(node_factories, args=None, executor='events', until=None):
         code = max([getattr(n, 'exit_code', 0) for n in nodes] + [0])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (RgpcError, ValueError) as exc:
+    except (RgpcError, ValueError, ParameterException) as exc:
         name = getattr(node_factories[min(len(nodes), len(node_factories) - 1)], '__name__',
                        'node')
         print(f'{name}: error: {exc}', file=sys.stderr)
@@ -156,6 +174,7 @@ def run(node_factories, args=None, executor='events', until=None):
             raise
         # SIGTERM/Ctrl-C while a node was still being built: a shutdown, not an error
     finally:
+        ignore_signals_while_leaving()
         shutdown(nodes, ex)
         rclpy.try_shutdown()
     return code
