@@ -174,7 +174,7 @@ def check_partition_recovered(tl, cut_ns, heal_ns, logs, counts):
     k_cut, k_heal = tl.k_at(cut_ns), tl.k_at(heal_ns)
     before = tl.error(500, k_cut)
     # recovered (issue 22): over the last 10 s, which start 2 s after the heal (the plant
-    # drifted while it held the mean command, and the loop brings it back), as close to w as
+    # drifted while it held the operating point, and the loop brings it back), as close to w as
     # before the cut
     assert tl.n - JUDGED >= k_heal + RECOVERY, (tl.n, k_heal)
     after = tl.error(tl.n - JUDGED, tl.n)
@@ -226,6 +226,9 @@ def test_controller_host_restart_mid_run(two_hosts, tmp_path):  # noqa: F811
     print(f'controller killed at k {k_gone}, the new one answering by k {k_back}; commands '
           f'applied again from k {back}; max |y − w| before {before:.3f}, from 1 s after '
           f'{after:.3f}; plant: {counts}')
+    late = [k for k in range(back, tl.n - 1) if not tl.on_time(k)]
+    print('max |y − w| per second:', profile(tl), '; not on time after the new controller:',
+          late[:40])
     assert sorted(tl.meas) == list(range(tl.n))
     assert back <= k_back + 100, (back, k_back)
     expect_within(after, before + 0.05, 'max |y − w| from 1 s after the new controller')

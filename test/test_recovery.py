@@ -67,8 +67,8 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
           f'{held_last} samples; plant: {counts}')
     assert sorted(tl.meas) == list(range(tl.n))
     # the plant held the last command for at most command_timeout (5 periods) — hold_mean
-    # holds the mean of the last second's commands from the first late sample — and the same
-    # value until the thaw, and said so
+    # holds the operating point of the last second's commands from the first late sample —
+    # and the same value until the thaw, and said so
     assert held_last <= 5 and len(set(held[held_last:])) == 1, held
     assert counts['command_timeouts'] >= 1 and 'no command on time for 0.05 s' in logs['plant']
     # commands back on the current sample within 0.1 s of the thaw, not a backlog answered
@@ -79,8 +79,13 @@ def test_frozen_controller_answers_the_current_sample_after_the_thaw(tmp_path):
     # held output made during the freeze decays in that second), as before the freeze
     assert tl.n - JUDGED >= k_thaw + RECOVERY, (tl.n, k_thaw)
     expect_within(last, 0.05 + unfrozen, 'max |y − w| over the last 10 s')
-    # and the second right after the thaw (issue 26): within 3× the second before the freeze
-    expect_within(after, 3 * unfrozen, 'max |y − w| in the second after the thaw')
+    # and the second right after the thaw (issue 26): within 3× the second before the freeze.
+    # Met at this freeze instant since the plant holds the Hann-weighted mean (after 0.035 …
+    # 0.039 against 0.029 before, 4 runs; the plain mean gave 0.11 … 0.31). It is not met at
+    # every instant: offline (test_hold's loop) at 47 of 100 freeze instants, 15 with the
+    # plain mean — the rest is the plant's slow mode (−1.5 rad/s), charged by the law's swing
+    # at the freeze, drifting while no law acts (doc/multi-host.md)
+    assert after <= 3 * unfrozen, (after, unfrozen)
 
 
 NEW_RUN = 300

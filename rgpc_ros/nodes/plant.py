@@ -4,16 +4,18 @@ Lock-step (default): sample k is published only when the command for sample k �
 applied, and the loop's time goes out on /clock every ``clock_every`` samples; the run is
 deterministic and equals ``rgpc simulate`` sample for sample.  Real-time: a wall-clock timer at
 Te samples the plant; a command that has not arrived by the next sample instant is counted late
-(a missed deadline) and the actuator holds what ``timeout_action`` says (``hold_mean``: the mean
-of the last second's commands from the first late sample; ``hold``, ``safe_output``: the last
+(a missed deadline) and the actuator holds what ``timeout_action`` says (``hold_mean``: the
+operating point of the last second's commands, their Hann-weighted mean, from the first late
+sample; ``hold``, ``safe_output``: the last
 command until ``command_timeout``); samples before the first command ever arrives are
 counted apart, as ``open_loop_samples`` (the controller joins only with its law loaded, so
 they are rare).  When no command has been on time for ``command_timeout`` s (real-time
 default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen or dead controller) the plant says
 so once (``command_timeouts``) and ``timeout_action`` decides what the actuator holds until
-the next on-time command: ``hold_mean`` (real-time default) the mean of the commands applied
-over the last second — the operating point, where the last command of a noisy law is one
-sample of its noise (held for 2 s, one drove y from 1 to 2.2) —, ``hold`` the last command,
+the next on-time command: ``hold_mean`` (real-time default) the operating point of the
+commands applied over the last second (:func:`rgpc_ros.core.plant.operating_point`), where
+the last command of a noisy law is one sample of its noise (held for 2 s, one drove y from 1
+to 2.2) and their plain mean lets the noise through —, ``hold`` the last command,
 ``safe_output`` the ``safe_output`` parameter.  The measurement always reports the command
 held, so the controller resumes from it.  The counts end the ``run complete`` log line.
 
@@ -47,7 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from .. import interface, validation
-from ..core.plant import ContinuousPlant, ZOHSimulator
+from ..core.plant import ContinuousPlant, ZOHSimulator, operating_point
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
@@ -74,7 +76,7 @@ START_REPORT_PERIOD = 0.25
 REAL_TIME_TIMEOUT_PERIODS = 5
 #: what the actuator holds after ``command_timeout`` in real time (module docstring)
 TIMEOUT_ACTIONS = ('hold_mean', 'hold', 'safe_output')
-#: seconds of applied commands whose mean ``hold_mean`` holds
+#: seconds of applied commands whose operating point (Hann-weighted mean) ``hold_mean`` holds
 HOLD_MEAN_SECONDS = 1.0
 
 #: samples of (k, y, u) and of sampling periods kept in memory by a plant that runs for ever
@@ -117,9 +119,9 @@ class PlantNode(Node):
             'holding the last one and going on; real time, before timeout_action (0 = never; '
             f'−1 = lock-step never, real time {REAL_TIME_TIMEOUT_PERIODS} periods)'))
         self.timeout_action = param(self, 'timeout_action', 'hold_mean', 'real time, after '
-                                    'command_timeout: hold the mean command of the last '
-                                    'second, the last command, or safe_output',
-                                    TIMEOUT_ACTIONS)
+                                    'command_timeout: hold the operating point (Hann-weighted '
+                                    'mean) of the last second\'s commands, the last command, '
+                                    'or safe_output', TIMEOUT_ACTIONS)
         self.safe_output = float(param(self, 'safe_output', 0.0, 'real time: the command '
                                        'after command_timeout with timeout_action safe_output'))
         self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
@@ -189,6 +191,7 @@ class PlantNode(Node):
         self._last_cmd_wall = time.monotonic()
         self._timed_out = False      # real time: past command_timeout, until a command is on time
         self._applied = deque(maxlen=max(1, round(HOLD_MEAN_SECONDS / self.te)))  # (real time)
+        self._held = None            # hold_mean's value while no command is on time
         self._t_prev = None
         self._start_timer = self.create_timer(START_POLL, self._try_start)
         if self.mode == 'lock_step' and self.command_timeout > 0:
@@ -485,6 +488,7 @@ class PlantNode(Node):
             if cmd is not None and cmd[0] == self.k - 1:
                 self.u = cmd[1]
                 self._applied.append(self.u)
+                self._held = None
                 self._last_cmd_wall = now
                 if self._timed_out:
                     self._timed_out = False
@@ -497,7 +501,8 @@ class PlantNode(Node):
                     # from the first sample without its command, not only after the timeout:
                     # one noise sample of an aggressive law held more periods kicks the actuator
                     # (the paper's robustified law under its noise: held 4–5 periods before the
-                    # mean, y went to 2.3–2.7 during a 2 s freeze; 0.27–0.43 with the mean at once)
+                    # mean, y went to 2.3–2.7 during a 2 s freeze; 0.035–0.42 with the operating
+                    # point at once — what is left is the plant's slow mode, doc/multi-host.md)
                     self.u = self._held_mean()
                 self._real_time_timeout(now)
             ym, y = self._pending_y
@@ -520,8 +525,12 @@ class PlantNode(Node):
         self.k += 1
 
     def _held_mean(self):
-        """The mean of the commands applied on time over the last HOLD_MEAN_SECONDS."""
-        return math.fsum(self._applied) / len(self._applied)
+        """The operating point of the commands applied on time over the last
+        HOLD_MEAN_SECONDS (:func:`rgpc_ros.core.plant.operating_point`: their Hann-weighted
+        mean), computed once per hold."""
+        if self._held is None:
+            self._held = operating_point(self._applied)
+        return self._held
 
     def _real_time_timeout(self, now):
         """No on-time command for ``command_timeout`` s: say so once, and from then on hold
