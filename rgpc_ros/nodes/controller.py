@@ -121,12 +121,16 @@ REAL_TIME_SILENCE_PERIODS = 20
 #: fetches of an announced design_id the service does not serve before it is ignored, and the
 #: wall seconds between them (a genuine announcement may run ahead of the service)
 DESIGN_FETCH_TRIES, DESIGN_RECHECK = 2, 1.0
-#: wall seconds between looks at the other publishers of the command topic, and between the
-#: diagnostics of a controller waiting for another commander to go
-COMMANDER_CHECK, WAITING_DIAGNOSTICS = 0.5, 1.0
+#: wall seconds between looks at the other publishers of the command topic (a commanding
+#: controller; one waiting to join looks every JOIN_CHECK s), and between the diagnostics of a
+#: controller waiting for another commander to go
+COMMANDER_CHECK, JOIN_CHECK, WAITING_DIAGNOSTICS = 0.5, 0.1, 1.0
 #: wall seconds a controller lets discovery run before it trusts the graph to show every other
-#: commander (it also waits until the graph shows the plant)
-DISCOVERY_SETTLE = 1.5
+#: commander (it also waits until the graph shows the plant, and for the plant's report of who
+#: holds the actuator: a running loop's commander is named there even before discovery shows
+#: its publisher; 1.5 s before, which with the 0.5 s look held every loop start 1.6 s after
+#: its laws were loaded)
+DISCOVERY_SETTLE = 0.5
 #: wall seconds a controller that sees the plant waits for its diagnostics (which name the
 #: commander holding the actuator) before it takes the silence for a loop not running yet
 PLANT_REPORT_WAIT = 2.5
@@ -460,11 +464,12 @@ class ControllerNode(LifecycleNode):
         return False
 
     def _watch_commanders(self, now):
-        """Every COMMANDER_CHECK s: a controller waiting for another commander joins once it
-        has gone (and says on diagnostics that it waits); one commanding names a newcomer."""
-        if now - self._commanders_at < COMMANDER_CHECK:
-            return
+        """A controller waiting to join (for discovery, the plant's report, or another
+        commander to go) looks every JOIN_CHECK s and joins once it may (saying on diagnostics
+        that it waits); one commanding names a newcomer every COMMANDER_CHECK s."""
         waiting = self.sub_meas is None and self.core.running
+        if now - self._commanders_at < (JOIN_CHECK if waiting else COMMANDER_CHECK):
+            return
         if waiting:
             if self._may_command():
                 self._join_loop()
