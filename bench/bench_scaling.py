@@ -33,6 +33,9 @@ import numpy as np
 
 import common
 
+sys.path.insert(0, os.path.join(common.ROOT, 'test'))
+from process_helpers import LoopProcesses, rgpc_process  # noqa: E402 (the tests' helpers)
+
 warnings.filterwarnings('ignore')
 
 
@@ -159,21 +162,6 @@ def write_experiment(path, n, te=0.01, seed=0):
         w.finish()
 
 
-def rgpc_child(argv):
-    """``rgpc argv`` as a process: (exit code, wall [s], peak RSS [MB])."""
-    t0 = time.monotonic()
-    p = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.cli', *argv],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _pid, status, usage = os.wait4(p.pid, 0)
-    wall = time.monotonic() - t0
-    err = p.stderr.read().decode()
-    p.stderr.close()
-    code = os.waitstatus_to_exitcode(status)
-    if code != 0:
-        print(f'  rgpc {" ".join(argv)}: exit {code}: {err.strip()[-300:]}')
-    return code, wall, usage.ru_maxrss / 1024.0
-
-
 def bench_recordings(quick):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -182,7 +170,9 @@ def bench_recordings(quick):
             write_experiment(path, n)
             vals = {}
             for cmd, extra in (('replay', []), ('identify', ['--auto'])):
-                code, wall, rss = rgpc_child([cmd, path, '--json', *extra])
+                code, rss, wall, err = rgpc_process([cmd, path, '--json', *extra])
+                if code != 0:
+                    print(f'  rgpc {cmd} {path}: exit {code}: {err.strip()[-300:]}')
                 vals[f'{cmd} [s]'] = wall if code == 0 else float('nan')
                 vals[f'{cmd} RSS [MB]'] = rss
             print(f'  {n} samples: ' + ', '.join(f'{k} {v:.3g}' for k, v in vals.items()),
@@ -224,8 +214,6 @@ def _cpu_seconds(pid):
 def run_loops(count, seconds):
     """``count`` namespaced real-time loops at once; per loop (late commands, CPU %)."""
     from rgpc_ros.domains import claim_domain_id
-    sys.path.insert(0, os.path.join(common.ROOT, 'test'))
-    from process_helpers import LoopProcesses
     domain = claim_domain_id()
     env = {'ROS_DOMAIN_ID': str(domain)}
     out = []

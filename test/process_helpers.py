@@ -165,3 +165,16 @@ class LoopProcesses:
 
     def __exit__(self, *exc):
         self.stop_all()
+
+
+def rgpc_process(argv):
+    """``rgpc argv`` as a process of its own, as a user runs it: (exit code, peak RSS [MB] of
+    that process (``os.wait4``), wall time [s], stderr)."""
+    t0 = time.monotonic()
+    p = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.cli', *argv],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _pid, status, usage = os.wait4(p.pid, 0)
+    wall = time.monotonic() - t0
+    err = p.stderr.read().decode()
+    p.stderr.close()
+    return os.waitstatus_to_exitcode(status), usage.ru_maxrss / 1024.0, wall, err

@@ -19,6 +19,7 @@ import pytest
 from scipy import signal
 
 from rgpc_ros.cli import main as rgpc
+from process_helpers import rgpc_process
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -339,23 +340,6 @@ def test_two_commands_for_one_sample_use_the_applied(tmp_path, capsys):
 
 
 # -- bounded memory ----------------------------------------------------------------------------
-def _child(argv):
-    """Run ``rgpc argv`` as a child process: (exit code, peak RSS [MB], wall time [s])."""
-    import os
-    import subprocess
-    import sys
-    import time
-    t0 = time.monotonic()
-    p = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.cli', *argv],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _pid, status, usage = os.wait4(p.pid, 0)
-    wall = time.monotonic() - t0
-    p.returncode = os.waitstatus_to_exitcode(status)
-    err = p.stderr.read().decode()
-    p.stderr.close()
-    return p.returncode, usage.ru_maxrss / 1024.0, wall, err
-
-
 def test_60000_samples_at_ros_time_in_bounded_memory(tmp_path):
     """Issue 21 item 1: stamps at 1.75e9 s made replay and identify allocate by the stamp's
     value (20 GB in 60 s).  Peak RSS of each command's own process (os.wait4), < 500 MB, and
@@ -365,7 +349,7 @@ def test_60000_samples_at_ros_time_in_bounded_memory(tmp_path):
                                messages('ros2c', 0.005, ROS_TIME, jitter=0.2, n=n)))
     figures = {}
     for cmd, extra in (('replay', []), ('identify', ['--auto'])):
-        code, rss, wall, err = _child([cmd, path, *ROS2C, '--json', *extra])
+        code, rss, wall, err = rgpc_process([cmd, path, *ROS2C, '--json', *extra])
         figures[cmd] = (rss, wall)
         assert code == 0, err
         assert rss < 500 and wall < 60, (cmd, rss, wall)
