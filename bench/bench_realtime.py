@@ -17,7 +17,10 @@ Per run and Te, interleaved (so a change of the machine's load hits both alike):
 ``--priority P`` runs the bare timer and the loop's plant and controller alike with SCHED_FIFO
 priority P (doc/ros-interface.md, "Two loop modes"); by default both run at normal priority.
 
-Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback).  A
+Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback);
+rttest-style, the latency of each sample after its instant on the timer's schedule
+(min/mean/p99/max) and the page faults (minor/major, getrusage) of this process during each
+part — the nodes do not ``mlockall``: the figures say whether the run faults.  A
 sample whose command did not arrive before the next sample instant is a missed deadline
 (counted by the plant).  Prints each run and the medians: p99 jitter loop / bare timer
 (goal ≤ 1) and missed deadlines (goal at 10 ms: 0 in every run; at 1 ms: ≤ the bare timer's
@@ -161,10 +164,29 @@ def share_over(periods, te, factor=1.5):
     return float(np.mean(periods > factor * te)) * 100
 
 
+def wakeup_latency(periods, te):
+    """rttest-style latency [ms] of each sample after its instant on the timer's schedule: a
+    rcl timer keeps the schedule t0 + k·Te (the next call is due one period after the last
+    *due* time), so the lateness of sample k is Σ (period − Te) up to it; measured from the
+    least late sample (the schedule's phase is not known), so the minimum is 0."""
+    lat = np.concatenate([[0.0], np.cumsum(np.asarray(periods) - te)]) * 1e3
+    return lat - lat.min()
+
+
 def _stats(periods, te):
     j = np.abs(periods - te) * 1e3
+    lat = wakeup_latency(periods, te)
     return (f'jitter median {np.median(j):.3f} ms, p99 {np.percentile(j, 99):.3f} ms, max '
-            f'{j.max():.3f} ms; periods > 1.5·Te {share_over(periods, te):.2f} %')
+            f'{j.max():.3f} ms; periods > 1.5·Te {share_over(periods, te):.2f} %; latency '
+            f'after the instant min/mean/p99/max {lat.min():.3f}/{lat.mean():.3f}/'
+            f'{np.percentile(lat, 99):.3f}/{lat.max():.3f} ms')
+
+
+def page_faults():
+    """(minor, major) page faults of this process so far (getrusage)."""
+    import resource
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_minflt, r.ru_majflt
 
 
 def _summary(te, setup, rows, seconds):
@@ -210,13 +232,19 @@ def main():
         res = {s: [] for s in args.setups}
         for r in range(args.runs):
             for setup in args.setups:
+                f0 = page_faults()
                 base = bare_timer(te, args.seconds)
+                f1 = page_faults()
                 per, late, n = SETUPS[setup](te, args.seconds, law)
+                f2 = page_faults()
                 res[setup].append((jitter_p99(base, te), jitter_p99(per, te), late, n,
                                    share_over(base, te)))
                 print(f'Te = {te * 1e3:g} ms, run {r + 1}, {setup}, law {law}: bare timer '
-                      f'{_stats(base, te)} | loop {_stats(per, te)}; missed deadlines {late} '
-                      f'of {n} ({late / max(n, 1) * 100:.2f} %)', flush=True)
+                      f'{_stats(base, te)}; page faults minor/major {f1[0] - f0[0]}/'
+                      f'{f1[1] - f0[1]} | loop {_stats(per, te)}; page faults of this process '
+                      f'(the plant{"" if setup == "processes" else " and every node"}, start '
+                      f'and design included) {f2[0] - f1[0]}/{f2[1] - f1[1]}; missed '
+                      f'deadlines {late} of {n} ({late / max(n, 1) * 100:.2f} %)', flush=True)
         for setup, rows in res.items():
             print(_summary(te, setup, rows, args.seconds), flush=True)
 
