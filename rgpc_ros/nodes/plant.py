@@ -9,14 +9,15 @@ operating point of the last second's commands, their Hann-weighted mean, from th
 sample; ``hold``, ``safe_output``: the last command until ``command_timeout``); samples before
 the first command ever arrives are counted apart, as ``open_loop_samples`` (the controller
 joins only with its law loaded, so they are rare).  When no command has been on time for
-``command_timeout`` s (real-time default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen
-or dead controller) the plant says so once (``command_timeouts``) and ``timeout_action``
-decides what the actuator holds until the next on-time command: ``hold_mean`` (real-time default) the operating point of the
-commands applied over the last second (:func:`rgpc_ros.core.plant.operating_point` — the
-last command of a noisy law is one sample of its noise: held for 2 s, one drove y from 1 to
-2.2; their plain mean lets the noise through), ``hold`` the last command,
-``safe_output`` the ``safe_output`` parameter.  The measurement always reports the command
-held, so the controller resumes from it.  The counts end the ``run complete`` log line.
+``command_timeout`` s (real-time default REAL_TIME_TIMEOUT_PERIODS·Te: a partition, a frozen or
+dead controller) the plant says so once (``command_timeouts``) and ``timeout_action`` decides
+what the actuator holds until the next on-time command: ``hold_mean`` (real-time default) the
+operating point of the commands applied over the last second
+(:func:`rgpc_ros.core.plant.operating_point` — the last command of a noisy law is one sample of
+its noise: held for 2 s, one drove y from 1 to 2.2; their plain mean lets the noise through),
+``hold`` the last command, ``safe_output`` the ``safe_output`` parameter.  The measurement
+always reports the command held, so the controller resumes from it.  The counts end the ``run
+complete`` log line.
 
 Every command and disturbance sample is checked first (:mod:`rgpc_ros.validation`: joint
 names, lengths, finite and bounded values, the expected sample, once); a refused one is
