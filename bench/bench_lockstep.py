@@ -120,7 +120,7 @@ def loop(kind, duration, record=True):
 def entry_point(duration):
     """Steps/s of ``rgpc_loop`` run as a user runs it (its own process, RGPC_LOOP_RECORD=1),
     from the recording's receive times of the commands."""
-    from rgpc_ros.core.recording import read_messages
+    from rgpc_ros.io.recording import read_messages
     from rgpc_ros.domains import claim_domain_id, release_domain_id
     from rgpc_ros.interface import COMMAND
     domain = claim_domain_id()

@@ -90,7 +90,7 @@ def bench_sim(design, duration, repeats):
     # closed loop from w(t+lead) and d to y for forced_response
     from rgpc_ros.core.polynomials import DELTA, padd, pmul, pshift
     s, r, t = law.implemented
-    A, qB = design.model.A, design.model.qB
+    A, qB = design.sampled_plant.A, design.sampled_plant.qB
     pc = padd(pmul(A, s), pmul(qB, r))
     m = max(len(pc), len(qB) + len(t))
     gc = ct.tf(np.pad(pmul(qB, t), (0, m - len(pmul(qB, t)))), np.pad(pc, (0, m - len(pc))),

@@ -193,7 +193,7 @@ def bench_sweep(quick):
         vals = {}
         for name, law in d.laws.items():
             t0 = time.perf_counter()
-            sweep(law, d.model, d.weights, n=n)
+            sweep(law, d.sampled_plant, d.weights, n=n)
             vals[f'{name} [s]'] = time.perf_counter() - t0
         print(f'  {n} plants: ' + ', '.join(f'{k} {v:.3g}' for k, v in vals.items()),
               flush=True)

@@ -48,7 +48,7 @@ def main():
     for name, law in d.laws.items():
         print(f'{name}:')
         t0 = time.perf_counter()
-        res = sweep(law, d.model, d.weights, n=args.n, progress=bar)
+        res = sweep(law, d.sampled_plant, d.weights, n=args.n, progress=bar)
         el = time.perf_counter() - t0
         per = per_plant_baseline(d, law) if name in ('primary', 'hinf') else None
         extra = (f'; one-at-a-time pole check {per * 1e3:.2f} ms/plant → {per * args.n:.1f} s '

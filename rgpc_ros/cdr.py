@@ -1,8 +1,8 @@
 """sensor_msgs/JointState in its CDR wire form, without rclpy: the loop's hot path.
 
 Per sample the controller takes one measurement and the plant one command; building and
-parsing those as rclpy message objects costs more than the rest of the sample (bench, README
-"Performance": ≈ 24 µs to deserialize a two-joint JointState in Python, ≈ 16 µs to build
+parsing those as rclpy message objects costs more than the rest of the sample (bench,
+doc/performance.md: ≈ 24 µs to deserialize a two-joint JointState in Python, ≈ 16 µs to build
 one).  The nodes therefore subscribe to them raw and read them with :func:`decode_joint_state`
 (a few µs), and publish bytes packed from a :class:`JointStateLayout` template.  Anything
 these do not take (another encoding, a truncated message) goes through rclpy's own

@@ -27,7 +27,8 @@ topic                     type                     fields
 
 __all__ = ['MEASUREMENT', 'COMMAND', 'DISTURBANCE', 'TICK', 'CLOCK', 'DIAGNOSTICS', 'DESIGN',
            'GET_LAW', 'REDESIGN', 'PARAMETER_EVENTS', 'Y_MEASURED', 'Y_TRUE', 'ACTUATOR',
-           'D_NAME', 'ETA_NAME', 'TOPIC_TYPES', 'LATCHED_TOPICS', 'STAMPED_TYPES',
+           'D_NAME', 'ETA_NAME', 'PLANT_STATUS', 'PLANT_HOLDER_KEY', 'TOPIC_TYPES',
+           'LATCHED_TOPICS', 'STAMPED_TYPES',
            'stamp_ns', 'stamp_parts', 'sample_of_ns', 'stamp_of', 'set_stamp', 'sample_of']
 
 # -- topics and services -----------------------------------------------------------------------
@@ -41,6 +42,9 @@ DESIGN = '/rgpc/design'               #: design server → controller, latched
 PARAMETER_EVENTS = '/parameter_events'
 GET_LAW = '/rgpc/get_law'             #: rcl_interfaces/srv/GetParameters
 REDESIGN = '/rgpc/redesign'           #: std_srvs/srv/Trigger
+#: the plant's DiagnosticStatus on /rgpc/diagnostics, and its key naming the commander that
+#: holds the actuator (a controller reads it before it joins)
+PLANT_STATUS, PLANT_HOLDER_KEY = 'rgpc/plant', 'commander'
 
 # -- joint names inside the JointState messages ------------------------------------------------
 Y_MEASURED, Y_TRUE, ACTUATOR = 'actuator_measured', 'actuator_true', 'actuator'

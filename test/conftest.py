@@ -2,6 +2,7 @@
 this process has claimed for itself (rgpc_ros.domains): set here, before any test starts rclpy,
 and inherited by the node processes the tests start."""
 
+import io
 import os
 import warnings
 
@@ -31,6 +32,19 @@ def paper_design(paper_params):
 @pytest.fixture(scope='session')
 def paper_analysis(paper_design):
     return paper_design.analysis()
+
+
+@pytest.fixture
+def rgpc(capsys):
+    """``rgpc(*argv)`` runs the ``rgpc`` command in this process: ``(exit code, stdout,
+    stderr)``."""
+    from rgpc_ros import cli
+
+    def run(*argv):
+        out = io.StringIO()
+        code = cli.main(list(argv), out=out)
+        return code, out.getvalue(), capsys.readouterr().err
+    return run
 
 
 @pytest.fixture

@@ -15,14 +15,21 @@ import signal
 import subprocess
 import sys
 import time
+import types
+
+from rgpc_ros import interface
+from rgpc_ros.core.config import load_yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = os.path.join(ROOT, 'config', 'paper.yaml')
+#: config/paper.yaml as flat {name: value}, read-only (``dict(PAPER_FLAT, **changes)``)
+PAPER_FLAT = types.MappingProxyType(load_yaml(PAPER))
 
 
 #: every name the loop uses (topics and services)
-LOOP_NAMES = ('/rgpc/measurement', '/rgpc/command', '/rgpc/disturbance', '/rgpc/tick',
-              '/rgpc/diagnostics', '/rgpc/design', '/rgpc/get_law', '/rgpc/redesign', '/clock')
+LOOP_NAMES = (interface.MEASUREMENT, interface.COMMAND, interface.DISTURBANCE, interface.TICK,
+              interface.DIAGNOSTICS, interface.DESIGN, interface.GET_LAW, interface.REDESIGN,
+              interface.CLOCK)
 
 
 def remaps(prefix):

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from rgpc_ros.cdr import decode_joint_state
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 
 TE_NS = 10_000_000
 #: plant and controller of a real-time test run SCHED_FIFO (README, Performance: "a real-time

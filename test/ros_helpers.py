@@ -44,6 +44,14 @@ def loop_run(flat, **kwargs):
     return LoopRun(flat, context=new_context(), **kwargs)
 
 
+def record(path, flat, law='robustified', timeout=60.0, **kwargs):
+    """One loop run of ``flat`` under ``law`` (None: open loop) recorded into ``path`` (MCAP),
+    to its end: its log and the recorder's counts."""
+    with loop_run(flat, law=law, recorder={'path': str(path)}, **kwargs) as run:
+        run.run(timeout=timeout)
+        return run.log, dict(run['recorder'].counts)
+
+
 
 def process_env(**extra):
     """Environment for node processes a test starts: local discovery on a domain claimed for

@@ -14,14 +14,8 @@ from rgpc_ros.paths import config_path
 pytestmark = pytest.mark.timeout(120)
 
 
-def run(*argv):
-    out = io.StringIO()
-    code = main(list(argv), out=out)
-    return code, out.getvalue()
-
-
-def test_design_json_schema():
-    code, text = run('design', '--json')
+def test_design_json_schema(rgpc):
+    code, text, _ = rgpc('design', '--json')
     assert code == 0
     doc = json.loads(text)
     assert doc['te'] == 0.01
@@ -35,17 +29,17 @@ def test_design_json_schema():
     assert doc['laws']['primary']['R'][0] == pytest.approx(155.853, abs=1e-3)
 
 
-def test_analyze_and_simulate_json():
-    code, text = run('analyze', '--json', '--law', 'primary')
+def test_analyze_and_simulate_json(rgpc):
+    code, text, _ = rgpc('analyze', '--json', '--law', 'primary')
     assert code == 0 and 'sd_peak' in json.loads(text)['laws']['primary']
-    code, text = run('simulate', '--json', '--law', 'hinf', '--set', 'scenario.duration=2.0')
+    code, text, _ = rgpc('simulate', '--json', '--law', 'hinf', '--set', 'scenario.duration=2.0')
     m = json.loads(text)['laws']['hinf']
     assert code == 0 and m['max_u2'] > 0
 
 
-def test_simulate_csv(tmp_path):
+def test_simulate_csv(tmp_path, rgpc):
     path = tmp_path / 'run.csv'
-    code, _ = run('simulate', '--law', 'primary', '--csv', str(path),
+    code, _, _ = rgpc('simulate', '--law', 'primary', '--csv', str(path),
                   '--set', 'scenario.duration=1.0')
     lines = path.read_text().splitlines()
     assert code == 0 and lines[0].startswith('t,w,d,eta,y_primary,u_primary')
@@ -81,8 +75,8 @@ def test_console_script_exit_code_and_no_traceback():
     assert 'gpc.nu = 9' in p.stderr and 'Traceback' not in p.stderr
 
 
-def test_report_writes_figures_and_table(tmp_path):
-    code, text = run('report', '--out', str(tmp_path), '--json')
+def test_report_writes_figures_and_table(tmp_path, rgpc):
+    code, text, _ = rgpc('report', '--out', str(tmp_path), '--json')
     doc = json.loads(text)
     assert code == 0
     names = sorted(os.path.basename(f) for f in doc['figures'])
@@ -100,9 +94,9 @@ def test_report_writes_figures_and_table(tmp_path):
     assert '## Effective parameters' in md and 'gpc.lambda: 0.04' in md
 
 
-def test_report_on_another_plant_autoscales_and_prints_no_paper_values(tmp_path):
+def test_report_on_another_plant_autoscales_and_prints_no_paper_values(tmp_path, rgpc):
     # a plant 1000× the paper's gain: u is 1000× smaller; the paper's digits do not apply
-    code, text = run('report', '--out', str(tmp_path), '--json', '--params',
+    code, text, _ = rgpc('report', '--out', str(tmp_path), '--json', '--params',
                      config_path('default.yaml'), '--set',
                      'plant.num=[9000000.0]', '--set', 'gpc.lambda=4e-8',
                      '--set', 'scenario.duration=2.0')

@@ -2,7 +2,6 @@
 caught by the A3 pre-check, a zero W1 numerator named as such, and an unexpected exception
 as one line with its own exit code."""
 
-import io
 import math
 
 import pytest
@@ -12,11 +11,6 @@ from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.paths import config_path
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def run(capsys, *argv):
-    code = cli.main(list(argv), out=io.StringIO())
-    return code, capsys.readouterr().err
 
 
 def test_exponent_without_a_dot_is_a_number(monkeypatch):
@@ -30,10 +24,10 @@ def test_exponent_without_a_dot_is_a_number(monkeypatch):
     assert seen['hinf.domain'] == '1e3x'            # not a number: left a string
 
 
-def test_plant_zero_at_s0_is_one_line(capsys):
+def test_plant_zero_at_s0_is_one_line(rgpc):
     # the primary GPC is checked first: its loop around a plant with no DC gain is
     # near-marginal (issue 16), refused in one line before any H∞ problem is set up
-    code, err = run(capsys, 'design', '--set', 'plant.num=[1.0, 0.0]')
+    code, _, err = rgpc('design', '--set', 'plant.num=[1.0, 0.0]')
     assert code == cli.EXIT_USER
     assert len(err.strip().splitlines()) == 1, err
     assert 'near-marginal' in err
@@ -57,18 +51,18 @@ def test_plant_zero_at_s0_is_caught_by_the_A3_check():
     assert '\n' not in msg and np.isfinite(p['plant.te'])
 
 
-def test_zero_w1_numerator_is_called_a_zero_weight(capsys):
-    code, err = run(capsys, 'design', '--set', 'hinf.w1.num=[0.0]')
+def test_zero_w1_numerator_is_called_a_zero_weight(rgpc):
+    code, _, err = rgpc('design', '--set', 'hinf.w1.num=[0.0]')
     assert code == cli.EXIT_USER
     assert 'hinf.w1.num: the numerator is zero (a zero weight' in err
     assert 'plant has no gain' not in err
 
 
-def test_unexpected_exception_is_one_line_and_its_own_exit_code(capsys, monkeypatch):
+def test_unexpected_exception_is_one_line_and_its_own_exit_code(rgpc, monkeypatch):
     def broken(p):
         raise ZeroDivisionError('float division by zero\nsecond line')
     monkeypatch.setattr(cli, 'design_all', broken)
-    code, err = run(capsys, 'design')
+    code, _, err = rgpc('design')
     assert code == cli.EXIT_INTERNAL != cli.EXIT_USER
     assert err.strip() == 'rgpc design: internal error: ZeroDivisionError: float division by zero'
 

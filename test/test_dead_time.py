@@ -19,8 +19,8 @@ from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, scenario_from
 from rgpc_ros.core.errors import ConfigError, DesignError
 from rgpc_ros.core.plant import ContinuousPlant, ZOHSimulator, discretize
-from rgpc_ros.core.recording import read_messages
-from rgpc_ros.core.replay import load_run
+from rgpc_ros.io.recording import read_messages
+from rgpc_ros.io.replay import load_run
 from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 
@@ -78,7 +78,7 @@ def test_every_law_served_and_verified_on_the_delayed_plant(num, den, delay, n2)
         d.failures
     # q⁻¹ of the ZOH sample (a biproper plant has none: its feed-through acts at once)
     total = delay + (len(num) < len(den))
-    assert d.model.delay == total and d.design_model.delay == total
+    assert d.sampled_plant.delay == total and d.design_model.delay == total
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
         for name, law in d.laws.items():

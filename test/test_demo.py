@@ -13,7 +13,7 @@ pytestmark = pytest.mark.timeout(240)
 
 def test_demo_end_to_end(tmp_path):
     env = process_env()
-    p = subprocess.run([sys.executable, '-m', 'rgpc_ros.demo', '--out', str(tmp_path),
+    p = subprocess.run([sys.executable, '-m', 'rgpc_ros.cli.demo', '--out', str(tmp_path),
                         '--duration', '3.0'], capture_output=True, text=True, env=env,
                        timeout=200)
     assert p.returncode == 0, p.stderr[-3000:]

@@ -8,15 +8,13 @@ import re
 import pytest
 
 from law_checks import independent_check
-from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.core.config import validate
 from rgpc_ros.core.design import design_all
 from rgpc_ros.core.errors import DesignError
-from rgpc_ros.paths import config_path
+
+from process_helpers import PAPER_FLAT
 
 pytestmark = pytest.mark.timeout(300)
-
-FLAT = load_yaml(config_path('paper.yaml'))
-
 
 def _suggested(message):
     """The 'checked: a = 1, b = 2 gives a stable loop' change of a refusal, as a dict."""
@@ -30,7 +28,7 @@ def _suggested(message):
     ({'plant.delay': 4, 'model.extra_delay': 0}, None),
 ])
 def test_the_hint_names_a_change_that_stabilizes_the_primary(overrides, cause):
-    p = validate(dict(FLAT, **overrides))
+    p = validate(dict(PAPER_FLAT, **overrides))
     with pytest.raises(DesignError, match='does not stabilize') as err:
         design_all(p)
     msg = str(err.value)

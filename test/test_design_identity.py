@@ -16,20 +16,16 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rcl_interfaces.srv import GetParameters
 
-from rgpc_ros.core.config import load_yaml
 from rgpc_ros.interface import GET_LAW
 from rgpc_ros.nodes import design_server as design_server_module
 from rgpc_ros.nodes.controller import ControllerNode
 from rgpc_ros.nodes.design_server import DesignServer
-from rgpc_ros.paths import config_path
 
+from process_helpers import PAPER_FLAT
 from ros_helpers import executor_for, new_context, overrides, process_env, wait_for
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CFG = os.path.join(ROOT, 'config', 'paper.yaml')
-FLAT = load_yaml(config_path('paper.yaml'))
-
-
 def _server_process(env, lam, logdir):
     log = open(logdir / f'design_server_{lam}.log', 'w')
     return subprocess.Popen([sys.executable, '-m', 'rgpc_ros.nodes.design_server', '--ros-args',
@@ -42,7 +38,7 @@ def test_restarted_server_with_a_changed_design_is_picked_up(tmp_path):
     env = process_env()
     ctx = rclpy.Context()
     ctx.init(domain_id=int(env['ROS_DOMAIN_ID']))
-    ctrl = ControllerNode(context=ctx, parameter_overrides=overrides(FLAT, law='primary',
+    ctrl = ControllerNode(context=ctx, parameter_overrides=overrides(PAPER_FLAT, law='primary',
                                                                      retry_max=0.2))
     ex = executor_for(ctx, [ctrl])
     first = _server_process(env, 0.05, tmp_path)
@@ -73,7 +69,7 @@ def test_restarted_server_with_a_changed_design_is_picked_up(tmp_path):
 @pytest.fixture
 def server():
     ctx = new_context()
-    ds = DesignServer(context=ctx, parameter_overrides=overrides(FLAT))
+    ds = DesignServer(context=ctx, parameter_overrides=overrides(PAPER_FLAT))
     client = Node('client', context=ctx)
     ex = executor_for(ctx, [ds, client])
     pc = AsyncParameterClient(client, 'design_server')

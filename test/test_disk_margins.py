@@ -8,14 +8,12 @@ state-space realization python-control is given) on a dense grid, refined by sci
 scalar minimizer; the disk gain margin (1 + α/2)/(1 − α/2) and the disk phase margin
 2·arctan(α/2) from that α by the paper's formulas."""
 
-import io
 import json
 
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from rgpc_ros.cli import main
 from rgpc_ros.core.analysis import frequency_grid, loop_responses
 from rgpc_ros.core.verify import verify_law
 
@@ -42,7 +40,7 @@ def reference_disk_margin(law, model):
 def test_disk_margin_of_the_verdict_matches_the_independent_computation(paper_design, name):
     law = paper_design.laws[name]
     v = law.info['verdict']
-    alpha, w_alpha = reference_disk_margin(law, paper_design.model)
+    alpha, w_alpha = reference_disk_margin(law, paper_design.sampled_plant)
     # the verdict's grid (1200 points, python-control on 61 points around the minimum)
     assert v['disk_margin'] == pytest.approx(alpha, rel=1e-5)
     assert v['disk_margin_w'] == pytest.approx(w_alpha, rel=2e-3)
@@ -67,29 +65,27 @@ def test_paper_values(paper_design):
 
 def test_verify_law_on_another_grid_agrees(paper_design):
     law = paper_design.laws['robustified_integral']
-    v = verify_law(law, paper_design.model, paper_design.weights,
+    v = verify_law(law, paper_design.sampled_plant, paper_design.weights,
                    w=frequency_grid(paper_design.te, 4000))
-    assert v['disk_margin'] == pytest.approx(reference_disk_margin(law, paper_design.model)[0],
-                                             rel=1e-6)
+    alpha = reference_disk_margin(law, paper_design.sampled_plant)[0]
+    assert v['disk_margin'] == pytest.approx(alpha, rel=1e-6)
 
 
-def _run(*argv):
-    out = io.StringIO()
-    assert main(list(argv), out=out) == 0
-    return out.getvalue()
-
-
-def test_rgpc_analyze_design_and_report_show_disk_margins(paper_design, tmp_path):
-    doc = json.loads(_run('analyze', '--json'))
+def test_rgpc_analyze_design_and_report_show_disk_margins(paper_design, tmp_path, rgpc):
+    def out(*argv):
+        code, text, err = rgpc(*argv)
+        assert code == 0, err
+        return text
+    doc = json.loads(out('analyze', '--json'))
     for n in LAWS:
         assert doc['laws'][n]['disk_margin'] == pytest.approx(
             paper_design.laws[n].info['verdict']['disk_margin'], rel=1e-5)   # other grid
-    text = _run('analyze')
+    text = out('analyze')
     assert 'disk margin α' in text and 'disk GM [±dB]' in text and 'disk PM [±deg]' in text
-    design = _run('design')
+    design = out('design')
     alpha = paper_design.laws['hinf'].info['verdict']['disk_margin']
     assert f'disk margin α {alpha:.3f} (±' in design
-    _run('report', '--out', str(tmp_path), '--json')
+    out('report', '--out', str(tmp_path), '--json')
     md = (tmp_path / 'report.md').read_text()
     assert '| disk margin α (at ω) | disk GM [±dB] | disk PM [±deg] |' in md
     assert f'| {alpha:.3f} (' in md

@@ -52,7 +52,7 @@ def _ct_loop(d, name, w):
 def test_state_space_closed_loop_equals_the_running_law(design):
     w = frequency_grid(design.te, 600)
     for name, law in design.laws.items():
-        ref = loop_responses(law, design.model, w)
+        ref = loop_responses(law, design.sampled_plant, w)
         got = _ct_loop(design, name, w)
         for key in ('Sd', 'Sc', 'Gc'):
             dev = np.max(np.abs(got[key] - ref[key]))
@@ -91,7 +91,7 @@ def test_reported_accuracy_is_the_measured_one(design):
     z = np.exp(1j * w * design.te)
     doc = design.to_dict()['laws']
     for name, law in design.laws.items():
-        ref = loop_responses(law, design.model, w)
+        ref = loop_responses(law, design.sampled_plant, w)
         G, zl = ref['G'], z ** law.lead
         acc = doc[name]['accuracy']
         imp = doc[name]['implemented']

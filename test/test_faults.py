@@ -9,23 +9,20 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 
-from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.core.config import validate
 from rgpc_ros.core.design import design_all, scenario_from
 from rgpc_ros.core.errors import DesignError
-from rgpc_ros.core.recording import McapRecorder, RecordingError
+from rgpc_ros.io.recording import McapRecorder, RecordingError
 from rgpc_ros.core.simulate import Scenario, simulate, table1_metrics
 from rgpc_ros.nodes.controller import ControllerNode
 from rgpc_ros.nodes.design_server import DesignServer
 from rgpc_ros.nodes.disturbance import DisturbanceNode
 from rgpc_ros.nodes.plant import PlantNode
-from rgpc_ros.paths import config_path
 
+from process_helpers import PAPER_FLAT
 from ros_helpers import executor_for, new_context, overrides, wait_for
 
 pytestmark = pytest.mark.timeout(120)
-
-FLAT = load_yaml(config_path('paper.yaml'))
-
 
 class Rig:
     """Nodes in one context and one executor; nodes can be added and removed mid-run."""
@@ -36,7 +33,7 @@ class Rig:
         self.ex = executor_for(self.ctx, [])
 
     def add(self, cls, flat=None, **extra):
-        n = cls(context=self.ctx, parameter_overrides=overrides(flat or FLAT, **extra))
+        n = cls(context=self.ctx, parameter_overrides=overrides(flat or PAPER_FLAT, **extra))
         self.nodes.append(n)
         self.ex.add_node(n)
         return n
@@ -116,10 +113,10 @@ def test_controller_waits_for_design_server_then_runs_exactly(rig):
     plant = rig.add(PlantNode)
     rig.spin(lambda: False, 1.5)
     # no law yet: the controller has not joined the measurement, the plant has not started
-    assert ctrl.rt is None and plant.k == 0 and plant.state == 'starting'
+    assert ctrl.law is None and plant.k == 0 and plant.state == 'starting'
     rig.add(DesignServer)
     assert rig.spin(lambda: plant.done, 60)
-    p = validate(FLAT)
+    p = validate(PAPER_FLAT)
     d = design_all(p)
     sig = simulate(d.laws['hinf'], d.plant, d.te, scenario_from(p))
     assert np.max(np.abs(np.array(plant.log)[:, 3] - sig.u)) <= 1e-9
@@ -127,7 +124,7 @@ def test_controller_waits_for_design_server_then_runs_exactly(rig):
 
 def test_law_not_served_at_start_then_switched_to_a_served_one_runs_the_loop(rig):
     # youla.integral_time 0.2 s misses the robust bounds: robustified_integral is refused
-    flat = dict(FLAT, **{'youla.integral_time': 0.2})
+    flat = dict(PAPER_FLAT, **{'youla.integral_time': 0.2})
     rig.add(DesignServer, flat)
     rig.add(DisturbanceNode, flat)
     ctrl = rig.add(ControllerNode, flat, law='robustified_integral')
@@ -224,7 +221,7 @@ def test_recorder_disk_full_says_so_and_loop_goes_on(loop):
         for i in range(10000):
             rec.write('/x', b'\x00\x01\x00\x00' + b'\x00' * 64, i, i)
         rec.flush()
-    run = loop(dict(FLAT, **{'scenario.duration': 1.0}), recorder={'path': '/dev/full'})
+    run = loop(dict(PAPER_FLAT, **{'scenario.duration': 1.0}), recorder={'path': '/dev/full'})
     assert run.spin(timeout=60)
     rec = run['recorder']
     assert wait_for(run.executor, lambda: rec.failed is not None, 5)
@@ -277,7 +274,7 @@ def test_rate_limit_respected():
 
 # a design that serves three laws: with τ = 0.2 s the stable-Q law misses |W3·Sc| < 1
 # (README, the integral-time table; Te = 1 ms, used here before, now serves all four)
-FAST = dict(FLAT, **{'youla.integral_time': 0.2})
+FAST = dict(PAPER_FLAT, **{'youla.integral_time': 0.2})
 
 
 def test_partial_design_serves_the_rest_and_refuses_the_missing_law(rig):

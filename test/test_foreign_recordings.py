@@ -179,7 +179,7 @@ def bandwidth():
     p = validate(load_yaml(config_path('paper.yaml')))
     d = design_all(p)
     w = frequency_grid(p['plant.te'], 800)
-    sc = np.abs(loop_responses(d.laws['hinf'], d.model, w)['Sc'])
+    sc = np.abs(loop_responses(d.laws['hinf'], d.sampled_plant, w)['Sc'])
     return float(w[np.flatnonzero(sc < 1 / np.sqrt(2))[0]])
 
 

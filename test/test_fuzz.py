@@ -127,7 +127,7 @@ def test_malformed_bytes_on_every_subscription_leave_every_node_alive(tmp_path):
                 assert 'Traceback' not in text, (module, text[-3000:])
     finally:
         watcher.close()
-    from rgpc_ros.core.recording import read_messages
+    from rgpc_ros.io.recording import read_messages
     res = read_messages(str(path))
     assert res.complete, res.note
     assert len(res.metadata) and 'rgpc_run_end' not in res.metadata   # no run split by junk

@@ -78,7 +78,7 @@ def test_mixsyn_sign_convention():
     d = design_all(validate({'model.extra_delay': 1}))
     law = d.laws['hinf']
     from rgpc_ros.core.analysis import closed_loop_poles
-    assert np.max(np.abs(closed_loop_poles(law, d.model))) < 1
+    assert np.max(np.abs(closed_loop_poles(law, d.sampled_plant))) < 1
     s, r, t = law.implemented
     np.testing.assert_allclose(r, t)      # one degree of freedom: T = R
 

@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 from rgpc_ros.interface import (ACTUATOR, COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME,
                                 MEASUREMENT, TICK, Y_MEASURED, Y_TRUE, stamp_of)
 from rgpc_ros.nodes.qos import WINDOW_QOS

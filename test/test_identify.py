@@ -8,7 +8,7 @@ import pytest
 from rgpc_ros.core.analysis import analyze_law, frequency_grid
 from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, scenario_from
-from rgpc_ros.core.excitation import simulate_open_loop
+from rgpc_ros.core.simulate import simulate_open_loop
 from rgpc_ros.core.identify import (IdData, IdentificationError, continuous_error, identify,
                                     w3_magnitude)
 from rgpc_ros.core.plant import ContinuousPlant, discretize
@@ -98,7 +98,7 @@ def test_laws_from_identified_model_meet_bounds_on_true_plant(case):
     _, m0 = true_response(p, frequency_grid(p['plant.te'], 10))
     ok_nominal = []
     for name, law in d.laws.items():
-        nom = analyze_law(law, d.model, d.weights)
+        nom = analyze_law(law, d.sampled_plant, d.weights)
         if not (nom['w1sd_peak'] < 1 and nom['w3sc_peak'] < 1):
             continue
         ok_nominal.append(name)

@@ -14,27 +14,28 @@ from rgpc_ros.core.plant import ContinuousPlant, discretize
 from rgpc_ros.core.polynomials import evaluate
 from rgpc_ros.paths import config_path
 
-from ros_helpers import loop_run
+from process_helpers import PAPER_FLAT
+from ros_helpers import record
 
 pytestmark = pytest.mark.timeout(240)
 
 
-def record(path, open_loop, duration=30.0, **extra):
-    flat = load_yaml(config_path('paper.yaml'))
-    flat.update(load_yaml(config_path('identify_experiment.yaml')))
+def record_experiment(path, open_loop, duration=30.0, **extra):
+    """The identification experiment (config/identify_experiment.yaml) recorded: open loop,
+    or under the H∞ law with the excitation on the reference.  Its log and parameters."""
+    flat = dict(PAPER_FLAT, **load_yaml(config_path('identify_experiment.yaml')))
     flat.update({'scenario.duration': duration, **extra})
     if not open_loop:
         flat['scenario.excitation.target'] = 'reference'
-    with loop_run(flat, law=None if open_loop else 'hinf', recorder={'path': str(path)},
-                  open_loop=open_loop) as run:
-        log = run.run(timeout=120).log
+    log, _ = record(path, flat, law=None if open_loop else 'hinf', timeout=120,
+                    open_loop=open_loop)
     return log, validate(flat)
 
 
 @pytest.fixture(scope='module')
 def open_run(tmp_path_factory):
     path = tmp_path_factory.mktemp('id') / 'open.mcap'
-    log, p = record(path, open_loop=True)
+    log, p = record_experiment(path, open_loop=True)
     return path, log, p
 
 
@@ -70,7 +71,7 @@ def test_open_loop_experiment_identified_from_the_mcap_alone(open_run, tmp_path,
 @pytest.fixture(scope='module')
 def closed_run(tmp_path_factory):
     path = tmp_path_factory.mktemp('id') / 'closed.mcap'
-    record(path, open_loop=False, duration=30.0)
+    record_experiment(path, open_loop=False, duration=30.0)
     return path
 
 
@@ -78,10 +79,10 @@ def closed_run(tmp_path_factory):
 def bad_runs(tmp_path_factory):
     """Recorded before any capsys (rclpy's EventsExecutor needs a real stderr)."""
     d = tmp_path_factory.mktemp('bad')
-    record(d / 'plain.mcap', open_loop=False, duration=3.0,
+    record_experiment(d / 'plain.mcap', open_loop=False, duration=3.0,
            **{'scenario.excitation.shape': 'none'})
-    record(d / 'short.mcap', open_loop=True, duration=1.0)
-    record(d / 'sat.mcap', open_loop=True, duration=5.0,
+    record_experiment(d / 'short.mcap', open_loop=True, duration=1.0)
+    record_experiment(d / 'sat.mcap', open_loop=True, duration=5.0,
            **{'limits.u_min': -0.3, 'limits.u_max': 0.3})
     return d
 

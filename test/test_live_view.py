@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from rgpc_ros.core.recording import message_definition
+from rgpc_ros.io.recording import message_definition
 from rgpc_ros.interface import TOPIC_TYPES
 
 from foxglove_helpers import HERE, LIVE_PACKAGES, node_modules
@@ -494,7 +494,7 @@ def test_demo_live_serves_every_run(tmp_path):
     from ros_helpers import process_env
     port = free_port()
     with open(tmp_path / 'demo.log', 'w') as out:
-        demo = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.demo', '--out', str(tmp_path),
+        demo = subprocess.Popen([sys.executable, '-m', 'rgpc_ros.cli.demo', '--out', str(tmp_path),
                                  '--duration', '3.0', '--real-time', '--law', 'primary',
                                  '--law', 'hinf', '--live', str(port)], stdout=out,
                                 stderr=subprocess.STDOUT, env=process_env(PYTHONUNBUFFERED='1'))

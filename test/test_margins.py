@@ -80,8 +80,8 @@ def test_default_plant_primary_gain_margin_is_python_controls():
     law = d.laws['primary']
     an = d.analysis()['primary']
     s, r, _ = law.implemented
-    num = np.convolve(d.model.qB, r)             # ascending q⁻¹; equal lengths ≡ descending z
-    den = np.convolve(d.model.A, s)
+    num = np.convolve(d.sampled_plant.qB, r)   # ascending q⁻¹; equal lengths ≡ descending z
+    den = np.convolve(d.sampled_plant.A, s)
     m = max(len(num), len(den))
     L = ct.tf(np.pad(num, (0, m - len(num))), np.pad(den, (0, m - len(den))), d.te)
     with warnings.catch_warnings():

@@ -8,10 +8,11 @@ import time
 
 import pytest
 
-from rgpc_ros.core.recording import read_messages
-from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of
+from rgpc_ros.io.recording import read_messages, stamp_ns_of_cdr
+from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of, sample_of_ns
 
 from process_helpers import LoopProcesses
+from realtime_checks import plant_counts
 from ros_helpers import process_env
 from test_hostile import Observer
 
@@ -203,3 +204,62 @@ def test_forged_announcements_neither_steer_nor_kill_the_controller(tmp_path, wa
     assert dev <= 1e-9, dev
     print(f'\nfetches: forged id {forged_fetches} in 5 s, 1000 forged ids in 5 s '
           f'{flood_fetches}; {seen} samples, max |y − y_offline| {dev:.2g}')
+
+
+_FROZEN_READER = '''
+import sys, rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node('frozen_reader')
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 history=HistoryPolicy.KEEP_ALL)
+node.create_subscription(JointState, sys.argv[1], lambda m: None, qos)
+print('ready', flush=True)
+rclpy.spin(node)
+'''
+
+
+def test_a_frozen_reliable_reader_stalls_the_lock_step_plant_never_kills_it(tmp_path):
+    """A foreign node with a reliable keep-all subscription on /rgpc/measurement that takes
+    nothing (SIGSTOPped: a frozen peer, or one blocked in its callback) fills the plant's
+    writer history in lock-step; the middleware then refuses the publish.  On main the plant
+    died of that RCLError (seen with a take_over controller blocked 10 s in its first command:
+    the loop stopped at sample 16 700).  Now it counts the refusal, retries the sample, and
+    once the peer takes again the run completes with every sample in the recording."""
+    import signal
+    import subprocess
+    import sys
+    env = process_env()
+    path = tmp_path / 'rec' / 'run.mcap'
+    steps = 12_000
+    reader = subprocess.Popen([sys.executable, '-c', _FROZEN_READER, MEASUREMENT], env=env,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert reader.stdout.readline().strip() == 'ready'
+        with LoopProcesses(tmp_path, env=env) as procs:
+            procs.start('design_server')
+            procs.start('disturbance')
+            procs.start('controller', 'law:=primary')
+            rec = procs.start('recorder', f'path:={path}')
+            plant = procs.start('plant', f'steps:={steps}', 'wait_for_nodes:=[recorder]')
+            assert plant.wait_log('commands from /controller', START), plant.log[-3000:]
+            reader.send_signal(signal.SIGSTOP)
+            stalled = plant.wait_log('could not publish /rgpc/measurement', 120)
+            reader.send_signal(signal.SIGCONT)
+            assert stalled, plant.log[-3000:]
+            assert plant.proc.poll() is None, plant.log[-3000:]
+            assert plant.wait_log(f'run complete: {steps} samples', 180), plant.log[-3000:]
+            assert plant.wait_exit(30) == 0, plant.log[-3000:]
+            assert rec.wait_exit(30) == 0, rec.log[-3000:]
+        counts = plant_counts(plant.log)
+        assert counts['publish_failures'] >= 1 and counts['missed_commands'] == 0, counts
+        res = _meta(path)
+        assert res.complete, res.note
+        ks = [sample_of_ns(stamp_ns_of_cdr(m[4]), TE) for m in res.messages
+              if m[0] == MEASUREMENT]
+        assert ks == list(range(steps))
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        reader.kill()
+        reader.wait(10)

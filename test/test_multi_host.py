@@ -17,7 +17,7 @@ import pytest
 
 from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, scenario_from
-from rgpc_ros.core.replay import load_run
+from rgpc_ros.io.replay import load_run
 from rgpc_ros.core.simulate import simulate
 from rgpc_ros.paths import config_path
 

@@ -3,19 +3,17 @@
 import numpy as np
 import pytest
 
-from rgpc_ros.core.config import load_yaml, validate
+from rgpc_ros.core.config import validate
 from rgpc_ros.core.design import design_all, scenario_from
 from rgpc_ros.core.simulate import simulate
-from rgpc_ros.paths import config_path
+
+from process_helpers import PAPER_FLAT
 
 pytestmark = pytest.mark.timeout(120)
 
-FLAT = load_yaml(config_path('paper.yaml'))
-
-
 @pytest.fixture(scope='module')
 def offline():
-    p = validate(FLAT)
+    p = validate(PAPER_FLAT)
     d = design_all(p)
     return d, scenario_from(p)
 
@@ -23,7 +21,7 @@ def offline():
 @pytest.mark.parametrize('law', ['primary', 'robustified', 'robustified_integral', 'hinf'])
 def test_lock_step_equals_offline_simulation(law, offline, loop):
     d, sc = offline
-    run = loop(dict(FLAT, **{'scenario.duration': 5.0}), law=law).run(timeout=60)
+    run = loop(dict(PAPER_FLAT, **{'scenario.duration': 5.0}), law=law).run(timeout=60)
     log, ctrl = run.log, run['controller']
     sig = simulate(d.laws[law], d.plant, d.te, sc)
     assert log.shape[0] == len(sig.t)

@@ -6,15 +6,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from rgpc_ros.core.config import load_yaml
-from rgpc_ros.paths import config_path
 
+from process_helpers import PAPER_FLAT
 from ros_helpers import wait_for
 
 pytestmark = pytest.mark.timeout(120)
-
-FLAT = load_yaml(config_path('paper.yaml'))
-
 
 class Loop:
     """The nodes of a :class:`LoopRun` plus a client node, in its context and executor."""
@@ -46,7 +42,7 @@ def loop_factory(loop):
     """``loop_factory(law=…, duration=…, **plant)``: a :class:`Loop` on a run of conftest's
     ``loop`` fixture (shut down after the test, the client node with its context)."""
     def make(law='primary', duration=5.0, **plant):
-        return Loop(loop(dict(FLAT, **{'scenario.duration': duration}), law=law, plant=plant))
+        return Loop(loop(dict(PAPER_FLAT, **{'scenario.duration': duration}), law=law, plant=plant))
     return make
 
 

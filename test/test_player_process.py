@@ -12,7 +12,7 @@ import time
 import pytest
 
 from rgpc_ros.core.config import load_yaml
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 from rgpc_ros.paths import config_path
 
 from process_helpers import ROOT, NodeProcess, node_env

@@ -14,7 +14,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 from rgpc_ros.interface import CLOCK, COMMAND, MEASUREMENT, sample_of_ns, set_stamp
 from rgpc_ros.nodes.qos import qos_for
 from rgpc_ros.nodes.recorder import REPAIR_QUIET, RecorderNode

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 
 from process_helpers import LoopProcesses
 from ros_helpers import process_env

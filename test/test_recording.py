@@ -7,31 +7,20 @@ import numpy as np
 import pytest
 
 from rgpc_ros.cli import main as rgpc
-from rgpc_ros.core.config import load_yaml
-from rgpc_ros.core.recording import RecordingError, read_messages
-from rgpc_ros.core.replay import load_run
+from rgpc_ros.io.recording import RecordingError, read_messages
+from rgpc_ros.io.replay import load_run
 from rgpc_ros.core.simulate import Signals, table1_metrics
-from rgpc_ros.paths import config_path
 
-from ros_helpers import executor_for, loop_run, new_context
+from process_helpers import PAPER_FLAT
+from ros_helpers import executor_for, new_context, record
 
 pytestmark = pytest.mark.timeout(120)
-
-FLAT = load_yaml(config_path('paper.yaml'))
-
-
-def record(path, law='robustified', duration=5.0):
-    flat = dict(FLAT, **{'scenario.duration': duration})
-    with loop_run(flat, law=law, recorder={'path': str(path)}) as run:
-        run.run(timeout=60)
-        return run.log, dict(run['recorder'].counts)
-
 
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
     d = tmp_path_factory.mktemp('run')
     path = d / 'robustified.mcap'
-    log, counts = record(path)
+    log, counts = record(path, dict(PAPER_FLAT, **{'scenario.duration': 5.0}))
     return path, log, counts
 
 
@@ -115,7 +104,7 @@ def test_garbage_file_clear_error(tmp_path, content, match, capsys):
 
 
 def test_unwritable_path_fails_at_once(tmp_path):
-    from rgpc_ros.core.recording import McapRecorder
+    from rgpc_ros.io.recording import McapRecorder
     ro = tmp_path / 'ro'
     ro.mkdir()
     os.chmod(ro, 0o500)

@@ -12,7 +12,7 @@ import time
 import pytest
 import yaml
 
-from rgpc_ros.core.recording import read_messages
+from rgpc_ros.io.recording import read_messages
 
 from process_helpers import ROOT, LoopProcesses, NodeProcess, node_env, remaps
 

@@ -11,17 +11,15 @@ import sys
 
 import pytest
 
-from rgpc_ros.core.config import load_yaml
-from rgpc_ros.core.recording import message_definition, read_messages
+from rgpc_ros.io.recording import message_definition, read_messages
 from rgpc_ros.nodes.recorder import DEFAULT_TOPICS
-from rgpc_ros.paths import config_path
 
 from foxglove_helpers import foxglove_read
+from process_helpers import PAPER_FLAT
 from ros_helpers import loop_run
 
 pytestmark = pytest.mark.timeout(300)
 
-FLAT = load_yaml(config_path('paper.yaml'))
 TYPES = sorted(set(DEFAULT_TOPICS.values()))
 SHARE = os.path.join(sys.prefix, 'share')
 DELIM_LINE = '=' * 80
@@ -119,7 +117,7 @@ def strict_parse(text, root):
 @pytest.fixture(scope='module')
 def recording(tmp_path_factory):
     path = tmp_path_factory.mktemp('fmt') / 'run.mcap'
-    flat = dict(FLAT, **{'scenario.duration': 1.0})
+    flat = dict(PAPER_FLAT, **{'scenario.duration': 1.0})
     with loop_run(flat, law='robustified', recorder={'path': str(path)}) as run:
         run.run(timeout=60)
         endpoint_hashes = {}

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from rgpc_ros.core.recording import read_messages, stamp_ns_of_cdr
+from rgpc_ros.io.recording import read_messages, stamp_ns_of_cdr
 from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of_ns
 
 from process_helpers import LoopProcesses
@@ -102,7 +102,9 @@ def test_restarted_plant_is_a_new_run_the_controller_follows(tmp_path, mode,
     hung).  In lock-step a recorder runs too: it closes the first run's file, whole, and
     records the second into run-2.mcap, each file saying which run it holds."""
     path = tmp_path / 'rec' / 'run.mcap'
-    params = [f'mode:={mode}', 'scenario.duration:=60.0', REAL_TIME_PRIORITY]
+    # a first run far longer than the 4 s before the kill: lock-step on a quiet machine runs
+    # 2000 samples/s, and a 60 s run (6001 samples) was over before the kill
+    params = [f'mode:={mode}', 'scenario.duration:=600.0', REAL_TIME_PRIORITY]
     recorded = mode == 'lock_step'
     wait = ['wait_for_nodes:=[recorder]'] if recorded else []
     with LoopProcesses(tmp_path, params, prefix=f'restart{os.getpid()}') as nodes:

@@ -11,25 +11,16 @@ import numpy as np
 import pytest
 
 from rgpc_ros.cli import main as rgpc
-from rgpc_ros.core.config import load_yaml
-from rgpc_ros.core.recording import McapRecorder, read_messages, stamp_ns_of_cdr
-from rgpc_ros.core.replay import load_run
-from rgpc_ros.demo import claims
-from rgpc_ros.paths import config_path
+from rgpc_ros.io.recording import McapRecorder, read_messages, stamp_ns_of_cdr
+from rgpc_ros.io.replay import load_run
+from rgpc_ros.cli.demo import claims
 
-from process_helpers import ROOT, node_env
-from ros_helpers import loop_run
+from process_helpers import PAPER_FLAT, ROOT, node_env
+from ros_helpers import record
 
 pytestmark = pytest.mark.timeout(240)
 
-FLAT = load_yaml(config_path('paper.yaml'))
 TE_NS = 10_000_000
-
-
-def record(path, law, duration=3.0):
-    flat = dict(FLAT, **{'scenario.duration': duration})
-    with loop_run(flat, law=law, recorder={'path': str(path)}) as run:
-        run.run(timeout=60)
 
 
 def copy_without(src, dst, drop):
@@ -54,7 +45,7 @@ def runs(tmp_path_factory):
                       ('robustified', {'/rgpc/measurement': {120},
                                        '/rgpc/command': {200, 201, 202}})):
         full = d / f'{law}_full.mcap'
-        record(full, law)
+        record(full, dict(PAPER_FLAT, **{'scenario.duration': 3.0}), law)
         copy_without(full, d / f'{law}.mcap', drop)
         out[law] = (load_run(str(full)), load_run(str(d / f'{law}.mcap')))
     return out
@@ -106,7 +97,7 @@ def test_rgpc_replay_on_a_gapped_run(runs, tmp_path, capsys):
 
 
 def test_demo_real_time_ends_with_a_report(tmp_path):
-    p = subprocess.run([sys.executable, '-m', 'rgpc_ros.demo', '--real-time', '--duration',
+    p = subprocess.run([sys.executable, '-m', 'rgpc_ros.cli.demo', '--real-time', '--duration',
                         '1.0', '--out', str(tmp_path)], capture_output=True, text=True,
                        env=node_env(), cwd=ROOT, timeout=200)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]

@@ -14,11 +14,11 @@ pytestmark = pytest.mark.timeout(120)
 def test_robustified_laws_stable_for_every_plant_in_the_bound(paper_design):
     d = paper_design
     for name in ('robustified', 'robustified_integral', 'hinf'):
-        res = sweep(d.laws[name], d.model, d.weights, n=2000)
+        res = sweep(d.laws[name], d.sampled_plant, d.weights, n=2000)
         assert res['fraction_stable'] == 1.0, name     # ‖W3·Sc‖∞ < 1 ⇒ robust stability
     # ‖W3·Sc0‖∞ = 31.7: plants lost — README (Performance): "stable: primary 17 %" of the
     # 10 000 plants of the seeded sweep (the pole check below says the verdicts are right)
-    res = sweep(d.laws['primary'], d.model, d.weights, n=10000)
+    res = sweep(d.laws['primary'], d.sampled_plant, d.weights, n=10000)
     assert round(100 * res['fraction_stable']) == 17, res['fraction_stable']
 
 
@@ -28,7 +28,7 @@ def test_sweep_verdict_matches_closed_loop_poles(paper_design):
     law = d.laws['primary']
     rng = np.random.default_rng(0)
     w = frequency_grid(d.te, 4000)
-    resp = loop_responses(law, d.model, w, d.weights)
+    resp = loop_responses(law, d.sampled_plant, w, d.weights)
     s = 1j * warp(w, d.te)
     agree = 0
     for _ in range(40):

@@ -86,7 +86,7 @@ def ask_for_snapshot():
 
 def snapshot_files(run_dir):
     """{reason: path} of the snapshots beside a recording (reason from its rgpc metadata)."""
-    from rgpc_ros.core.recording import read_messages
+    from rgpc_ros.io.recording import read_messages
     files = glob.glob(str(run_dir / 'snapshots' / '*' / 'snapshot.mcap'))
     return {read_messages(f).metadata['rgpc']['snapshot_reason']: f for f in files}
 
@@ -150,7 +150,7 @@ def test_the_whole_run_is_still_recorded_beside_the_snapshot(fault_run):
      ['a: late_commands 0 → 1', 'b: late_commands 0 → 1']),     # counted per status name
 ])
 def test_which_diagnostics_report_is_a_fault(reports, want):
-    from rgpc_ros.core.snapshot import FaultWatch
+    from rgpc_ros.io.snapshot import FaultWatch
     watch = FaultWatch()
     assert [watch.fault(*r) for r in reports] == want
 
@@ -163,8 +163,8 @@ def _joint_state_cdr(k):
 
 
 def test_the_buffer_keeps_its_window_and_a_second_trigger_extends_the_snapshot(tmp_path):
-    from rgpc_ros.core.recording import qos_yaml, read_messages
-    from rgpc_ros.core.snapshot import RETAIN_MARGIN, SnapshotBuffer
+    from rgpc_ros.io.recording import qos_yaml, read_messages
+    from rgpc_ros.io.snapshot import RETAIN_MARGIN, SnapshotBuffer
     buf = SnapshotBuffer(0.5, 0.2, str(tmp_path))
     buf.add_topic('/rgpc/measurement', 'sensor_msgs/msg/JointState', qos_yaml())
     for k in range(300):

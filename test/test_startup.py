@@ -19,7 +19,7 @@ pytestmark = pytest.mark.timeout(180)
 ENTRY_POINTS = ('rgpc_ros.nodes.plant', 'rgpc_ros.nodes.controller',
                 'rgpc_ros.nodes.disturbance', 'rgpc_ros.nodes.design_server',
                 'rgpc_ros.nodes.recorder', 'rgpc_ros.nodes.player', 'rgpc_ros.nodes.loop',
-                'rgpc_ros.nodes.excitation', 'rgpc_ros.nodes.live_view', 'rgpc_ros.demo')
+                'rgpc_ros.nodes.excitation', 'rgpc_ros.nodes.live_view', 'rgpc_ros.cli.demo')
 
 
 @pytest.mark.parametrize('module', ENTRY_POINTS)
@@ -46,7 +46,7 @@ REFUSED = {'rgpc_ros.nodes.player': ('rate:=-1.0', 'rate'),
            'rgpc_ros.nodes.live_view': ('port:=70000', 'port')}
 
 
-@pytest.mark.parametrize('module', [m for m in ENTRY_POINTS if m != 'rgpc_ros.demo'])
+@pytest.mark.parametrize('module', [m for m in ENTRY_POINTS if m != 'rgpc_ros.cli.demo'])
 def test_a_refused_parameter_is_one_line_and_exit_2(module):
     # rclpy's own refusal (InvalidParameterValueException) was a 20-line traceback and exit 1;
     # python -m of four nodes and of rgpc_loop exited 0 whatever main returned; a live view on

@@ -17,7 +17,7 @@ from std_msgs.msg import Header
 
 from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.design import design_all, scenario_from
-from rgpc_ros.core.replay import load_run
+from rgpc_ros.io.replay import load_run
 from rgpc_ros.core.switching import BLEND_SAMPLES, SwitchRun, observer_polynomial, run_alone, \
     switch_ratios
 from rgpc_ros.paths import config_path

@@ -32,8 +32,8 @@ def test_robustified_keeps_tracking(paper_design):
 
 def test_robustified_equals_hinf_sensitivities(paper_design):
     w = frequency_grid(paper_design.te, 800)
-    r1 = loop_responses(paper_design.laws['robustified'], paper_design.model, w)
-    rh = loop_responses(paper_design.laws['hinf'], paper_design.model, w)
+    r1 = loop_responses(paper_design.laws['robustified'], paper_design.sampled_plant, w)
+    rh = loop_responses(paper_design.laws['hinf'], paper_design.sampled_plant, w)
     np.testing.assert_allclose(r1['Sd'], rh['Sd'], rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(r1['Sc'], rh['Sc'], rtol=1e-6, atol=1e-9)
 

@@ -282,7 +282,7 @@ def analyze_law(law, model, weights=None, w=None, reference=None):
     --------
     >>> from rgpc_ros.core import design_all, shipped_params
     >>> d = design_all(shipped_params('paper.yaml'))
-    >>> a = analyze_law(d.laws['primary'], d.model, d.weights)
+    >>> a = analyze_law(d.laws['primary'], d.sampled_plant, d.weights)
     >>> round(a['sd_peak'], 2), round(a['sc_peak'], 2)   # the paper's ‖Sd0‖∞, ‖Sc0‖∞
     (6.86, 5.93)
     """

@@ -38,7 +38,7 @@ class Design:
 
     params: dict
     plant: ContinuousPlant
-    model: object          #: analysis plant, SampledModel (exact ZOH)
+    sampled_plant: object  #: the true plant sampled exactly (ZOH, its delay): the analysis plant
     design_model: object   #: the model the GPC was designed on
     weights: Weights
     laws: dict
@@ -53,17 +53,17 @@ class Design:
         measured accuracy of every served form); computed once."""
         if self._exports is None:
             from .export import export_law
-            self._exports = {n: export_law(law, self.model) for n, law in self.laws.items()}
+            self._exports = {n: export_law(law, self.sampled_plant) for n, law in self.laws.items()}
         return self._exports
 
     @property
     def te(self):
-        return self.model.te
+        return self.sampled_plant.te
 
     def analysis(self, w=None):
         """Per-law frequency analysis (see :func:`rgpc_ros.core.analysis.analyze_law`)."""
         prim = self.laws['primary']
-        return {name: analyze_law(law, self.model, self.weights, w,
+        return {name: analyze_law(law, self.sampled_plant, self.weights, w,
                                   reference=prim if law.kind == 'youla' else None)
                 for name, law in self.laws.items()}
 
@@ -73,7 +73,8 @@ class Design:
             laws[name]['state_space'] = exp.to_dict()
             laws[name]['accuracy'] = exp.accuracy
         return {'te': self.te, 'laws': laws, 'failures': dict(self.failures),
-                'plant_model': {'A': self.model.A.tolist(), 'B': self.model.B.tolist()},
+                'plant_model': {'A': self.sampled_plant.A.tolist(),
+                                'B': self.sampled_plant.B.tolist()},
                 'design_model': {'A': self.design_model.A.tolist(),
                                  'B': self.design_model.B.tolist()},
                 'seconds': self.seconds, 'params': dict(self.params)}
@@ -139,8 +140,9 @@ def design_all(p):
         rep = _stable_q_stage(p, g, model, weights, laws, failures)
     laws = {k: laws[k] for k in LAW_NAMES if k in laws}
     failures = _slip_hint(weights, laws, failures)
-    return Design(params=p, plant=plant, model=model, design_model=dmodel, weights=weights,
-                  laws=laws, hinf=h, q_report=rep, seconds=clock.seconds(), failures=failures)
+    return Design(params=p, plant=plant, sampled_plant=model, design_model=dmodel,
+                  weights=weights, laws=laws, hinf=h, q_report=rep, seconds=clock.seconds(),
+                  failures=failures)
 
 
 class _StageClock:

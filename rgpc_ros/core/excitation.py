@@ -24,10 +24,8 @@ from functools import cached_property
 import numpy as np
 
 from .config import parameter_record, record_from
-from .plant import ZOHSimulator
-from .simulate import ScenarioSignals, Signals, run_closed_loop
 
-__all__ = ['Excitation', 'excitation_from', 'simulate_open_loop', 'SHAPES', 'TARGETS']
+__all__ = ['Excitation', 'excitation_from', 'SHAPES', 'TARGETS']
 
 SHAPES = ('none', 'prbs', 'multisine')
 TARGETS = ('reference', 'command')
@@ -119,16 +117,3 @@ def excitation_from(p):
     te = p['plant.te']
     return record_from(Excitation, p, te=te,
                        n_total=int(round(p['scenario.duration'] / te)) + 1)
-
-
-def simulate_open_loop(plant, te, scenario, limits=None):
-    """The open-loop experiment as excitation_node and plant_node run it (exact ZOH): u(k) =
-    excitation at k clipped to the limits, y = plant output + d, y_m = y + η.  Signals."""
-    limits = limits or {}
-    lo, hi = limits.get('u_min', -np.inf), limits.get('u_max', np.inf)
-    sig = ScenarioSignals(scenario, te)
-    n = sig.n
-    u_exc = np.clip(scenario.excitation.at(np.arange(n)), lo, hi)
-    u, y = np.empty(n), np.empty(n)
-    run_closed_loop(sig, ZOHSimulator(plant, te), lambda k, ym: u_exc[k], 0, n, u, y)
-    return Signals(t=sig.t, w=np.zeros(n), y=y, ym=y + sig.eta, u=u, d=sig.d, eta=sig.eta)

@@ -11,10 +11,15 @@ import os
 import numpy as np
 
 from .analysis import frequency_grid, loop_responses
+from .errors import RgpcError
 
 __all__ = ['PAPER_TABLE1', 'frequency_figures', 'time_figures', 'loop_figures',
            'table1_markdown', 'frequency_markdown', 'margins_markdown', 'parameters_markdown',
-           'is_paper_configuration', 'LAW_LABELS']
+           'is_paper_configuration', 'LAW_LABELS', 'REPORT_PAGE', 'report_directory',
+           'write_page']
+
+#: the page every report writes beside its figures
+REPORT_PAGE = 'report.md'
 
 #: Legible values of the paper's Table 1 (primary GPC, robustified GPC, H∞).
 PAPER_TABLE1 = {
@@ -36,6 +41,31 @@ _SENSITIVITY_FIGURES = (
 _SIGNAL_FIGURES = (
     ('y', 'fig5_outputs.png', 'Fig. 5 — process outputs', 'y (actuator position)'),
     ('u', 'fig6_control.png', 'Fig. 6 — control signals', 'u'))
+
+
+def report_directory(path, option):
+    """``path``, created if need be; ``option`` names it in the error (e.g. '--out')."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise RgpcError(f'{option} {path}: cannot create ({exc.strerror})') from exc
+    return path
+
+
+def write_page(out_dir, lines, figures=(), heading='Figures'):
+    """Write REPORT_PAGE into ``out_dir``: the markdown ``lines``, then a link to each figure
+    (its file beside the page), under ``## heading`` (no heading: None).  Returns its path."""
+    md = list(lines)
+    if figures:
+        md += ['', f'## {heading}', ''] if heading else ['']
+        md += [f'![{os.path.basename(f)}]({os.path.basename(f)})' for f in figures]
+    path = os.path.join(out_dir, REPORT_PAGE)
+    try:
+        with open(path, 'w', encoding='utf-8') as fh:
+            fh.write('\n'.join(md) + '\n')
+    except OSError as exc:
+        raise RgpcError(f'{path}: cannot write ({exc.strerror})') from exc
+    return path
 
 
 def _plt():
@@ -94,12 +124,12 @@ def is_paper_configuration(params):
     return all(params.get(k) == paper[k] for k in keys)
 
 
-def frequency_figures(design, out_dir):
+def frequency_figures(design, out_dir, prefix=''):
     """Write fig3_stability_robustness.png (Sc, 1/|W3|) and fig4_nominal_performance.png
-    (Sd, 1/|W1|); return their paths."""
+    (Sd, 1/|W1|), their names after ``prefix``; return their paths."""
     plt = _plt()
     w = frequency_grid(design.te, 1500)
-    responses = {name: loop_responses(law, design.model, w, design.weights)
+    responses = {name: loop_responses(law, design.sampled_plant, w, design.weights)
                  for name, law in design.laws.items()}
     weight_responses = next(iter(responses.values()))     # W1, W3: the same for every law
     paths = []
@@ -111,7 +141,7 @@ def frequency_figures(design, out_dir):
         ax.semilogx(w, bound, color='gray', lw=2, alpha=0.6, label=f'1/|{wkey}|')
         lo, hi = _limits(shown + [bound])
         ax.set_ylim(max(lo, -120), hi + 5)          # below −120 dB nothing is legible
-        paths.append(_save(plt, fig, ax, out_dir, fname, title,
+        paths.append(_save(plt, fig, ax, out_dir, prefix + fname, title,
                            'ω [rad/s]  (Nyquist π/Te = %.0f rad/s)' % (np.pi / design.te),
                            'magnitude [dB]'))
     return paths
@@ -144,7 +174,7 @@ def loop_figures(design, out_dir):
     fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     fig_n, ax_n = plt.subplots(figsize=(6, 6))
     for name, law in design.laws.items():
-        r = loop_responses(law, design.model, w)
+        r = loop_responses(law, design.sampled_plant, w)
         color, ls = _STYLE.get(name, (None, '-'))
         L = r['G'] * r['K']
         label = LAW_LABELS.get(name, name)

@@ -54,7 +54,7 @@ def sweep(law, model, weights, n=10000, seed=0, n_freq=800, chunk=1000, progress
     --------
     >>> from rgpc_ros.core import design_all, shipped_params
     >>> d = design_all(shipped_params('paper.yaml'))
-    >>> sweep(d.laws['hinf'], d.model, d.weights, n=200)['fraction_stable']   # ‖W3·Sc‖∞ < 1
+    >>> sweep(d.laws['hinf'], d.sampled_plant, d.weights, n=200)['fraction_stable']   # ‖W3·Sc‖∞ < 1
     1.0
     """
     te = model.te

@@ -10,11 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import parameter_record, record_from
+from .excitation import excitation_from
 from .plant import ZOHSimulator, discretize
 from .polynomials import DELTA, padd, pmul, pshift
 
 __all__ = ['Scenario', 'scenario_from', 'limits_from', 'Signals', 'NoiseStream',
-           'ScenarioSignals', 'run_closed_loop', 'simulate', 'seed_at_rest', 'table1_metrics']
+           'ScenarioSignals', 'run_closed_loop', 'simulate', 'simulate_open_loop', 'seed_at_rest',
+           'table1_metrics']
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,6 @@ class Scenario:
 
 def scenario_from(p):
     """:class:`Scenario` from validated flat parameters."""
-    from .excitation import excitation_from     # (excitation builds on this module)
     return record_from(Scenario, p, excitation=excitation_from(p))
 
 
@@ -295,3 +296,16 @@ def table1_metrics(sig, scenario):
         if noisy.any() else None,
     }
     return out
+
+
+def simulate_open_loop(plant, te, scenario, limits=None):
+    """The open-loop experiment as excitation_node and plant_node run it (exact ZOH): u(k) =
+    excitation at k clipped to the limits, y = plant output + d, y_m = y + η.  Signals."""
+    limits = limits or {}
+    lo, hi = limits.get('u_min', -np.inf), limits.get('u_max', np.inf)
+    sig = ScenarioSignals(scenario, te)
+    n = sig.n
+    u_exc = np.clip(scenario.excitation.at(np.arange(n)), lo, hi)
+    u, y = np.empty(n), np.empty(n)
+    run_closed_loop(sig, ZOHSimulator(plant, te), lambda k, ym: u_exc[k], 0, n, u, y)
+    return Signals(t=sig.t, w=np.zeros(n), y=y, ym=y + sig.eta, u=u, d=sig.d, eta=sig.eta)

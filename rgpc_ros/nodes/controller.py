@@ -17,15 +17,16 @@ Per sample: measurement k in → u(k) = law(y(k), w(k + lead)) → command k out
 position = reference w(k), effort = u(k)).  Reference and limits come from the shared
 parameters (``scenario.reference.*``, ``limits.*``).
 
-Each measurement is checked first (:mod:`rgpc_ros.validation`).  Wrong joint names or
-lengths, or a stamp that is not the sample to answer now (``mode`` lock_step: exactly the
-next one; real_time: after the last answered and at most REAL_TIME_WINDOW ahead; a sample
-answered before never again), are refused, counted by reason, logged (throttled) and not
-answered.  A non-finite or out-of-bounds value (``limits.y_abs_max``) at the expected sample
-holds the last command, is counted, and the law resumes on the next good sample.  When no
-measurement was answered for RESYNC_AFTER s, well-formed stamps that went back — k = 0, or
-advancing one by one — are a new run (a restarted plant: every law starts anew, at rest), and
-stamps that advance one by one beyond the window are followed whatever their value.
+Each measurement is checked first (:class:`rgpc_ros.intake.MeasurementIntake`, with
+:mod:`rgpc_ros.validation`'s checks).  Wrong joint names or lengths, or a stamp that is not
+the sample to answer now (``mode`` lock_step: exactly the next one; real_time: after the last
+answered and at most REAL_TIME_WINDOW ahead; a sample answered before never again), are
+refused, counted by reason, logged (throttled) and not answered.  A non-finite or
+out-of-bounds value (``limits.y_abs_max``) at the expected sample holds the last command, is
+counted, and the law resumes on the next good sample.  When no measurement was answered for
+RESYNC_AFTER s, well-formed stamps that went back — k = 0, or advancing one by one — are a
+new run (a restarted plant: every law starts anew, at rest), and stamps that advance one by
+one beyond the window are followed whatever their value.
 
 Real time answers the newest sample, never a backlog (doc/multi-host.md): the measurement is
 read best effort keep-last (:func:`rgpc_ros.nodes.qos.loop_qos`), and each callback first takes
@@ -57,22 +58,21 @@ forgets the laws; *shutdown* from any state.
 ``autostart: false`` waits in *unconfigured*.
 
 One commander per actuator (doc/faults.md): every command carries the controller's identity
-(:mod:`rgpc_ros.nodes.commander`).  A controller that finds another publisher on its command
+(:mod:`rgpc_ros.nodes.commander`; :class:`~rgpc_ros.nodes.commander.CommanderWatch` decides
+when it may join).  A controller that finds another publisher on its command
 topic when its law is ready does not join the loop: it names it (log and diagnostics, WARN)
 and waits until it has gone — or, with ``take_over`` true, commands anyway (the plant hands
 the actuator over once the holder is silent or gone).  A controller already commanding goes
 on and names the newcomer.
 
-Announcements on /rgpc/design are read defensively (:func:`rgpc_ros.validation.
-design_announcement`: size, nesting depth, schema); a refused one is counted
-(``refused.design.<reason>``) and logged.  A design_id the design service does not serve is
-fetched at most DESIGN_FETCH_TRIES times, DESIGN_RECHECK s apart, then ignored until another
-one is announced; fetches after a failed one wait twice as long each time (up to
-``retry_max``), so a flood of forged announcements cannot make the controller hammer the
-service.
+Announcements on /rgpc/design are read defensively and every fetch of the design service is
+bounded (:class:`rgpc_ros.nodes.design_client.DesignClient`): a refused announcement is
+counted (``refused.design.<reason>``) and logged; a design_id the service does not serve is
+fetched at most DESIGN_FETCH_TRIES times, then ignored until another one is announced, and
+fetches after a failed one back off (up to ``retry_max``), so a flood of forged
+announcements cannot make the controller hammer the service.
 """
 
-import json
 import math
 import time
 from collections import deque
@@ -80,110 +80,56 @@ from collections import deque
 import numpy as np
 
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.parameter import parameter_value_to_python
-from rclpy.serialization import deserialize_message
 from rcl_interfaces.msg import SetParametersResult
-from rcl_interfaces.srv import GetParameters
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 from ..core.controller import HISTORY_DEFAULT, Controller
 from ..core.simulate import limits_from, scenario_from
-from ..core.laws import LAW_NAMES, spec_names, specs_from_values, verdict_name
-from ..core.verify import verdict_text
+from ..core.laws import LAW_NAMES
+from ..intake import MeasurementIntake
 from ..rig import HeldReference
 from .. import interface, validation
-from ..interface import COMMAND, DESIGN, DIAGNOSTICS, GET_LAW, MEASUREMENT
+from ..interface import COMMAND, DIAGNOSTICS, GET_LAW, MEASUREMENT
 from . import parameters, runtime, wire
-from .commander import commander_identity
-from .graph import full_name, wait_matched
-from .qos import LATCHED_QOS, LOOP_QOS, loop_qos
+from .commander import CommanderWatch, commander_identity
+from .design_client import DesignClient
+from .graph import wait_matched
+from .qos import LOOP_QOS, loop_qos
 from .rig_io import RigIO, declare_profile
 
 __all__ = ['ControllerNode', 'main']
 
 _SHARED = ['plant.te'] + parameters.fields_with_prefix('scenario.', 'limits.')
-#: successive refused stamps, each one sample on, before the controller follows them
-RESYNC_RUN = 2
 #: wall seconds the first command waits for every subscriber of the command (the plant, a
 #: recorder) to match its writer: a sample written before a match never reaches that reader,
 #: and on a loaded machine matching has taken more than 2 s (a recording missed 1429 commands)
 FIRST_COMMAND_MATCH_TIMEOUT = 10.0
 #: wall seconds between checks for a design to fetch and for a silent plant
 POLL_PERIOD = 0.05
-#: first wait [s] before retrying the design service (doubles up to ``retry_max``)
-RETRY_FIRST = 0.1
 #: how many compute times the diagnostics summarize
 COMPUTE_WINDOW = 1000
 #: real time: default ``measurement_timeout`` in sample periods
 REAL_TIME_SILENCE_PERIODS = 20
-#: fetches of an announced design_id the service does not serve before it is ignored, and the
-#: wall seconds between them (a genuine announcement may run ahead of the service)
-DESIGN_FETCH_TRIES, DESIGN_RECHECK = 2, 1.0
-#: wall seconds between looks at the other publishers of the command topic (a commanding
-#: controller; one waiting to join looks every JOIN_CHECK s), and between the diagnostics of a
-#: controller waiting for another commander to go
-COMMANDER_CHECK, JOIN_CHECK, WAITING_DIAGNOSTICS = 0.5, 0.1, 1.0
-#: wall seconds a controller lets discovery run before it trusts the graph to show every other
-#: commander (it also waits until the graph shows the plant, and for the plant's report of who
-#: holds the actuator: a running loop's commander is named there even before discovery shows
-#: its publisher; 1.5 s before, which with the 0.5 s look held every loop start 1.6 s after
-#: its laws were loaded)
-DISCOVERY_SETTLE = 0.5
-#: wall seconds a controller that sees the plant waits for its diagnostics (which name the
-#: commander holding the actuator) before it takes the silence for a loop not running yet
-PLANT_REPORT_WAIT = 2.5
+#: wall seconds between the diagnostics of a controller waiting for another commander to go
+WAITING_DIAGNOSTICS = 1.0
 
 
 class ControllerNode(LifecycleNode):
-    """See module docstring: the ROS side (parameters, validation, design fetch, topics,
-    diagnostics) of :class:`rgpc_ros.core.controller.Controller`, which holds the laws.
-    Constructor kwargs go to ``Node``."""
+    """See module docstring: the ROS adapter (parameters, topics, lifecycle, diagnostics) of
+    :class:`rgpc_ros.core.controller.Controller`, which holds the laws; which measurement is
+    answered is :class:`~rgpc_ros.intake.MeasurementIntake`'s, the design service
+    :class:`~rgpc_ros.nodes.design_client.DesignClient`'s, who may command
+    :class:`~rgpc_ros.nodes.commander.CommanderWatch`'s.  Constructor kwargs go to ``Node``."""
 
     def __init__(self, name='controller', **kwargs):
         super().__init__(name, **kwargs)
         p = parameters.shared_params(self, _SHARED)
-        param = parameters.node_param
-        law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
-                         read_only=False)
-        history = int(param(self, 'history_samples', HISTORY_DEFAULT,
-                            'samples of u, y kept to seed a law at a switch'))
-        self.timeout = float(param(
-            self, 'measurement_timeout', -1.0, 'wall seconds without a measurement before '
-            'going to safe_output (0 = off; −1 = lock-step off, real time '
-            f'{REAL_TIME_SILENCE_PERIODS} periods)'))
-        self.safe_output = float(param(self, 'safe_output', 0.0,
-                                       'command sent while the plant is silent'))
-        self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
-        self.retry_max = float(param(self, 'retry_max', 5.0,
-                                     'longest wait between design-service retries [s]'))
-        self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
-                          'stamps are expected (lock_step: exactly the next sample)',
-                          ('lock_step', 'real_time'))
-        self.rt_priority = parameters.realtime_priority(self)
-        self.take_over = bool(param(self, 'take_over', False, 'command even while another '
-                                    'publisher is on the command topic (doc/faults.md)'))
-        self.te = p['plant.te']
-        if self.timeout < 0:
-            self.timeout = REAL_TIME_SILENCE_PERIODS * self.te if self.mode == 'real_time' \
-                else 0.0
-        self._k_max = validation.k_max(self.te)
-        self.y_abs_max = p['limits.y_abs_max']
-        self.gate = validation.SampleGate(1 if self.mode == 'lock_step'
-                                          else validation.REAL_TIME_WINDOW)
+        law_name, history, retry_max, take_over = self._declare_parameters(p)
         self.refusals = validation.Refusals()
-        self._resync_msg = None        # a well-formed measurement refused for its stamp
-        self._resync_run = 0           # how many such stamps advanced by one sample in a row
-        self._resync_back = False      # whether that stamp went back (a new run)
+        self.intake = MeasurementIntake(self.te, self.mode, self.y_abs_max, self.refusals,
+                                        self.get_logger().warning, self._new_run)
         self.scenario = scenario_from(p)
-        self.profile = declare_profile(self)
-        self.autostart = bool(param(self, 'autostart', True, 'configure and activate at '
-                                    'start (false: wait in unconfigured for a lifecycle '
-                                    'transition)'))
-        self.deactivate_safe_output = bool(param(
-            self, 'deactivate_safe_output', False, 'on deactivate, send safe_output once '
-            '(else the rig keeps the last command)'))
         self.rig = None
         if self.profile == 'ros2_control':
             # the reference: the scenario's until one arrives on ~/reference, then held
@@ -196,51 +142,77 @@ class ControllerNode(LifecycleNode):
         self._configured = self._active = False
         #: the command the actuator holds while inactive (the last sent, or safe_output)
         self._held = 0.0
-        self.verdicts = {}             # law → verdict served with the design (JSON-decoded)
-        self._verdict_logged = None    # (design_id, law) whose verdict was logged
-
-        self.version = 0
-        self.design_id = ''            # identity of the loaded design (survives restarts)
         self._cmd_matched = False
         self._counts = {'samples': 0, 'switches': 0, 'reloads': 0, 'rejected_switches': 0,
-                        'plant_silent': 0, 'stale_measurements': 0, 'design_fetches': 0}
+                        'plant_silent': 0, 'stale_measurements': 0}
         self.compute = deque(maxlen=COMPUTE_WINDOW)     # compute times of the last samples [s]
         self.plant_silent = False
-        self._last_meas_wall = time.monotonic()
         self._last_poll = time.monotonic()
         #: the plant's silence is timed from the later of the last measurement and the end of a
         #: stall of this process (frozen, starved: the silence was this controller's own)
         self._silence_from = self._last_poll
         self.switch_log = []           # (first sample run by the new law, old, new)
+        self._create_endpoints(take_over, retry_max)
+        if self.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
 
+    def _declare_parameters(self, p):
+        """The node's parameters (and the shared ones, ``p``) into attributes; returns those
+        used only to build its parts: (law, history_samples, retry_max, take_over)."""
+        param = parameters.node_param
+        law_name = param(self, 'law', 'robustified', 'control law to run', LAW_NAMES,
+                         read_only=False)
+        history = int(param(self, 'history_samples', HISTORY_DEFAULT,
+                            'samples of u, y kept to seed a law at a switch'))
+        self.timeout = float(param(
+            self, 'measurement_timeout', -1.0, 'wall seconds without a measurement before '
+            'going to safe_output (0 = off; −1 = lock-step off, real time '
+            f'{REAL_TIME_SILENCE_PERIODS} periods)'))
+        self.safe_output = float(param(self, 'safe_output', 0.0,
+                                       'command sent while the plant is silent'))
+        self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
+        retry_max = float(param(self, 'retry_max', 5.0,
+                                'longest wait between design-service retries [s]'))
+        self.mode = param(self, 'mode', 'lock_step', 'the plant\'s mode: which measurement '
+                          'stamps are expected (lock_step: exactly the next sample)',
+                          ('lock_step', 'real_time'))
+        self.realtime_priority = parameters.realtime_priority(self)
+        take_over = bool(param(self, 'take_over', False, 'command even while another '
+                               'publisher is on the command topic (doc/faults.md)'))
+        self.te = p['plant.te']
+        if self.timeout < 0:
+            self.timeout = REAL_TIME_SILENCE_PERIODS * self.te if self.mode == 'real_time' \
+                else 0.0
+        self.y_abs_max = p['limits.y_abs_max']
+        self.profile = declare_profile(self)
+        self.autostart = bool(param(self, 'autostart', True, 'configure and activate at '
+                                    'start (false: wait in unconfigured for a lifecycle '
+                                    'transition)'))
+        self.deactivate_safe_output = bool(param(
+            self, 'deactivate_safe_output', False, 'on deactivate, send safe_output once '
+            '(else the rig keeps the last command)'))
+        return law_name, history, retry_max, take_over
+
+    def _create_endpoints(self, take_over, retry_max):
+        """Parameter callbacks, the command and diagnostics publishers, the commander watch,
+        the design service's client, the poll timer (the measurement is subscribed to once a
+        law runs: :meth:`_join_loop`)."""
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
-        self.cli = self.create_client(GetParameters, GET_LAW)
         self.pub_cmd = self.create_publisher(JointState, COMMAND,
                                              loop_qos(self.mode, reader=False))
         self.identity = commander_identity(self)   #: carried in every command's frame_id
         self._cmd_layout = wire.command_layout(self.identity)
-        self._born = time.monotonic()
-        self._plant_seen_at = None
-        self._plant_commander = None   # (identity the plant's diagnostics name, when)
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_report, LOOP_QOS)
-        self.other_commanders = []     #: other publishers of the command topic, last look
-        self._commanders_at = -math.inf
+        self.commanders = CommanderWatch(self, self.identity, COMMAND, MEASUREMENT, take_over)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS,
+                                 self.commanders.on_plant_report, LOOP_QOS)
         self._waiting_diag_at = -math.inf
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self.sub_meas = None           # the measurement subscription, once a law can answer
-        self.create_subscription(String, DESIGN, self._on_design, LATCHED_QOS, raw=True)
-        self._retry = RETRY_FIRST
-        self._fetching = False
-        self._next_fetch = 0.0
-        self._last_fetch = -math.inf
-        self._wanted_id = None         # identity last announced on /rgpc/design
-        self._wanted_tries = 0         # fetches that did not get it
-        self._ignored_id = None        # an announced identity the service did not serve
+        self.design = DesignClient(self, self.refusals, lambda: bool(self.specs),
+                                   self._on_laws, retry_max)
         self.create_timer(POLL_PERIOD, self._poll)
-        if self.autostart:
-            self.trigger_configure()
-            self.trigger_activate()
 
     @property
     def law_name(self):
@@ -253,16 +225,26 @@ class ControllerNode(LifecycleNode):
         return self.core.specs
 
     @property
-    def rt(self):
+    def law(self):
         """The RuntimeLaw driving the actuator, or None before a law runs."""
         return self.core.law
 
     @property
+    def version(self):
+        """Version counter of the loaded design (as the design server numbers them)."""
+        return self.design.version
+
+    @property
+    def design_id(self):
+        """Identity of the loaded design ('' before one is loaded)."""
+        return self.design.design_id
+
+    @property
     def counts(self):
         """Every count the diagnostics carry: the node's and the laws' (core)."""
-        return {**self._counts, **self.core.counts}
+        return {**self._counts, 'design_fetches': self.design.fetches, **self.core.counts}
 
-    # -- laws from the design service ---------------------------------------------------------
+    # -- laws from the design service, the plant's silence ------------------------------------
     def _poll(self):
         now = time.monotonic()
         self._watch_commanders(now)
@@ -270,20 +252,12 @@ class ControllerNode(LifecycleNode):
         if now - self._last_poll > max(self.timeout, 4 * POLL_PERIOD):
             self._silence_from = now
         self._last_poll = now
-        msg = self._follow_candidate(now)
+        msg = self.intake.follow()
         if msg is not None:
             self._on_measurement(msg)
-        if self._wants_design() and not self._fetching and now >= self._next_fetch:
-            if not self.cli.service_is_ready():
-                self.get_logger().info(f'waiting for the design service {GET_LAW} '
-                                       f'(retry in {self._retry:.1f} s)',
-                                       throttle_duration_sec=5.0)
-                self._next_fetch = now + self._retry
-                self._retry = min(self.retry_max, self._retry * 2)
-                return
-            self._fetch()
+        self.design.poll(now)
         if self.timeout > 0 and self.core.last_k >= 0 and self._active and \
-                now - max(self._last_meas_wall, self._silence_from) > self.timeout:
+                now - max(self.intake.last_wall, self._silence_from) > self.timeout:
             if not self.plant_silent:
                 self.plant_silent = True
                 self._counts['plant_silent'] += 1
@@ -293,58 +267,28 @@ class ControllerNode(LifecycleNode):
                 self.core.silent(self.safe_output)
             self._publish_command(self.core.last_k + 1, self.safe_output, math.nan)
 
-    def _wants_design(self):
-        return self._configured and (not self.specs or (
-            self._wanted_id is not None and
-            self._wanted_id not in (self.design_id, self._ignored_id)))
-
-    def _fetch(self):
-        names = ['version', 'design_id'] + spec_names() + [verdict_name(n) for n in LAW_NAMES]
-        self._fetching = True
-        self._last_fetch = time.monotonic()
-        self._counts['design_fetches'] += 1
-        fut = self.cli.call_async(GetParameters.Request(names=names))
-        fut.add_done_callback(lambda f: self._on_laws(names, f))
-
-    def _on_laws(self, names, fut):
-        self._fetching = False
-        try:
-            values = [parameter_value_to_python(v) for v in fut.result().values]
-        except Exception as exc:  # noqa: BLE001 - service died mid-call
-            self.get_logger().warning(f'design service call failed: {exc}')
-            self._next_fetch = time.monotonic() + self._retry
-            return
-        got = dict(zip(names, values))
-        specs = specs_from_values(got)
-        if not specs:
-            self.get_logger().info('design service has no laws yet', throttle_duration_sec=5.0)
-            self._next_fetch = time.monotonic() + self._retry
-            return
+    def _on_laws(self, specs):
+        """A design fetched (:class:`DesignClient`): its laws loaded, the loop joined."""
+        self.design.log_verdict(self.law_name)
         old = self.specs.get(self.law_name)
-        self.version = int(got.get('version') or 0)
-        self.design_id = str(got.get('design_id') or '')
-        self.get_logger().info(f'loaded design {self.version} ({self.design_id}): '
-                               f'{", ".join(specs)}')
-        self._keep_verdicts(got)
-        running = self.core.running
-        if running and self.law_name in specs and specs[self.law_name] != old:
+        if self.core.running and self.law_name in specs and specs[self.law_name] != old:
             self._counts['reloads'] += 1
         if self.core.load(specs):
             self._join_loop()
             if self.mode == 'real_time':
-                note = runtime.prepare_real_time(self.rt_priority)
+                note = runtime.prepare_real_time(self.realtime_priority)
                 if note:
                     self.get_logger().info(note)
-        self._after_fetch()
 
     def _join_loop(self):
         """Subscribe to the measurement, once: when a law first runs (the one asked for at
-        start, or, when the server did not serve it, the first one switched to).  The plant sends
-        sample 0 (both modes) only when the controller is matched both ways, so a real-time
-        run does not begin open loop while the laws are still being fetched."""
+        start, or, when the server did not serve it, the first one switched to) and no other
+        commander is there (:class:`CommanderWatch`).  The plant sends sample 0 (both modes)
+        only when the controller is matched both ways, so a real-time run does not begin open
+        loop while the laws are still being fetched."""
         if self.rig is not None:
             self.rig.start()
-        elif self.sub_meas is None and self._may_command():
+        elif self.sub_meas is None and self.commanders.may_command():
             self.sub_meas = self.create_subscription(
                 JointState, MEASUREMENT,
                 self._on_loop_message, loop_qos(self.mode, reader=True), raw=True)
@@ -354,136 +298,20 @@ class ControllerNode(LifecycleNode):
         # measurement of k = 100 went unanswered in every real-time run
         self.publish_diagnostics()
 
-    def _after_fetch(self):
-        """After a fetch that loaded laws: done when it got the announced design; else one
-        more try DESIGN_RECHECK s later (re-designed meanwhile), then the announced id is
-        ignored until another one comes (one the service does not serve: a forged or stale
-        announcement).  A fetch that did not get what was announced doubles the wait before
-        any next fetch (up to ``retry_max``)."""
-        if not self._wants_design():
-            self._retry, self._wanted_tries = RETRY_FIRST, 0
-            return
-        self._wanted_tries += 1
-        self._retry = min(self.retry_max, self._retry * 2)
-        if self._wanted_tries < DESIGN_FETCH_TRIES:
-            wait = max(DESIGN_RECHECK, self._retry)
-            self._next_fetch = time.monotonic() + wait
-            self.get_logger().info(f'design {self._wanted_id} announced, {GET_LAW} serves '
-                                   f'{self.design_id}: fetching again in {wait:.1f} s')
-            return
-        self._ignored_id = self._wanted_id
-        self._refused_design(validation.Refused(
-            'not_served', f'design {self._wanted_id} was announced but {GET_LAW} serves '
-            f'{self.design_id} ({DESIGN_FETCH_TRIES} fetches): ignored until another '
-            'announcement'))
-
-    def _refused_design(self, exc):
-        line = self.refusals.refuse('design', exc)
-        if line:
-            self.get_logger().warning(line)
-
-    def _on_design(self, data):
-        """An announcement on /rgpc/design (raw CDR of a std_msgs/String): read defensively
-        (size before decoding, then depth and schema), refused ones counted and logged."""
-        try:
-            if len(data) > validation.DESIGN_MAX_BYTES + 16:
-                raise validation.Refused('too_large', f'announcement of {len(data)} bytes, '
-                                         f'more than {validation.DESIGN_MAX_BYTES}')
-            try:
-                text = deserialize_message(bytes(data), String).data
-            except Exception:  # noqa: BLE001 - not a String's CDR
-                raise validation.Refused('not_json', f'announcement of {len(data)} bytes is '
-                                         'not a std_msgs/String') from None
-            wanted = validation.design_announcement(text)
-        except validation.Refused as exc:
-            self._refused_design(exc)
-            return
-        if wanted == self._wanted_id:
-            return                     # said again (a latched copy, a second server)
-        self._wanted_id, self._wanted_tries = wanted, 0
-        if self._wants_design():       # fetch now, or after the backoff of a failed fetch
-            self._next_fetch = max(time.monotonic(), self._last_fetch + self._retry) \
-                if self._retry > RETRY_FIRST else 0.0
-
-    # -- one commander per actuator -------------------------------------------------------
-    def _other_command_publishers(self):
-        """Full names of the other nodes publishing on the command topic.  A publisher under
-        this node's own name is not counted: node names are unique in a ROS graph, so it is
-        this controller's previous process — killed with its host, its DDS participant still
-        in the graph until its lease ends (≈ 20 s) — and a restarted controller must take over
-        from it; a live twin under the same name is still refused by the plant's claim (its
-        identity's token differs)."""
-        mine = self.get_fully_qualified_name()
-        names = {full_name(i) for i in self.get_publishers_info_by_topic(
-            self.pub_cmd.topic_name)}
-        return sorted(names - {mine})
-
-    def _on_report(self, msg):
-        """The plant's diagnostics name the commander holding the actuator: a running loop's
-        commander is known from them even before discovery shows its publisher."""
-        for st in msg.status:
-            if st.name == 'rgpc/plant':
-                holder = next((kv.value for kv in st.values if kv.key == 'commander'), '')
-                self._plant_commander = (holder, time.monotonic())
-
-    def _may_command(self):
-        """Whether this controller may join the loop: with ``take_over`` at once; else once
-        discovery has run DISCOVERY_SETTLE s and shows the plant, which names no other
-        commander holding the actuator (its diagnostics, waited for PLANT_REPORT_WAIT s),
-        and no other publisher is on the command topic."""
-        now = time.monotonic()
-        self._commanders_at = now
-        if self.take_over:                    # commands whoever is there
-            self.other_commanders = self._other_command_publishers()
-            self.get_logger().warning(
-                f'take_over is true: commanding (other commanders on {COMMAND}: '
-                f'{", ".join(self.other_commanders) or "none seen yet"}; the plant hands the '
-                'actuator over once its holder is silent or gone)')
-            return True
-        if now - self._born < DISCOVERY_SETTLE or \
-                not self.get_publishers_info_by_topic(MEASUREMENT):
-            return False
-        if self._plant_seen_at is None:
-            self._plant_seen_at = now
-        others = self._other_command_publishers()
-        holder, at = self._plant_commander or ('', -math.inf)
-        holder_node = holder.split('#', 1)[0]
-        if holder and holder != self.identity and now - at < 2 * PLANT_REPORT_WAIT and \
-                holder_node != self.get_fully_qualified_name():   # (not a previous self)
-            others = sorted(set(others) | {holder_node})
-        if not others and self._plant_commander is None and \
-                now - self._plant_seen_at < PLANT_REPORT_WAIT:
-            return False                      # a running plant reports within a second
-        self.other_commanders = others
-        if not others:
-            return True
-        self.get_logger().warning(
-            f'another commander on {COMMAND}: {", ".join(self.other_commanders)}; not '
-            'commanding while it is there (take_over:=true to command anyway)',
-            throttle_duration_sec=5.0)
-        return False
-
     def _watch_commanders(self, now):
         """A controller waiting to join (for discovery, the plant's report, or another
         commander to go) looks every JOIN_CHECK s and joins once it may (saying on diagnostics
-        that it waits); one commanding names a newcomer every COMMANDER_CHECK s."""
+        every WAITING_DIAGNOSTICS s that it waits); one commanding names a newcomer."""
         waiting = self.sub_meas is None and self.core.running
-        if now - self._commanders_at < (JOIN_CHECK if waiting else COMMANDER_CHECK):
+        if not self.commanders.due(waiting):
             return
-        if waiting:
-            if self._may_command():
-                self._join_loop()
-            elif now - self._waiting_diag_at >= WAITING_DIAGNOSTICS:
-                self._waiting_diag_at = now
-                self.publish_diagnostics()
-            return
-        before = self.other_commanders
-        self.other_commanders = self._other_command_publishers()
-        self._commanders_at = now
-        new = [n for n in self.other_commanders if n not in before]
-        if new and self.sub_meas is not None:
-            self.get_logger().warning(f'another commander on {COMMAND}: {", ".join(new)}; '
-                                      'this controller holds the actuator and goes on')
+        if not waiting:
+            self.commanders.look(commanding=self.sub_meas is not None)
+        elif self.commanders.may_command():
+            self._join_loop()
+        elif now - self._waiting_diag_at >= WAITING_DIAGNOSTICS:
+            self._waiting_diag_at = now
+            self.publish_diagnostics()
 
     # -- switching ------------------------------------------------------------------------------
     def _on_set(self, params):
@@ -509,70 +337,13 @@ class ControllerNode(LifecycleNode):
                 self.switch_log.append((self.core.last_k + 1, self.law_name, prm.value))
                 self.core.switch(prm.value)
                 self._join_loop()
-                self._log_verdict()
+                self.design.log_verdict(prm.value)
                 self.get_logger().info(f'switched to {prm.value}')
 
     # -- one sample -------------------------------------------------------------------------------
-    def _measured(self, msg):
-        y, u_prev = validation.measurement(msg.name, msg.position, msg.effort)
-        validation.measurement_values(y, u_prev, self.y_abs_max)
-        return y
-
-    def _window(self):
-        """How far ahead of the last answered sample a measurement may be now: the gate's
-        window, and in real time also every sample the plant's clock has run through since
-        the last answer (a partition, a frozen controller: the current sample is answered at
-        once, an absurd stamp still is not)."""
-        if self.mode != 'real_time':
-            return self.gate.window
-        return self.gate.window + int((time.monotonic() - self._last_meas_wall) / self.te)
-
-    def _measurement_sample(self, msg):
-        k = validation.sample_index(msg.header.stamp.sec, msg.header.stamp.nanosec, self.te)
-        self.gate.check(k, self._window())
-        return k
-
-    def _note_resync_candidate(self, msg, reason):
-        """Keep a well-formed measurement refused for its stamp as the sample to follow after
-        RESYNC_AFTER s of silence: stamps that advance one sample at a time (beyond the window,
-        or gone back: a restarted plant, a new run), or k = 0 (a restarted lock-step plant
-        sends only that one) — never copies of one sample (a flood of duplicates)."""
-        k = interface.sample_of(msg.header.stamp, self.te)
-        prev = self._resync_msg
-        advancing = prev is not None and k == interface.sample_of(prev.header.stamp, self.te) + 1
-        self._resync_run = self._resync_run + 1 if advancing else 0
-        self._resync_msg, self._resync_back = msg, reason == 'stale'
-
-    def _follow_candidate(self, now):
-        """The kept candidate to answer now, once RESYNC_AFTER s passed with no measurement
-        answered (None: keep waiting): the gate starts again from it, and a stamp that went
-        back starts a new run (:meth:`Controller.new_run`)."""
-        msg = self._resync_msg
-        if msg is None or now - self._last_meas_wall <= validation.RESYNC_AFTER:
-            return None
-        k = interface.sample_of(msg.header.stamp, self.te)
-        if not (self._resync_run >= RESYNC_RUN or (self._resync_back and k == 0)):
-            return None
-        self._resync_msg = None
-        if self._resync_back:
-            self.get_logger().warning(
-                f'sample {k} after {validation.RESYNC_AFTER} s with no measurement answered '
-                f'(last answered {self.gate.last}): the plant restarted, a new run')
-            self.core.new_run()
-        else:
-            self.get_logger().warning(f'no measurement answered for {validation.RESYNC_AFTER}'
-                                      f' s: following the plant\'s stamps again')
-        self.gate.resync()
-        return msg
-
-    def _accepted_sample(self, msg):
-        """The hot path: the sample index of a measurement the gate takes now, or None (then
-        the full check runs)."""
-        last = self.gate.last
-        if last is None:
-            return None
-        k = interface.sample_of(msg.header.stamp, self.te)
-        return k if last < k <= min(last + self.gate.window, self._k_max) else None
+    def _new_run(self):
+        """The plant's stamps went back (:class:`MeasurementIntake`): a restarted plant."""
+        self.core.new_run()
 
     def _waiting(self):
         """Real time: the measurements the middleware holds untaken, oldest first (taken here,
@@ -600,55 +371,30 @@ class ControllerNode(LifecycleNode):
                 self.get_logger().warning(line)
         return msg
 
-    def _checked(self, msg):
-        """(k, y, u_held) of a measurement to answer, or None when it is not answered.
-        A refused value at the expected sample is answered with y = NaN (the last command
-        held); the held command u(k−1) of a refused message is not trusted (NaN)."""
-        y = validation.accepted_measurement(msg.name, msg.position, msg.effort, self.y_abs_max)
-        k = self._accepted_sample(msg) if y is not None else None
-        if k is not None:
-            return k, y, float(msg.effort[0])
-        y, k, refusal, expected = validation.verdict(
-            lambda: self._measured(msg), lambda: self._measurement_sample(msg))
-        if refusal is None:
-            return k, y, float(msg.effort[0]) if len(msg.effort) else math.nan
-        line = self.refusals.refuse('measurement', refusal)
-        if line:
-            self.get_logger().warning(line)
-        if expected:
-            return k, math.nan, math.nan
-        if y is not None and refusal.reason in ('stale', 'not_expected'):
-            self._note_resync_candidate(msg, refusal.reason)
-            if self._follow_candidate(time.monotonic()) is not None:
-                return self._checked(msg)
-        return None
-
     def _on_measurement(self, msg):
-        checked = self._checked(msg)
+        intake = self.intake
+        checked = intake.checked(msg)
         behind = []                         # real time: taken, learnt from, not answered
         for newer in self._waiting():       # real time: only the newest is answered
             if checked is not None:
-                self.gate.answered(checked[0])   # (a copy of it behind is refused)
-            later = self._checked(newer)
+                intake.gate.answered(checked[0])   # (a copy of it behind is refused)
+            later = intake.checked(newer)
             if later is not None:
                 if checked is not None:
                     behind.append(checked)
                 checked = later
         if checked is None:
             return
-        self._last_meas_wall = time.monotonic()
-        self._resync_msg, self._resync_run = None, 0
+        intake.answered(checked[0])
         if self.plant_silent:
             self.plant_silent = False
             self.get_logger().info('plant back: resuming')
         # the samples behind the newest: every law takes their y and the command the plant
         # held (as if answered, nothing sent), so its memory is the plant's, not a guess
-        for k, y, u_held in behind:
-            self.core.answer(k, y, u_held)
+        for k_behind, y_behind, u_behind in behind:
+            self.core.answer(k_behind, y_behind, u_behind)
         self._counts['stale_measurements'] += len(behind)
-        k, y, u_held = checked
-        self.gate.answered(k)
-        self._answer(k, y, u_held)
+        self._answer(*checked)
 
     def _on_loop_message(self, data):
         """A serialized /rgpc/measurement: answered while active; while inactive only the
@@ -656,11 +402,12 @@ class ControllerNode(LifecycleNode):
         JointState at all are refused and counted (``malformed``), never raised."""
         msg = self._decoded(data)
         if not self._active:
-            self._last_meas_wall = time.monotonic()
-            checked = self._checked(msg) if msg is not None and self.core.running else None
+            self.intake.heard()
+            checked = self.intake.checked(msg) if msg is not None and self.core.running \
+                else None
             if checked is not None:            # the laws follow the plant, nothing sent
                 k, y, u_held = checked
-                self.gate.answered(k)
+                self.intake.gate.answered(k)
                 self.core.track(k, y, u_held if math.isfinite(u_held) else self._held)
             return
         if msg is not None:
@@ -670,7 +417,7 @@ class ControllerNode(LifecycleNode):
         """One sample of the ros2_control profile (:class:`RigIO`), ``step`` samples after
         the last (lost ones are advanced through with the held command), the held command
         unknown (the laws take the one they sent)."""
-        self._last_meas_wall = time.monotonic()
+        self.intake.heard()
         if not self.core.running:
             return
         if not self._active:                   # the laws follow the rig, nothing sent
@@ -712,13 +459,13 @@ class ControllerNode(LifecycleNode):
 
     def publish_diagnostics(self):
         c = np.asarray(self.compute) * 1e6 if self.compute else np.zeros(1)
-        rt = self.rt
+        law = self.law
         mismatch = self.rig is not None and self.rig.period.mismatch
-        others = ', '.join(self.other_commanders)
+        others = ', '.join(self.commanders.others)
         if others and self.sub_meas is None:
             message = f'not commanding: another commander on {COMMAND}: {others}'
         else:
-            message = f'running {self.law_name}' if rt else 'no law'
+            message = f'running {self.law_name}' if law else 'no law'
             if others:
                 message += f'; another commander on {COMMAND}: {others}'
         if mismatch:
@@ -732,15 +479,15 @@ class ControllerNode(LifecycleNode):
                 'design_id': self.design_id,
                 'compute_us_last': f'{c[-1]:.2f}', 'compute_us_median': f'{np.median(c):.2f}',
                 'compute_us_p99': f'{np.percentile(c, 99):.2f}',
-                'saturated': bool(rt.saturated) if rt else False,
+                'saturated': bool(law.saturated) if law else False,
                 'lifecycle': self._lifecycle_label(),
-                **self._verdict_values(), **(self.rig.diagnostics() if self.rig else {}),
+                **self.design.verdict_values(self.law_name),
+                **(self.rig.diagnostics() if self.rig else {}),
                 **self.counts, **self.refusals.as_dict()}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = interface.stamp_of(max(self.core.last_k, 0), self.te)
         self.pub_diag.publish(arr)
-
 
     # -- lifecycle ---------------------------------------------------------------------------
     def _lifecycle_label(self):
@@ -749,10 +496,10 @@ class ControllerNode(LifecycleNode):
     def on_configure(self, state):
         """Fetch the laws (and keep fetching new designs); their verdict is logged on load."""
         self._configured = True
-        self._next_fetch = 0.0
+        self.design.start()
         self.get_logger().info(f'configured: fetching the laws from {GET_LAW} '
                                f'(law {self.law_name}, interface {self.profile})')
-        self._log_verdict()
+        self.design.log_verdict(self.law_name)
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -769,7 +516,7 @@ class ControllerNode(LifecycleNode):
         applied (:meth:`Controller.track`, at every sample while inactive)."""
         self._active = False
         if self.core.running and self.core.last_k >= 0:
-            held = self.safe_output if self.deactivate_safe_output else self.rt.last_u
+            held = self.safe_output if self.deactivate_safe_output else self.law.last_u
             self._held = held
             self.core.silent(held)
             if self.deactivate_safe_output:
@@ -783,9 +530,8 @@ class ControllerNode(LifecycleNode):
         self._configured = False
         self.core = Controller(self.scenario, self.te, self._limits, self._history_samples)
         self.core.law_name = self.get_parameter('law').value
-        self.design_id, self.version, self.verdicts = '', 0, {}
-        self._verdict_logged = None
-        self.gate = validation.SampleGate(self.gate.window)
+        self.design.reset()
+        self.intake.reset()
         self.get_logger().info('cleaned up: no laws')
         return TransitionCallbackReturn.SUCCESS
 
@@ -794,39 +540,6 @@ class ControllerNode(LifecycleNode):
             self.on_deactivate(state)
         self._configured = False
         return TransitionCallbackReturn.SUCCESS
-
-    def _keep_verdicts(self, got):
-        """The verdicts served with a design (JSON text per law), then the log line."""
-        self.verdicts = {}
-        for n in LAW_NAMES:
-            text = got.get(verdict_name(n))
-            if isinstance(text, str):
-                try:
-                    self.verdicts[n] = json.loads(text)
-                except ValueError:
-                    pass
-        self._log_verdict()
-
-    def _log_verdict(self):
-        """Log the running law's verdict once per design and law (what an engineer checks
-        before activating a law on a rig)."""
-        v = self.verdicts.get(self.law_name)
-        key = (self.design_id, self.law_name)
-        if v is None or not self._configured or key == self._verdict_logged:
-            return
-        self._verdict_logged = key
-        log = self.get_logger().info if v.get('spec_met') else self.get_logger().warning
-        log(f'verdict of {self.law_name}: {verdict_text(v)}')
-        for w in v.get('warnings', []):
-            self.get_logger().warning(f'verdict of {self.law_name}: {w}')
-
-    def _verdict_values(self):
-        v = self.verdicts.get(self.law_name)
-        if not v:
-            return {}
-        keys = ('spec_met', 'mixed_peak', 'gain_margin_db', 'phase_margin_deg',
-                'modulus_margin', 'disk_margin', 'disk_gain_margin_db', 'disk_phase_margin_deg')
-        return {f'verdict.{k}': v.get(k) for k in keys}
 
 
 def main(args=None):

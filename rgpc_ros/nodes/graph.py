@@ -33,7 +33,9 @@ def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeo
     there has matched ``publisher`` — a sample written before its writer matched a reader is
     never delivered to that reader.  Matching runs in the middleware's threads, so a short
     poll inside a callback is enough.  ``listeners_of``: every other node subscribing to that
-    topic (a recorder of the loop) must show a subscription on ``topic`` too.  A subscription
+    topic (a recorder of the loop) must show a subscription on ``topic`` too — but not the
+    other writers of ``topic`` (another commander listens to the measurement, not to the
+    commands: a take_over controller waited 10 s for it, its loop stalled).  A subscription
     whose QoS can never match the publisher's (:func:`can_match`) is not waited for.  Returns
     whether that was reached."""
     t_end = time.monotonic() + timeout
@@ -45,6 +47,7 @@ def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeo
             if peers_of else set()
         if listeners_of:
             want |= {full_name(i) for i in node.get_subscriptions_info_by_topic(listeners_of)} \
+                - {full_name(i) for i in node.get_publishers_info_by_topic(topic)} \
                 - {node.get_fully_qualified_name()}
         if (want <= have and publisher.get_subscription_count() >= len(subs)) \
                 or time.monotonic() > t_end:

@@ -3,8 +3,8 @@ protocol (doc/live-view.md; the server is :mod:`rgpc_ros.live`).
 
 Every topic of the graph whose name matches one of the ``topics`` regexes (whole name, as
 foxglove_bridge's ``topic_whitelist``) becomes a channel: encoding ``cdr``, schema ``ros2msg``
-with the recorder's schema text (:func:`rgpc_ros.core.recording.message_definition`), the
-messages forwarded as received, timestamped with the loop's time (:mod:`rgpc_ros.core.loop_time`,
+with the recorder's schema text (:func:`rgpc_ros.io.recording.message_definition`), the
+messages forwarded as received, timestamped with the loop's time (:mod:`rgpc_ros.io.loop_time`,
 also sent as the ``time`` capability).  The subscriptions are best-effort (the design's is
 transient local): a slow viewer can never make a loop publisher wait.
 
@@ -27,8 +27,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import ParameterType, ParameterValue
 
-from ..core.loop_time import LoopClock
-from ..core.recording import RecordingError, message_definition
+from ..io.loop_time import LoopClock
+from ..io.recording import RecordingError, message_definition
 from ..interface import DIAGNOSTICS, LATCHED_TOPICS
 from ..live import DEFAULT_ADDRESS, DEFAULT_BACKLOG, DEFAULT_PORT, LiveServer
 from . import parameters, runtime

@@ -40,6 +40,7 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Duration
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -84,6 +85,11 @@ HOLD_MEAN_SECONDS = 1.0
 LOG_WINDOW = 10_000
 #: wall seconds between the plant's checks of a held foreign command (lock-step)
 CLAIM_POLL = 0.1
+#: lock-step: wall seconds between tries of a sample the middleware refused to publish (a
+#: reliable keep-all reader that takes nothing — a frozen peer, a subscriber blocked in its
+#: callback — fills the writer's history, and a publish then fails after blocking 0.1 s: the
+#: plant died of that; now it retries the sample until the reader takes again)
+PUBLISH_RETRY = 0.05
 #: wall seconds the finished plant waits for its last messages to be acknowledged
 FINAL_ACK_TIMEOUT = 2.0
 
@@ -102,16 +108,22 @@ class PlantNode(Node):
 
     def __init__(self, name='plant', **kwargs):
         super().__init__(name, **kwargs)
-        p = parameters.shared_params(self, _SHARED)
+        window = self._declare_parameters(parameters.shared_params(self, _SHARED))
+        self._create_endpoints()
+        self._start_state(window)
+
+    def _declare_parameters(self, p):
+        """The node's parameters (and the shared ones, ``p``) into attributes; returns how
+        many samples the log keeps."""
         param = parameters.node_param
         self.mode = param(self, 'mode', 'lock_step', 'lock_step or real_time',
-                      ('lock_step', 'real_time'))
+                          ('lock_step', 'real_time'))
         steps = param(self, 'steps', 0,
-                  'samples to run; 0 = scenario.duration/Te + 1, −1 = for ever')
+                      'samples to run; 0 = scenario.duration/Te + 1, −1 = for ever')
         self.use_dist = param(self, 'use_disturbance', True,
-                          'wait for d, η from disturbance_node (false: d = η = 0)')
+                              'wait for d, η from disturbance_node (false: d = η = 0)')
         tick = int(param(self, 'tick_every', 0, 'samples between /rgpc/tick messages (keep it '
-                     'below the disturbance window); 0 = 50'))
+                         'below the disturbance window); 0 = 50'))
         clock = int(param(self, 'clock_every', 0, 'lock-step: samples between /clock messages '
                           '(the loop\'s time); 0 = 1 (every sample)'))
         self.command_timeout = float(param(
@@ -125,7 +137,7 @@ class PlantNode(Node):
         self.safe_output = float(param(self, 'safe_output', 0.0, 'real time: the command '
                                        'after command_timeout with timeout_action safe_output'))
         self.diag_period = parameters.diagnostics_period(self, p['plant.te'])
-        self.rt_priority = parameters.realtime_priority(self)
+        self.realtime_priority = parameters.realtime_priority(self)
         self.nan_samples = {int(k) for k in param(
             self, 'nan_samples', [-1], 'fault injection: samples whose measured output is NaN '
             '(a sensor dropout)') if k >= 0}
@@ -155,9 +167,11 @@ class PlantNode(Node):
         self.tick_every = tick if tick > 0 else TICK_EVERY
         self.clock_every = clock if clock > 0 else CLOCK_EVERY
         self.sim = ZOHSimulator(ContinuousPlant.from_params(p), self.te)
-        window = log_window if log_window > 0 else (
+        return log_window if log_window > 0 else (
             self.n_steps if self.n_steps >= 0 else LOG_WINDOW)
 
+    def _create_endpoints(self):
+        """Publishers and subscriptions of the loop's topics, the command claim."""
         self.pub_meas = self.create_publisher(JointState, MEASUREMENT,
                                               loop_qos(self.mode, reader=False))
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
@@ -174,6 +188,8 @@ class PlantNode(Node):
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
                                                  WINDOW_QOS)
 
+    def _start_state(self, window):
+        """The run's state before sample 0 (the log keeps ``window`` samples), its timers."""
         self.k = 0
         self.u = 0.0                 # command held by the actuator
         self.dist = {}               # sample → (d, η), at most DISTURBANCE_AHEAD_MAX ahead
@@ -181,12 +197,15 @@ class PlantNode(Node):
         self.refusals = Refusals()
         self._diag_sent = {}
         # starting | await_disturbance | await_command (lock-step) | running (real time) | done
+        # | failed (a peer never came: the run did not start)
         self.state = 'starting'
         self.log = deque(maxlen=window)    # (k, y_measured, y, u), the last ``window``
         self.stats = {'late_commands': 0, 'open_loop_samples': 0, 'missed_commands': 0,
                       'command_timeouts': 0, 'bad_commands': 0, 'missing_disturbance': 0,
+                      'publish_failures': 0,
                       'periods': deque(maxlen=window)}
         self._pending_y = None
+        self._unsent = []            # lock-step: (publisher, message, topic) still to go out
         self._latest_cmd = None      # (k, u) received in real time
         self._last_cmd_wall = time.monotonic()
         self._timed_out = False      # real time: past command_timeout, until a command is on time
@@ -198,6 +217,7 @@ class PlantNode(Node):
             self.create_timer(min(0.1, self.command_timeout / 4), self._check_timeout)
         if self.mode == 'lock_step':
             self.create_timer(CLAIM_POLL, self._check_held_foreign)
+            self.create_timer(PUBLISH_RETRY, self._maybe_measure)
         self._last_wait_log = time.monotonic()
         self._start_report_at = -math.inf
         self._wait_t0 = time.monotonic()
@@ -246,9 +266,6 @@ class PlantNode(Node):
                 missing.append(f'{node} (subscription on {", ".join(lacking)})')
         return missing
 
-    def peers_ready(self):
-        return not self.missing_peers()
-
     def _try_start(self):
         if self.state != 'starting':
             return
@@ -281,7 +298,7 @@ class PlantNode(Node):
         if self.mode == 'lock_step':
             self._begin_sample()
         else:
-            note = runtime.prepare_real_time(self.rt_priority)
+            note = runtime.prepare_real_time(self.realtime_priority)
             if note:
                 self.get_logger().info(note)
             self._last_cmd_wall = time.monotonic()
@@ -290,24 +307,51 @@ class PlantNode(Node):
 
     def _begin_sample(self):
         k = self.k
+        self._unsent = []
         if k % self.clock_every == 0:
             interface.set_stamp(self._clock_msg.clock, k, self.te)
-            self.pub_clock.publish(self._clock_msg)
+            self._unsent.append((self.pub_clock, self._clock_msg, CLOCK))
         if k % self.tick_every == 0:
-            self._tick()
+            self._unsent.append((self.pub_tick, self._tick_message(), TICK))
         self.state = 'await_disturbance'
         self._maybe_measure()
 
     def _maybe_measure(self):
+        """Lock-step: sample k's /clock and tick, then — once its disturbance is there — its
+        measurement.  What the middleware refuses is tried again every PUBLISH_RETRY s (the
+        retry timer), in order, so no reader misses a sample and no peer stalls the plant for
+        good."""
         if self.state != 'await_disturbance':
             return
+        while self._unsent:
+            if not self._publish(*self._unsent[0]):
+                return
+            self._unsent.pop(0)
         if self.use_dist and self.k not in self.dist:
             return
-        d, eta = self.dist.pop(self.k, (0.0, 0.0))
-        self._publish_measurement(d, eta)
+        d, eta = self.dist.get(self.k, (0.0, 0.0))
+        if not self._publish_measurement(d, eta):
+            return
+        self.dist.pop(self.k, None)
         self._sample_done()
         self.state = 'await_command'
         self._last_cmd_wall = time.monotonic()
+
+    def _publish(self, pub, msg, topic):
+        """Publish; False when the middleware refuses (counted as ``publish_failures``,
+        logged throttled) — never raised: a peer that takes nothing must not kill the plant."""
+        try:
+            pub.publish(msg)
+            return True
+        except _rclpy.RCLError as exc:
+            self.stats['publish_failures'] += 1
+            self.get_logger().warning(
+                f'could not publish {topic} for sample {self.k} ({exc}); a reliable reader '
+                f'takes nothing? retrying (total {self.stats["publish_failures"]})'
+                if self.mode == 'lock_step' else
+                f'could not publish {topic} for sample {self.k} ({exc}): sample lost (total '
+                f'{self.stats["publish_failures"]})', throttle_duration_sec=2.0)
+            return False
 
     def _publish_measurement(self, d, eta):
         y = self.sim.output() + d
@@ -315,8 +359,8 @@ class PlantNode(Node):
         self._pending_y = (ym, y)
         sec, nanosec = interface.stamp_parts(self.k, self.te)
         # effort: the command the actuator holds, u(k − 1)
-        self.pub_meas.publish(wire.MEASUREMENT_LAYOUT.pack(sec, nanosec, position=(ym, y),
-                                                     effort=(self.u, self.u)))
+        return self._publish(self.pub_meas, wire.MEASUREMENT_LAYOUT.pack(
+            sec, nanosec, position=(ym, y), effort=(self.u, self.u)), MEASUREMENT)
 
     # -- what comes in -------------------------------------------------------------------------
     def _stamp(self, msg):
@@ -512,7 +556,7 @@ class PlantNode(Node):
             self._finish()
             return
         if self.k % self.tick_every == 0:
-            self._tick()
+            self._publish(self.pub_tick, self._tick_message(), TICK)
         d, eta = (0.0, 0.0)
         if self.use_dist:
             if self.k in self.dist:
@@ -549,11 +593,11 @@ class PlantNode(Node):
                                       f'({self.timeout_action})')
 
     # -- what goes out -------------------------------------------------------------------------
-    def _tick(self):
+    def _tick_message(self):
         msg = self._tick_msg
         interface.set_stamp(msg.stamp, self.k, self.te)
         msg.frame_id = str(self.k)
-        self.pub_tick.publish(msg)
+        return msg
 
     def _sample_done(self):
         if self.k % self.diag_period == 0 and self.k > 0:
@@ -584,13 +628,15 @@ class PlantNode(Node):
         if second and changed:
             message += f'; second commander {", ".join(second)} refused'
         st = DiagnosticStatus(level=DiagnosticStatus.WARN if changed else DiagnosticStatus.OK,
-                              name='rgpc/plant', hardware_id='actuator', message=message)
+                              name=interface.PLANT_STATUS, hardware_id='actuator',
+                              message=message)
         extra = {'mode': self.mode, 'state': self.state,
-                 'commander': self.claim.holder or '', 'second_commanders': ' '.join(second)}
+                 interface.PLANT_HOLDER_KEY: self.claim.holder or '',
+                 'second_commanders': ' '.join(second)}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in {**extra, **counts}.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = interface.stamp_of(self.k, self.te)
-        self.pub_diag.publish(arr)
+        self._publish(self.pub_diag, arr, DIAGNOSTICS)
 
     def _finish(self):
         if self.state != 'done':

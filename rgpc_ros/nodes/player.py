@@ -21,7 +21,7 @@ import time
 from rclpy.node import Node
 
 from .. import interface
-from ..core.recording import read_messages
+from ..io.recording import read_messages
 from ..interface import PARAMETER_EVENTS
 from . import parameters, runtime
 from .qos import offered_is_latched, qos_for

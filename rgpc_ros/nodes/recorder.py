@@ -1,4 +1,4 @@
-"""recorder_node: records the loop's topics to MCAP (see :mod:`rgpc_ros.core.recording`).
+"""recorder_node: records the loop's topics to MCAP (see :mod:`rgpc_ros.io.recording`).
 
 Messages are taken serialized (raw CDR) and written as they are: log time = receive time
 (wall clock, ns), publish time = the sample stamp carried by the message.  Default topics:
@@ -43,10 +43,10 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from ..core.config import FIELD_BY_NAME
-from ..core.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
-from ..core.recording import merge_bag_metadata, stamp_ns_of_cdr, write_bag_metadata
-from ..core.loop_time import CLOCK_TOPICS
-from ..interface import (CLOCK, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMENT,
+from ..io.recording import McapRecorder, RecordingError, qos_yaml, run_metadata
+from ..io.recording import merge_bag_metadata, stamp_ns_of_cdr, write_bag_metadata
+from ..io.loop_time import CLOCK_TOPICS
+from ..interface import (CLOCK, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMENT, PLANT_STATUS,
                          STAMPED_TYPES, TICK, TOPIC_TYPES)
 from . import parameters, runtime
 from .qos import qos_for
@@ -205,7 +205,7 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 - not a DiagnosticArray we can read: not the plant's
             return
         for st in arr.status:
-            if st.name == 'rgpc/plant' and any(kv.key == 'state' and kv.value == 'done'
+            if st.name == PLANT_STATUS and any(kv.key == 'state' and kv.value == 'done'
                                                for kv in st.values):
                 self.run_complete = True
                 if self.stop_after_run:

@@ -1,5 +1,5 @@
 """The recorder's snapshot mode (README → doc/live-view.md "Snapshots"): the node side of
-:mod:`rgpc_ros.core.snapshot` — its parameters, the ``~/snapshot`` service (std_srvs/Trigger)
+:mod:`rgpc_ros.io.snapshot` — its parameters, the ``~/snapshot`` service (std_srvs/Trigger)
 and the trigger on a diagnostics fault.  The recorder calls four hooks: :meth:`Snapshots.attach`,
 :meth:`~Snapshots.add_topic`, :meth:`~Snapshots.take` and :meth:`~Snapshots.close`.
 
@@ -15,8 +15,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
-from ..core.recording import RecordingError
-from ..core.snapshot import FAULT_COUNTERS, FaultWatch, SnapshotBuffer
+from ..io.recording import RecordingError
+from ..io.snapshot import FAULT_COUNTERS, FaultWatch, SnapshotBuffer
 from ..interface import DIAGNOSTICS
 from . import parameters
 

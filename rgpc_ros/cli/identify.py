@@ -2,7 +2,7 @@
 a discrete model, its validation, continuous equivalent, uncertainty band and a proposed W3
 from a recorded identification experiment (method: :mod:`rgpc_ros.core.identify`).
 
-The recording is read by the one reader (:func:`rgpc_ros.core.replay.load_run`, mapping
+The recording is read by the one reader (:func:`rgpc_ros.io.replay.load_run`, mapping
 options shared with ``rgpc replay``; doc/recordings.md): u(k) = the applied command, y(k) =
 the measured output and, in closed loop, the reference w(k).  What the experiment was is said,
 never assumed: the recording's ``rgpc`` record (``scenario.excitation.*``), else
@@ -19,7 +19,7 @@ __all__ = ['add_parser', 'cmd_identify', 'data_from_run', 'experiment_of']
 
 
 def add_parser(sub):
-    from .replay_cli import add_mapping_arguments
+    from .replay import add_mapping_arguments
     r = sub.add_parser('identify', help='identify the plant and propose W3 from a recorded '
                        'identification experiment')
     r.add_argument('run', help='recording (.mcap file or rosbag2 directory) of an '
@@ -85,9 +85,9 @@ def experiment_of(run, loop=None, params=None):
 
 
 def data_from_run(run, loop=None, params=None):
-    """:class:`~rgpc_ros.core.identify.IdData` from a :class:`~rgpc_ros.core.replay.Run`;
+    """:class:`~rgpc_ros.core.identify.IdData` from a :class:`~rgpc_ros.io.replay.Run`;
     IdentificationError for lost samples (gaps in the run, not a late start)."""
-    from .core.identify import IdData, IdentificationError
+    from ..core.identify import IdData, IdentificationError
     s = run.signals
     te = run.te
     k = np.rint(s.t / te).astype(np.int64) - run.first_k
@@ -113,10 +113,10 @@ def data_from_run(run, loop=None, params=None):
 
 
 def cmd_identify(args, out):
-    from .core.config import load_yaml, validate
-    from .core.errors import RgpcError
-    from .core.identify import identify, parameter_yaml
-    from .replay_cli import describe, load_from_args, run_document
+    from ..core.config import load_yaml, validate
+    from ..core.errors import RgpcError
+    from ..core.identify import identify, parameter_yaml
+    from .replay import describe, load_from_args, run_document
     run = load_from_args(args.run, args)
     user = validate(load_yaml(args.params)) if args.params else None
     data = data_from_run(run, args.loop, user)
@@ -140,7 +140,7 @@ def cmd_identify(args, out):
             raise RgpcError(f'--out {args.out}: cannot write ({exc.strerror})') from exc
         doc['out'] = args.out
     if args.report:
-        from .core.identify_report import write_report
+        from ..core.identify_report import write_report
         doc['report'] = write_report(ident, base, recorded, args.report, args.run)
     if args.json:
         return doc

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from .errors import RgpcError
+from ..core.errors import RgpcError
 
 __all__ = ['RecordingError', 'message_definition', 'msg_dependencies', 'type_hash', 'qos_yaml',
            'McapRecorder', 'read_messages', 'ReadResult', 'RecordingReader', 'recording_files',

@@ -2,9 +2,9 @@
 
 rosbag2's snapshot mode (and what rosbag2 issue 900 asks of it): the recorder keeps the last
 ``seconds`` of every recorded topic in memory and, when triggered, writes them plus ``after``
-seconds more to a new MCAP file (:class:`rgpc_ros.core.recording.McapRecorder`: the same schemas,
+seconds more to a new MCAP file (:class:`rgpc_ros.io.recording.McapRecorder`: the same schemas,
 channels and metadata as every other recording).  Times are the loop's (the sample stamps,
-:class:`rgpc_ros.core.loop_time.LoopClock`), so the window is counted in samples whatever the
+:class:`rgpc_ros.io.loop_time.LoopClock`), so the window is counted in samples whatever the
 wall clock does (lock-step runs faster than real time).
 
 :class:`FaultWatch` decides which diagnostics report is a fault: a status at WARN or worse,
@@ -21,7 +21,7 @@ from .recording import McapRecorder
 
 __all__ = ['FAULT_COUNTERS', 'RETAIN_MARGIN', 'SnapshotBuffer', 'FaultWatch']
 
-#: diagnostics counters whose increase is a fault (plant and controller, README "Faults")
+#: diagnostics counters whose increase is a fault (plant and controller, doc/faults.md)
 FAULT_COUNTERS = ('bad_measurements', 'missed_measurements', 'late_commands',
                   'missed_commands', 'bad_commands', 'missing_disturbance', 'plant_silent')
 #: loop seconds kept beyond ``seconds``: a fault is reported up to a diagnostics period after

@@ -3,17 +3,16 @@ figures rebuilt from a recording alone (an MCAP file or a rosbag2 directory, thi
 or a rig's: see doc/recordings.md), without ROS running.
 
 The mapping options (:func:`add_mapping_arguments`) are shared with ``rgpc identify``: both
-read the recording through the one reader, :func:`rgpc_ros.core.replay.load_run`."""
+read the recording through the one reader, :func:`rgpc_ros.io.replay.load_run`."""
 
-import os
 
 __all__ = ['add_parser', 'cmd_replay', 'add_mapping_arguments', 'load_from_args']
 
 
 def add_mapping_arguments(r):
     """Where the loop's signals are in a recording, Te, and which run (replay and identify)."""
-    from .core.replay import JITTER_LIMIT, STATE_INTERFACES
-    from .interface import COMMAND, MEASUREMENT
+    from ..io.replay import JITTER_LIMIT, STATE_INTERFACES
+    from ..interface import COMMAND, MEASUREMENT
     g = r.add_argument_group('recording', 'where the loop is in the recording (defaults: '
                              "this package's topics)")
     g.add_argument('--measurement', metavar='TOPIC[:JOINT]', default=MEASUREMENT,
@@ -36,9 +35,9 @@ def add_mapping_arguments(r):
 
 
 def load_from_args(path, args):
-    """:func:`~rgpc_ros.core.replay.load_run` with the mapping options of ``args``."""
-    from .core.errors import RgpcError
-    from .core.replay import LoopMapping, Source, load_run
+    """:func:`~rgpc_ros.io.replay.load_run` with the mapping options of ``args``."""
+    from ..core.errors import RgpcError
+    from ..io.replay import LoopMapping, Source, load_run
     try:
         mp = LoopMapping(measurement=Source.parse(args.measurement),
                          command=Source.parse(args.command),
@@ -81,9 +80,8 @@ def add_parser(sub):
 
 
 def cmd_replay(args, out):
-    from .core.errors import RgpcError
-    from .core.replay import compare_runs
-    from .core.report import table1_markdown, time_figures
+    from ..io.replay import compare_runs
+    from ..core.report import report_directory, table1_markdown, time_figures, write_page
     a = load_from_args(args.run, args)
     runs = {_label(a, 'A'): a}
     if args.against:
@@ -103,21 +101,15 @@ def cmd_replay(args, out):
         doc['comparison'] = {k: {'a': v[0], 'b': v[1], 'b_minus_a': v[2]}
                              for k, v in compare_runs(ra, rb).items()}
     if args.report:
-        try:
-            os.makedirs(args.report, exist_ok=True)
-        except OSError as exc:
-            raise RgpcError(f'--report {args.report}: cannot create ({exc.strerror})') from exc
+        report_directory(args.report, '--report')
         figs = time_figures({n: r.signals for n, r in runs.items()}, args.report)
         md = ['# rgpc replay', ''] + [f'- {n}: `{r.path}` ({r.samples} of {r.expected} '
                                       f'samples used; gaps: {r.gap_text()})'
                                       + (f' — {r.note}' if r.note else '')
                                       + ''.join(f'; {x}' for x in r.notes)
                                       for n, r in runs.items()]
-        md += ['', table1_markdown(metrics), ''] + [f'![{os.path.basename(f)}]'
-                                                     f'({os.path.basename(f)})' for f in figs]
-        with open(os.path.join(args.report, 'report.md'), 'w', encoding='utf-8') as fh:
-            fh.write('\n'.join(md) + '\n')
-        doc['report'] = os.path.join(args.report, 'report.md')
+        md += ['', table1_markdown(metrics)]
+        doc['report'] = write_page(args.report, md, figs, heading=None)
     if args.json:
         return doc
     for name, r in runs.items():

@@ -1,9 +1,9 @@
 """The one reader of loop signals: any recording (this package's, a rig's) → a run's samples.
 
 Used by ``rgpc replay``, ``rgpc identify`` and the demo's report.  It reads an MCAP file or a
-rosbag2 directory (:class:`~rgpc_ros.core.recording.RecordingReader`, streaming), takes the
+rosbag2 directory (:class:`~rgpc_ros.io.recording.RecordingReader`, streaming), takes the
 loop's signals from the topics a :class:`LoopMapping` names — by default this package's
-layout (README "Topics, services and parameters"): ``/rgpc/measurement`` JointState
+layout (doc/ros-interface.md): ``/rgpc/measurement`` JointState
 (``actuator_measured`` y + η, ``actuator_true`` y, effort = the command the plant held,
 u(k − 1)), ``/rgpc/command`` JointState (``actuator``: position w(k), effort u(k)) — or a
 rig's: ``/joint_states`` (one joint of several, any state interface), a controller's
@@ -43,11 +43,11 @@ import numpy as np
 
 from ..interface import (ACTUATOR, CLOCK, COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME,
                          MEASUREMENT, Y_MEASURED, Y_TRUE)
-from .config import validate
-from .design import scenario_from
-from .errors import RgpcError
+from ..core.config import validate
+from ..core.design import scenario_from
+from ..core.errors import RgpcError
 from .recording import RecordingReader, stamp_ns_of_cdr
-from .simulate import Signals, table1_metrics
+from ..core.simulate import Signals, table1_metrics
 
 __all__ = ['Run', 'Segment', 'LoopMapping', 'Source', 'load_run', 'compare_runs',
            'JITTER_LIMIT', 'TE_TOLERANCE', 'STATE_INTERFACES']
@@ -586,7 +586,12 @@ def load_run(path, mapping=None, te=None, segment=None):
     sampling period when the recording has no ``rgpc`` record, ``segment`` picks a run
     (1-based; default the last).  RgpcError, one line, when the recording cannot give the
     loop's samples: no loop topics, a mapping that matches nothing, Te not determinable or
-    contradicted by the stamps, jitter beyond :data:`JITTER_LIMIT`."""
+    contradicted by the stamps, jitter beyond :data:`JITTER_LIMIT`.
+
+    The stages: the messages of the mapping's topics (:func:`_read`), the run picked
+    (:func:`_segments`), Te (:func:`_sample_period`), the measurement's sample grid
+    (:func:`_measurement_grid`), the other roles placed on it (:func:`_place_roles`), one
+    value per sample (:func:`_by_sample`, :func:`_commands_by_sample`), the signals."""
     mp = mapping or LoopMapping()
     if te is not None and not (np.isfinite(te) and te > 0):
         raise RgpcError(f'--te {te}: expected a positive number of seconds')
@@ -594,26 +599,12 @@ def load_run(path, mapping=None, te=None, segment=None):
     series, laws = _read(reader, mp)
     params, meta = _record(reader, path)
     has_record = params is not None
-    for role, src in (('measurement', mp.measurement), ('command', mp.command),
-                      ('reference', mp.reference)):
-        if src is None:
-            continue
-        ser = series[role]
-        if ser.stamp:
-            continue
-        if src.topic not in reader.channels:
-            raise RgpcError(f'{path}: no loop topics: {src.topic} is not in the recording '
-                            f'(topics: {_inventory(reader)}); map yours with --measurement '
-                            'TOPIC[:JOINT] --command TOPIC[:JOINT|INDEX]'
-                            + (f' ({reader.note})' if reader.note else ''))
-        raise RgpcError(f'{path}: no matching {role} samples: ' +
-                        (ser.reason or f'{src.topic} holds no messages'))
+    _require_samples(path, reader, mp, series)
     segs = _segments(series)
     pick = len(segs) if segment is None else int(segment)
     if not 1 <= pick <= len(segs):
         raise RgpcError(f'--run {segment}: the recording holds {len(segs)} run(s)')
-    seg = segs[pick - 1]
-    lo, hi = seg.window
+    lo, hi = segs[pick - 1].window
     notes = []
     if len(segs) > 1:
         notes.append(f'the recording holds {len(segs)} runs (a plant restarted: stamps went '
@@ -622,154 +613,43 @@ def load_run(path, mapping=None, te=None, segment=None):
     sel = {r: (np.array(s.log, np.int64) >= lo) & (np.array(s.log, np.int64) < hi)
            if s.log else np.zeros(0, bool) for r, s in series.items()}
     ms, ml = series['measurement'].arrays(sel['measurement'])
-    midx = np.flatnonzero(sel['measurement'])
-    stamped = ms >= 0
-    # Te
-    te_rec = params['plant.te'] if has_record else None
-    te_inf, steps = _te_from_stamps(ms[stamped] if stamped.sum() >= 3 else ml)
-    src_name = f'{mp.measurement.topic} ' + ('stamps' if stamped.sum() >= 3 else
-                                             'receive times')
-    given = [(v, n) for v, n in ((te_rec, "the recording's rgpc record"), (te, '--te'))
-             if v is not None]
-    for v, n in given:
-        if te_inf is not None and abs(te_inf - v) > TE_TOLERANCE * v:
-            raise RgpcError(f'{path}: Te: {n} says {v:g} s but the {src_name} are '
-                            f'{te_inf:g} s apart (median of {steps} steps); give the right '
-                            '--te or check the recording')
-    if given:
-        te_used, te_source = (te, '--te') if te is not None else (te_rec, 'rgpc record')
-    elif te_inf is not None:
-        te_used, te_source = te_inf, f'inferred from the {src_name}'
-    else:
-        raise RgpcError(f'{path}: Te not determinable: {mp.measurement.topic} has {steps + 1} '
-                        'distinct stamp(s) in this run; give --te SECONDS')
-    # the measurement's grid
-    key = np.where(stamped, ms, ml)
-    first = int(key.min())
-    x = (key - first).astype(float) / (te_used * _NS)
-    phi = _phase(x)
-    origin = first + int(round(phi * te_used * _NS))
-    loop_time = has_record and first / (te_used * _NS) <= (
-        params['scenario.duration'] / te_used + 1)
-    if loop_time:
-        origin = 0
-    mk, mdev = _place_stamped(key, origin, te_used)
-    jitter = {'measurement': _jitter_check(path, 'measurement', mdev, te_used,
-                                           'stamps' if stamped.all() else 'receive times')}
-    # commands and reference
-    placed = {}
-    phases = {}
-    for role in ('command', 'reference'):
-        ser = series[role]
-        if not ser.stamp:
-            continue
-        s, lg = ser.arrays(sel[role])
-        if not len(s):
-            continue
-        k = np.zeros(len(s), np.int64)
-        dev = np.zeros(len(s))
-        st = s >= 0
-        if st.any():
-            k[st], dev[st] = _place_stamped(s[st], origin, te_used)
-        if (~st).any():
-            k[~st], dev[~st], phases[role] = _place_by_log(lg[~st], ml, mk, te_used)
-        jitter[role] = _jitter_check(path, role, dev, te_used,
-                                     'stamps' if st.all() else 'receive times')
-        placed[role] = _Placed(k, np.flatnonzero(sel[role]), dev)
+    te_used, te_source = _sample_period(path, mp, ms, ml,
+                                        params['plant.te'] if has_record else None, te)
+    grid = _measurement_grid(path, ms, ml, te_used,
+                             params['scenario.duration'] if has_record else None)
+    placed, phases, jitter = _place_roles(path, series, sel, grid, ml, te_used)
+    jitter = {'measurement': grid.jitter, **jitter}
     if 'command' not in placed:
         raise RgpcError(f'{path}: no command samples in run {pick}')
-    # align: k of the file from its first sample (0 unless the stamps are the loop's time)
-    ck = placed['command'].k
-    k_first = int(min(mk.min(), ck.min())) if not loop_time else 0
-    if loop_time and min(mk.min(), ck.min()) > 0:
-        notes.append(f'the recording starts at sample {int(min(mk.min(), ck.min()))} '
-                     f'(stamp {first / _NS:g} s of the loop): the samples before it are not '
-                     'in the file (not counted as missing)')
-        k_first = int(min(mk.min(), ck.min()))
-    elif not loop_time and first > 0:
-        notes.append(f'samples indexed from the first stamp ({first / _NS:.9g} s)')
-    # per-sample values: the measurement (first kept), the command(s)
-    mvals = series['measurement'].values
-    meas = {}
-    dup_meas = 0
-    for k, i in zip(mk.tolist(), midx.tolist()):
-        if k in meas:
-            dup_meas += 1
-            continue
-        meas[k] = mvals[i]
+    mk, ck, loop_time = grid.k, placed['command'].k, grid.loop_time
+    k_first = _first_sample(grid, ck, notes)
+    meas, dup_meas = _by_sample(mk, np.flatnonzero(sel['measurement']),
+                                series['measurement'].values)
     if dup_meas:
         notes.append(f'{dup_meas} measurement(s) for a sample already measured (kept the '
                      'first)')
-    cvals = series['command'].values
-    cmds = {}
-    for k, i in zip(ck.tolist(), placed['command'].idx.tolist()):
-        cmds.setdefault(k, []).append(cvals[i])
-    double = sum(1 for v in cmds.values() if len(v) > 1)
-    replaced = 0
-    applied_known = mp.rgpc_measurement
-    chosen = {}
-    for k, lst in cmds.items():
-        nxt = meas.get(k + 1)
-        ua = nxt[2] if (applied_known and nxt is not None) else math.nan
-        if math.isfinite(ua):
-            best = min(lst, key=lambda c: abs(c[0] - ua))
-            if abs(best[0] - ua) > 1e-9 * max(1.0, abs(ua)):
-                replaced += 1
-            chosen[k] = (ua, best[1])
-        else:
-            chosen[k] = lst[0]
+    chosen, double, replaced = _commands_by_sample(placed['command'], series['command'].values,
+                                                   meas, mp.rgpc_measurement)
     if double:
         notes.append(f'two commands for {double} sample(s): two controllers publishing?'
-                     + ('' if applied_known else ' (kept the first received)'))
+                     + ('' if mp.rgpc_measurement else ' (kept the first received)'))
     if replaced:
         notes.append(f'the recorded command disagrees with the applied one (measurement '
                      f'effort, u(k) held at k + 1) at {replaced} sample(s): using the applied')
-    # reference
     ref = None
     if 'reference' in placed:
-        rv = series['reference'].values
-        ref = {}
-        for k, i in zip(placed['reference'].k.tolist(), placed['reference'].idx.tolist()):
-            ref.setdefault(k, rv[i])
-    # disturbance windows (rgpc layout)
-    dist = {}
-    dser = series['disturbance']
-    if dser.stamp:
-        ds, _dl = dser.arrays(sel['disturbance'])
-        dk, _ = _place_stamped(ds, origin, te_used) if len(ds) else (np.zeros(0, int), None)
-        for k, i in zip(dk.tolist(), np.flatnonzero(sel['disturbance']).tolist()):
-            for j, pair in enumerate(dser.values[i]):
-                dist.setdefault(k + j, pair)
-    # the samples
+        ref, _ = _by_sample(placed['reference'].k, placed['reference'].idx,
+                            series['reference'].values)
+    dist = _disturbance_by_sample(series['disturbance'], sel['disturbance'], grid.origin,
+                                  te_used)
     ks = np.array(sorted(k for k in meas if k in chosen), np.int64)
     planned = (int(round(params['scenario.duration'] / te_used)) + 1) if has_record else 0
-    last = int(max(mk.max(), ck.max()))
-    end = max(planned, last + 1) if loop_time else last + 1
-    expected = end - k_first
-    pm = np.unique(mk)
-    pc = np.unique(ck)
-    missing = {'measurement': _ranges_of(pm, k_first, end),
-               'command': _ranges_of(pc, k_first, end)}
-    if ref is not None:
-        missing['reference'] = _ranges_of(np.unique(placed['reference'].k), k_first, end)
+    expected, missing = _missing(placed, mk, k_first, planned if loop_time else 0)
     if not len(ks):
         raise RgpcError(f'{path}: no matching measurement/command samples in the recording '
                         f'({reader.note or "topics: " + _inventory(reader)})')
-    ym = np.array([meas[k][0] for k in ks.tolist()])
-    yt = np.array([meas[k][1] for k in ks.tolist()])
-    y = yt if np.all(np.isfinite(yt)) else ym
-    u = np.array([chosen[k][0] for k in ks.tolist()])
-    if ref is not None:
-        w = np.array([ref.get(k, math.nan) for k in ks.tolist()])
-        ref_src = str(mp.reference)
-    else:
-        w = np.array([math.nan if chosen[k][1] is None else chosen[k][1]
-                      for k in ks.tolist()])
-        ref_src = f'{mp.command.topic} position' if np.isfinite(w).any() else 'none'
-    d = np.array([dist.get(k, (0.0, 0.0))[0] for k in ks.tolist()])
-    eta = np.array([dist.get(k, (0.0, 0.0))[1] for k in ks.tolist()])
-    k_t = ks if loop_time else ks - k_first
-    sig = Signals(t=k_t * te_used, w=w, y=y, ym=ym, u=u, d=d, eta=eta)
+    sig, ref_src = _signals(ks, meas, chosen, ref, dist, mp,
+                            ks if loop_time else ks - k_first, te_used)
     for role in ('measurement', 'command', 'reference'):
         if series[role].unmatched:
             notes.append(f'{series[role].unmatched} {role} message(s) did not match '
@@ -785,6 +665,196 @@ def load_run(path, mapping=None, te=None, segment=None):
                notes=notes, has_record=has_record, first_k=k_first - shift,
                double_commands=double, applied_replaced=replaced, reference=ref_src,
                mapping=mp, phases=phases)
+
+
+def _first_sample(grid, ck, notes):
+    """The file's first sample index: 0 when the stamps are the loop's time (its first
+    sample, with a note, when the recording starts later), else the first sample in it (the
+    run's k counted from there, with a note); ``ck``: the commands' samples."""
+    first_k = int(min(grid.k.min(), ck.min()))
+    if grid.loop_time and first_k > 0:
+        notes.append(f'the recording starts at sample {first_k} (stamp {grid.first / _NS:g} '
+                     's of the loop): the samples before it are not in the file (not counted '
+                     'as missing)')
+        return first_k
+    if not grid.loop_time and grid.first > 0:
+        notes.append(f'samples indexed from the first stamp ({grid.first / _NS:.9g} s)')
+    return first_k if not grid.loop_time else 0
+
+
+def _missing(placed, mk, k_first, planned):
+    """(samples expected, {role: [(first, end), …] missing}) from ``k_first`` to the later of
+    the last sample recorded and the ``planned`` end of the run (0: none planned)."""
+    end = max(planned, int(max(mk.max(), placed['command'].k.max())) + 1)
+    missing = {'measurement': _ranges_of(np.unique(mk), k_first, end),
+               'command': _ranges_of(np.unique(placed['command'].k), k_first, end)}
+    if 'reference' in placed:
+        missing['reference'] = _ranges_of(np.unique(placed['reference'].k), k_first, end)
+    return end - k_first, missing
+
+
+def _require_samples(path, reader, mp, series):
+    """RgpcError unless every role the mapping names has stamped messages: the topic is
+    not in the recording, or none of its messages matched."""
+    for role, src in (('measurement', mp.measurement), ('command', mp.command),
+                      ('reference', mp.reference)):
+        if src is None or series[role].stamp:
+            continue
+        if src.topic not in reader.channels:
+            raise RgpcError(f'{path}: no loop topics: {src.topic} is not in the recording '
+                            f'(topics: {_inventory(reader)}); map yours with --measurement '
+                            'TOPIC[:JOINT] --command TOPIC[:JOINT|INDEX]'
+                            + (f' ({reader.note})' if reader.note else ''))
+        raise RgpcError(f'{path}: no matching {role} samples: ' +
+                        (series[role].reason or f'{src.topic} holds no messages'))
+
+
+def _sample_period(path, mp, ms, ml, te_record, te_given):
+    """(Te [s], where it came from): ``te_given`` (--te) or the recording's record
+    ``te_record``, each checked against the measurement's stamps (or, with fewer than three
+    stamped, its receive times ``ml``), else inferred from them."""
+    stamped = ms >= 0
+    te_inf, steps = _te_from_stamps(ms[stamped] if stamped.sum() >= 3 else ml)
+    src_name = f'{mp.measurement.topic} ' + ('stamps' if stamped.sum() >= 3 else
+                                             'receive times')
+    given = [(v, n) for v, n in ((te_record, "the recording's rgpc record"),
+                                 (te_given, '--te')) if v is not None]
+    for v, n in given:
+        if te_inf is not None and abs(te_inf - v) > TE_TOLERANCE * v:
+            raise RgpcError(f'{path}: Te: {n} says {v:g} s but the {src_name} are '
+                            f'{te_inf:g} s apart (median of {steps} steps); give the right '
+                            '--te or check the recording')
+    if te_given is not None:
+        return te_given, '--te'
+    if te_record is not None:
+        return te_record, 'rgpc record'
+    if te_inf is not None:
+        return te_inf, f'inferred from the {src_name}'
+    raise RgpcError(f'{path}: Te not determinable: {mp.measurement.topic} has {steps + 1} '
+                    'distinct stamp(s) in this run; give --te SECONDS')
+
+
+@dataclass
+class _Grid:
+    """The measurement's samples: ``k`` per message, ``first`` stamp [ns], ``origin`` [ns] of
+    sample 0, ``loop_time`` (the stamps are the loop's k·Te), ``jitter`` (its check)."""
+
+    k: np.ndarray
+    first: int
+    origin: int
+    loop_time: bool
+    jitter: dict
+
+
+def _measurement_grid(path, ms, ml, te, duration):
+    """The sample grid the measurement's stamps (receive times where unstamped) lie on: its
+    phase fitted, or sample 0 at time 0 when the stamps are the loop's time (the recording
+    has a record, ``duration`` [s], and the stamps lie within the run)."""
+    stamped = ms >= 0
+    key = np.where(stamped, ms, ml)
+    first = int(key.min())
+    x = (key - first).astype(float) / (te * _NS)
+    origin = first + int(round(_phase(x) * te * _NS))
+    loop_time = duration is not None and first / (te * _NS) <= duration / te + 1
+    if loop_time:
+        origin = 0
+    k, dev = _place_stamped(key, origin, te)
+    jitter = _jitter_check(path, 'measurement', dev, te,
+                           'stamps' if stamped.all() else 'receive times')
+    return _Grid(k, first, origin, bool(loop_time), jitter)
+
+
+def _place_roles(path, series, sel, grid, ml, te):
+    """The command and reference messages on the measurement's grid: by stamp, or, with no
+    stamp (a Float64MultiArray), by receive time against the measurement's.  Returns
+    ({role: _Placed}, {role: phase of the receive-time placement}, {role: jitter check})."""
+    placed, phases, jitter = {}, {}, {}
+    for role in ('command', 'reference'):
+        ser = series[role]
+        if not ser.stamp:
+            continue
+        s, lg = ser.arrays(sel[role])
+        if not len(s):
+            continue
+        k = np.zeros(len(s), np.int64)
+        dev = np.zeros(len(s))
+        st = s >= 0
+        if st.any():
+            k[st], dev[st] = _place_stamped(s[st], grid.origin, te)
+        if (~st).any():
+            k[~st], dev[~st], phases[role] = _place_by_log(lg[~st], ml, grid.k, te)
+        jitter[role] = _jitter_check(path, role, dev, te,
+                                     'stamps' if st.all() else 'receive times')
+        placed[role] = _Placed(k, np.flatnonzero(sel[role]), dev)
+    return placed, phases, jitter
+
+
+def _by_sample(ks, idx, values):
+    """{k: value} of the messages ``idx`` placed at samples ``ks``, the first one kept per
+    sample, and how many were not (a second message for a sample)."""
+    out, dup = {}, 0
+    for k, i in zip(ks.tolist(), idx.tolist()):
+        if k in out:
+            dup += 1
+            continue
+        out[k] = values[i]
+    return out, dup
+
+
+def _commands_by_sample(placed, values, meas, applied_known):
+    """{k: (u, w)} of the commands: where the measurement reports the command the plant held
+    (``applied_known``: the rgpc layout, u(k) in the effort of measurement k + 1) that one,
+    and the recorded command nearest to it; else the first received.  Returns (that, how
+    many samples had two or more commands, at how many the recorded one was replaced)."""
+    cmds = {}
+    for k, i in zip(placed.k.tolist(), placed.idx.tolist()):
+        cmds.setdefault(k, []).append(values[i])
+    double = sum(1 for v in cmds.values() if len(v) > 1)
+    replaced = 0
+    chosen = {}
+    for k, lst in cmds.items():
+        nxt = meas.get(k + 1)
+        ua = nxt[2] if (applied_known and nxt is not None) else math.nan
+        if math.isfinite(ua):
+            best = min(lst, key=lambda c: abs(c[0] - ua))
+            if abs(best[0] - ua) > 1e-9 * max(1.0, abs(ua)):
+                replaced += 1
+            chosen[k] = (ua, best[1])
+        else:
+            chosen[k] = lst[0]
+    return chosen, double, replaced
+
+
+def _disturbance_by_sample(ser, sel, origin, te):
+    """{k: (d, η)} from the rgpc layout's disturbance windows (the first value per sample)."""
+    dist = {}
+    if not ser.stamp:
+        return dist
+    ds, _dl = ser.arrays(sel)
+    dk, _ = _place_stamped(ds, origin, te) if len(ds) else (np.zeros(0, int), None)
+    for k, i in zip(dk.tolist(), np.flatnonzero(sel).tolist()):
+        for j, pair in enumerate(ser.values[i]):
+            dist.setdefault(k + j, pair)
+    return dist
+
+
+def _signals(ks, meas, chosen, ref, dist, mp, k_t, te):
+    """The run's :class:`Signals` at the samples ``ks`` (time k_t·Te), and where its
+    reference came from: the mapping's reference topic, the command's position, or none."""
+    keys = ks.tolist()
+    ym = np.array([meas[k][0] for k in keys])
+    yt = np.array([meas[k][1] for k in keys])
+    y = yt if np.all(np.isfinite(yt)) else ym
+    u = np.array([chosen[k][0] for k in keys])
+    if ref is not None:
+        w = np.array([ref.get(k, math.nan) for k in keys])
+        ref_src = str(mp.reference)
+    else:
+        w = np.array([math.nan if chosen[k][1] is None else chosen[k][1] for k in keys])
+        ref_src = f'{mp.command.topic} position' if np.isfinite(w).any() else 'none'
+    d = np.array([dist.get(k, (0.0, 0.0))[0] for k in keys])
+    eta = np.array([dist.get(k, (0.0, 0.0))[1] for k in keys])
+    return Signals(t=k_t * te, w=w, y=y, ym=ym, u=u, d=d, eta=eta), ref_src
 
 
 def _counts(mp, series):

@@ -4,7 +4,9 @@ Every subcommand takes ``--params FILE`` (default: the shipped ``config/paper.ya
 ``--set name=value`` overrides (YAML values, e.g. ``--set gpc.n2=8``), and prints text or,
 with ``--json``, one JSON object (schema in doc/cli.md).  A user's mistake exits with code 2
 and one line on stderr; no traceback.  Anything unexpected (a bug) exits with code
-:data:`EXIT_INTERNAL` and one line naming the exception.
+:data:`EXIT_INTERNAL` and one line naming the exception.  The verbs with options of their
+own are modules of this package (:mod:`.replay`, :mod:`.identify`); :mod:`.demo` is the main
+job behind ``scripts/demo``.
 """
 
 import argparse
@@ -17,12 +19,12 @@ import warnings
 import numpy as np
 import yaml
 
-from .core.config import FIELDS, load_yaml, validate
-from .core.design import design_all, limits_from, scenario_from
-from .core.errors import RgpcError
-from .core.laws import LAW_NAMES
-from .core.simulate import simulate, table1_metrics
-from .paths import config_path
+from ..core.config import FIELDS, load_yaml, validate
+from ..core.design import design_all, limits_from, scenario_from
+from ..core.errors import RgpcError
+from ..core.laws import LAW_NAMES
+from ..core.simulate import simulate, table1_metrics
+from ..paths import config_path
 
 __all__ = ['main', 'config_arguments', 'flat_params', 'DEFAULT_PARAMS', 'EXIT_USER',
            'EXIT_INTERNAL']
@@ -109,7 +111,7 @@ def _fmt_poly(p):
 
 def _export(args, d, out):
     """``--export FORMAT --out FILE``: the exact state space and SOS of every law."""
-    from .core.export import export_document
+    from ..core.export import export_document
     if not args.out:
         raise UsageError('--export needs --out FILE')
     doc = export_document(d)
@@ -128,7 +130,7 @@ def _export(args, d, out):
 
 def _warn_polynomials(d):
     """One line on stderr when a law's direct-form polynomials are not the law that runs."""
-    from .core.export import POLYNOMIAL_WARNING
+    from ..core.export import POLYNOMIAL_WARNING
     bad = []
     for name, exp in d.exports().items():
         errs = [f'{f} {exp.accuracy[f]["max"]:.1e}' for f in ('paper', 'implemented')
@@ -189,7 +191,7 @@ def cmd_design(args, out):
 
 def _print_verdict(ld, out):
     """One verdict line per law (core/verify.py), then its warnings."""
-    from .core.verify import verdict_text
+    from ..core.verify import verdict_text
     v = ld.get('verdict')
     if not v:
         return
@@ -245,7 +247,7 @@ def cmd_simulate(args, out):
         _write_csv(args.csv, runs)
     if args.json:
         return {'te': d.te, 'seed': sc.seed, 'laws': metrics}
-    from .core.report import table1_markdown
+    from ..core.report import table1_markdown
     print(table1_markdown(metrics, p), file=out)
     return None
 
@@ -268,15 +270,12 @@ def _write_csv(path, runs):
 
 
 def cmd_report(args, out):
-    from .core.report import (frequency_figures, frequency_markdown, loop_figures,
-                              margins_markdown, parameters_markdown, table1_markdown,
-                              time_figures)
+    from ..core.report import (frequency_figures, frequency_markdown, loop_figures,
+                              margins_markdown, parameters_markdown, report_directory,
+                              table1_markdown, time_figures, write_page)
     p, path = _params(args)
+    report_directory(args.out, '--out')          # before the design's seconds, not after
     d = design_all(p)
-    try:
-        os.makedirs(args.out, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f'--out {args.out}: cannot create ({exc.strerror})') from exc
     names = list(d.laws)
     runs, sc = _runs(d, names, p)
     metrics = {n: table1_metrics(s, sc) for n, s in runs.items()}
@@ -289,17 +288,13 @@ def cmd_report(args, out):
     md += ['', '## Margins (L = G·K on the analysis plant)', '', margins_markdown(an)]
     rows = None
     if 'robustified_integral' in d.laws:
-        from .core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
+        from ..core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
         rows = integral_time_tradeoff(d)
         figs.append(tradeoff_figure(rows, args.out))
         md += ['', '## robustified_integral: integral time constant trade-off', '',
                tradeoff_markdown(rows)]
-    md += ['', '## Figures', ''] + [f'![{os.path.basename(f)}]({os.path.basename(f)})'
-                                    for f in figs]
     md += ['', '## Effective parameters', '', parameters_markdown(p)]
-    rpath = os.path.join(args.out, 'report.md')
-    with open(rpath, 'w', encoding='utf-8') as fh:
-        fh.write('\n'.join(md) + '\n')
+    rpath = write_page(args.out, md, figs)
     if args.json:
         return {'report': rpath, 'figures': figs, 'laws': metrics,
                 'integral_time_tradeoff': rows}
@@ -363,9 +358,9 @@ def build_parser():
                         parents=[cfg], formatter_class=fmt)
     pa.add_argument('--json', action='store_true', help='machine-readable output')
     pa.set_defaults(func=cmd_params)
-    from . import identify_cli, replay_cli
-    replay_cli.add_parser(sub).set_defaults(func=replay_cli.cmd_replay)
-    identify_cli.add_parser(sub).set_defaults(func=identify_cli.cmd_identify)
+    from . import identify, replay
+    replay.add_parser(sub).set_defaults(func=replay.cmd_replay)
+    identify.add_parser(sub).set_defaults(func=identify.cmd_identify)
     return ap
 
 

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from .core.config import validate
-from .core.errors import RgpcError
-from .core.laws import LAW_NAMES
-from .domains import claim_domain_id, exit_if_security_unavailable
+from ..core.config import validate
+from ..core.errors import RgpcError
+from ..core.laws import LAW_NAMES
+from ..domains import claim_domain_id, exit_if_security_unavailable
 
 __all__ = ['main', 'run_law', 'claims']
 
@@ -26,7 +26,7 @@ __all__ = ['main', 'run_law', 'claims']
 def run_law(flat, law, path, real_time=False, timeout=120.0):
     """Run one law over ROS with the recorder on; return (samples, wall seconds, the
     plant's counters)."""
-    from .nodes.loop import LoopRun
+    from ..nodes.loop import LoopRun
     mode = 'real_time' if real_time else 'lock_step'
     try:
         with LoopRun(flat, law=law, mode=mode,
@@ -115,8 +115,8 @@ def claims(analysis, runs):
 
 
 def _report(out_dir, design, runs, walls, real_time):
-    from .core.report import (frequency_figures, frequency_markdown, loop_figures,
-                              margins_markdown, table1_markdown, time_figures)
+    from ..core.report import (frequency_figures, frequency_markdown, loop_figures,
+                              margins_markdown, table1_markdown, time_figures, write_page)
     analysis = design.analysis()
     metrics = {n: r.metrics() for n, r in runs.items()}
     figs = frequency_figures(design, out_dir) + time_figures(
@@ -148,7 +148,7 @@ def _report(out_dir, design, runs, walls, real_time):
         f'{q["order_full"]}).' if q else '.')]
     md += [f'- {n} not served: {why}' for n, why in design.failures.items()]
     if 'robustified_integral' in design.laws:       # what a faster integral action costs
-        from .core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
+        from ..core.tradeoff import integral_time_tradeoff, tradeoff_figure, tradeoff_markdown
         rows = integral_time_tradeoff(design)
         figs.append(tradeoff_figure(rows, out_dir))
         md += ['', '## Integral time constant of robustified_integral (offline design)', '',
@@ -157,16 +157,12 @@ def _report(out_dir, design, runs, walls, real_time):
     for text, ok, ev in cl:
         md.append(f'- {"✅ reproduced" if ok else "❌ not reproduced"} — {text}: {ev}')
     md += ['', '## Figures', '', 'Figs 5–6 plot the samples each run has: ' + ', '.join(
-        f'{n} {r.samples} of {r.expected}' for n, r in runs.items()) + '.', '']
-    md += [f'![{os.path.basename(f)}]({os.path.basename(f)})' for f in figs]
-    path = os.path.join(out_dir, 'report.md')
-    with open(path, 'w', encoding='utf-8') as fh:
-        fh.write('\n'.join(md) + '\n')
-    return path, metrics, cl
+        f'{n} {r.samples} of {r.expected}' for n, r in runs.items()) + '.']
+    return write_page(out_dir, md, figs, heading=None), metrics, cl
 
 
-def main(argv=None):
-    from .cli import config_arguments
+def _parser():
+    from . import config_arguments
     ap = argparse.ArgumentParser(prog='rgpc-demo', description=__doc__.split('\n')[0],
                                  parents=[config_arguments()],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -177,7 +173,36 @@ def main(argv=None):
     ap.add_argument('--live', nargs='?', type=int, const=8765, metavar='PORT',
                     help='serve the runs to Foxglove/Lichtblick on ws://127.0.0.1:PORT '
                          '(doc/live-view.md; best with --real-time)')
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _run_laws(flat, laws, out_dir, real_time):
+    """Each law's loop over ROS, recorded into ``out_dir``/<law>.mcap and read back from the
+    recording alone: ({law: Run}, {law: wall seconds})."""
+    from ..io.replay import load_run
+    runs, walls = {}, {}
+    for i, law in enumerate(laws, 1):
+        path = os.path.join(out_dir, f'{law}.mcap')
+        print(f'[{i}/{len(laws)}] {law}: running the loop over ROS '
+              f'({"real time" if real_time else "lock-step"}) …', flush=True)
+        n, wall, stats = run_law(flat, law, path, real_time)
+        walls[law] = wall
+        extra = ''
+        if real_time:
+            p = np.asarray(stats['periods'])
+            extra = (f', late commands {stats["late_commands"]}, period p99 '
+                     f'{np.percentile(p, 99) * 1e3:.2f} ms')
+        print(f'      {n} samples in {wall:.2f} s ({n / wall:.0f} steps/s){extra} → {path}',
+              flush=True)
+        runs[law] = load_run(path)
+        if not runs[law].complete:
+            print(f'      recording: {runs[law].samples} of {runs[law].expected} samples; '
+                  f'gaps: {runs[law].gap_text()}', flush=True)
+    return runs, walls
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
     exit_if_security_unavailable('demo')
     t_start = time.monotonic()
     # DDS discovery on this machine, on a domain of this run's own unless the user chose one
@@ -187,41 +212,23 @@ def main(argv=None):
     stop_live = None
     try:
         if args.live is not None:
-            from .nodes.live_view import start_in_thread
+            from ..nodes.live_view import start_in_thread
             stop_live = start_in_thread(args.live)
             print(f'live view: connect Foxglove or Lichtblick to ws://127.0.0.1:{args.live} '
                   '(layout: config/foxglove-layout.json)', flush=True)
-        from .cli import flat_params
+        from . import flat_params
         flat, _ = flat_params(args)
         if args.duration is not None:
             flat['scenario.duration'] = args.duration
         params = validate(flat)
-        from .core.design import design_all
-        from .core.replay import load_run
+        from ..core.design import design_all
         design = design_all(params)
         out_dir = os.path.join(args.out, time.strftime('%Y%m%d-%H%M%S'))
         os.makedirs(out_dir, exist_ok=True)
         laws = [n for n in (args.law or list(LAW_NAMES)) if n in design.laws]
         for n, why in design.failures.items():
             print(f'{n}: not served by this design — {why}', flush=True)
-        runs, walls = {}, {}
-        for i, law in enumerate(laws, 1):
-            path = os.path.join(out_dir, f'{law}.mcap')
-            print(f'[{i}/{len(laws)}] {law}: running the loop over ROS '
-                  f'({"real time" if args.real_time else "lock-step"}) …', flush=True)
-            n, wall, stats = run_law(flat, law, path, args.real_time)
-            walls[law] = wall
-            extra = ''
-            if args.real_time:
-                p = np.asarray(stats['periods'])
-                extra = (f', late commands {stats["late_commands"]}, period p99 '
-                         f'{np.percentile(p, 99) * 1e3:.2f} ms')
-            print(f'      {n} samples in {wall:.2f} s ({n / wall:.0f} steps/s){extra} → {path}',
-                  flush=True)
-            runs[law] = load_run(path)
-            if not runs[law].complete:
-                print(f'      recording: {runs[law].samples} of {runs[law].expected} samples; '
-                      f'gaps: {runs[law].gap_text()}', flush=True)
+        runs, walls = _run_laws(flat, laws, out_dir, args.real_time)
         print('writing the report …', flush=True)
         report, metrics, cl = _report(out_dir, design, runs, walls, args.real_time)
     except RgpcError as exc:
@@ -230,7 +237,7 @@ def main(argv=None):
     finally:
         if stop_live is not None:
             stop_live()
-    from .core.report import table1_markdown
+    from ..core.report import table1_markdown
     print()
     print(table1_markdown(metrics, params))
     print()
