@@ -132,6 +132,9 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
                                               'refused.command.second_commander')) >= 20, 60), \
             (watcher.k, watcher.diag.get('rgpc/plant'))
         assert '/controller3' in _diag(watcher, 'plant', 'second_commanders', '')
+        # its first command did not wait for the other controller to subscribe to the commands
+        # (it never does: it waited 10 s, its reader full, and the lock-step plant died)
+        assert 'without every subscriber' not in third.log, third.log[-2000:]
         k_refused = watcher.k
         assert watcher.wait(lambda: watcher.k > k_refused + 300, 60), 'the loop stopped'
         assert 'second commander /controller3' in plant.log
