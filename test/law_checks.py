@@ -57,18 +57,25 @@ def served_closed_loop(spec, gz, te):
 def independent_check(d, name, num, den, te, delay=0):
     """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of a served law on
     control.sample_system(G)·z^−delay."""
-    law = d.laws[name]
-    gz = true_plant_z(num, den, te, delay)
-    cl, loop = served_closed_loop(law.runtime_spec(), gz, te)
+    w = d.weights
+    return served_bounds(d.laws[name].runtime_spec(), (w.w1.num, w.w1.den),
+                         (w.w3.num, w.w3.den), true_plant_z(num, den, te, delay), te)
+
+
+def served_bounds(spec, w1, w3, gz, te):
+    """(closed-loop pole radius, mixed peak, max |W1·Sd|, max |W3·Sc|) of the served runtime
+    ``spec`` closed around the discrete plant ``gz``; ``w1``, ``w3``: (num, den) in s,
+    descending, evaluated on the bilinear-warped axis ν = 2/Te·tan(ωTe/2) up to π/Te."""
+    cl, loop = served_closed_loop(spec, gz, te)
     rad = float(np.max(np.abs(np.linalg.eigvals(cl.A))))
     w = np.geomspace(1e-3, np.pi / te * (1 - 1e-6), 6000)
     nu = 2 / te * np.tan(w * te / 2)
 
     def parts(ww, nn):
         L = loop(np.exp(1j * ww * te))
-        w1 = np.polyval(d.weights.w1.num, 1j * nn) / np.polyval(d.weights.w1.den, 1j * nn)
-        w3 = np.polyval(d.weights.w3.num, 1j * nn) / np.polyval(d.weights.w3.den, 1j * nn)
-        return np.abs(w1 / (1 + L)), np.abs(w3 * L / (1 + L))
+        w1v = np.polyval(w1[0], 1j * nn) / np.polyval(w1[1], 1j * nn)
+        w3v = np.polyval(w3[0], 1j * nn) / np.polyval(w3[1], 1j * nn)
+        return np.abs(w1v / (1 + L)), np.abs(w3v * L / (1 + L))
 
     def mixed(ww, nn):
         a, b = parts(ww, nn)

@@ -118,17 +118,21 @@ class LoopProcesses:
         self.prefix, self.env, self.timeout, self.wrap = prefix, env, timeout, list(wrap)
         self.procs, self.codes = {}, {}
 
-    def start(self, module, *params, name=None, node_name=None):
+    def start(self, module, *params, name=None, node_name=None, ros_args=(),
+              param_files=None):
         """Start node ``module`` with its own ``-p`` rules; returns its :class:`NodeProcess`,
         kept (and logged) as ``name`` (default: ``node_name``, else the module; another name
         for a second process of one module, e.g. a restarted controller); ``node_name``: the
-        node runs under that name (``-r __node:=``, a second node of one module)."""
+        node runs under that name (``-r __node:=``, a second node of one module);
+        ``ros_args``: further --ros-args rules (e.g. ``['-r', '__ns:=/rig']``);
+        ``param_files``: this node's instead of the set's."""
         key = name or node_name or module
         assert key not in self.procs, key
+        rules = list(ros_args) + (['-r', f'__node:={node_name}'] if node_name else [])
         self.procs[key] = NodeProcess(
             module, os.path.join(self.logdir, f'{key}.log'), self.params + list(params),
-            self.param_files, self.prefix, self.env, self.wrap,
-            ros_args=['-r', f'__node:={node_name}'] if node_name else ())
+            self.param_files if param_files is None else param_files, self.prefix, self.env,
+            self.wrap, ros_args=rules)
         return self.procs[key]
 
     def __getitem__(self, module):

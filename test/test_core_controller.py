@@ -94,3 +94,51 @@ def test_a_law_not_served_waits_and_a_switch_starts_it(setup):
     assert not ctl.load(served, 'hinf') and not ctl.running
     ctl.switch('primary')
     assert ctl.running and ctl.law_name == 'primary'
+
+
+def _inactive_run(ctl, d, inactive, follow, load_at=500, load=0.3, n=1100):
+    """The loop on the exact ZOH plant (w = 1 from the scenario), the controller inactive over
+    ``inactive`` (the actuator holds the last command; ``follow``: the laws follow the plant
+    with :meth:`Controller.track`, else they see nothing — what the node did before) and a
+    load step on the output at ``load_at``, while inactive."""
+    sim = ZOHSimulator(d.plant, d.te)
+    u, us, ys = 0.0, [], []
+    for k in range(n):
+        y = sim.output() + (load if k >= load_at else 0.0)
+        if k == inactive.start:
+            ctl.silent(u)
+        if k in inactive:
+            if follow:
+                ctl.track(k, y, u)
+        else:
+            u = ctl.answer(k if follow else ctl.last_k + 1, y, math.nan)
+        us.append(u)
+        ys.append(y)
+        sim.advance(u)
+    return np.array(us), np.array(ys)
+
+
+@pytest.mark.parametrize('law', ['primary', 'robustified', 'robustified_integral', 'hinf'])
+def test_inactive_laws_follow_the_plant_and_resume_bumplessly(law, setup):
+    """Deactivated 3 s, a load step of 0.3 meanwhile: the laws that followed the plant resume
+    from the held command as from the plant's present; the laws that saw nothing (the node
+    before) answered the step of y they had missed.  Measured max |Δu| over the 50 samples
+    after the activate, followed / not: primary 0.040 / 0.50, robustified 0.099 / 0.23,
+    robustified_integral 0.040 / 0.20, hinf 0.0009 / 0.20 (its command goes straight from the
+    held 1/9 to the new steady (1 − 0.3)/9, where the other swung to 0.009 and 0.21)."""
+    specs, sc, limits, d = setup
+    inactive = range(400, 700)
+    out = {}
+    for follow in (True, False):
+        ctl = Controller(sc, d.te, limits)
+        ctl.load(specs, law)
+        out[follow] = _inactive_run(ctl, d, inactive, follow)
+    a = inactive.stop
+    du = {f: np.max(np.abs(np.diff(u[a - 1:a + 50]))) for f, (u, _y) in out.items()}
+    u, y = out[True]
+    assert u[a] == u[a - 1]                                 # from the held command
+    assert du[True] < 0.12 and du[True] < 0.5 * du[False], du
+    assert abs(y[-1] - 1.0) < 0.01 and np.all(np.isfinite(u))
+    if law == 'hinf':
+        held, steady = u[a - 1], (1.0 - 0.3) / 9.0
+        assert np.all((u[a:a + 300] <= held + 1e-3) & (u[a:a + 300] >= steady - 0.01))

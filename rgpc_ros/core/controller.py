@@ -200,6 +200,26 @@ class Controller:
             self.switcher.applied(u_safe)
         self._resume_from = float(u_safe)
 
+    def track(self, k, y, u_held):
+        """Sample ``k`` while the controller does not command (a lifecycle node inactive):
+        the actuator holds ``u_held``, every law runs in observer form on the measured y with
+        that command applied (a bad y: advanced with it held), nothing is sent — so their
+        memory is the plant's when commanding resumes, however long it stopped and whatever
+        the plant did meanwhile; the next :meth:`answer` blends away from ``u_held``."""
+        sw = self.switcher
+        if sw is None:
+            return
+        gap = k - 1 - self.last_k if self.last_k >= 0 else 0
+        for _ in range(min(max(gap, 0), GAP_MAX)):
+            sw.hold(u_held)                    # samples lost on the way: u_held meanwhile
+        if math.isfinite(y):
+            sw.track(y, lambda lead: self.scenario.reference_preview(k, self.te, lead), u_held)
+        else:
+            sw.hold(u_held)
+            y = sw.law.last_y
+        self.history.append((k, float(u_held), y))
+        self.last_k, self._resume_from = k, float(u_held)
+
     def answer(self, k, y, u_held=math.nan):
         """u(k) for measurement ``y`` at sample ``k`` (NaN: hold the last command);
         ``u_held``: the command u(k − 1) the plant reports it held (NaN: unknown)."""

@@ -745,6 +745,17 @@ def load_run(path, mapping=None, te=None, segment=None):
     planned = (int(round(params['scenario.duration'] / te_used)) + 1) if has_record else 0
     last = int(max(mk.max(), ck.max()))
     end = max(planned, last + 1) if loop_time else last + 1
+    if not loop_time:
+        # a rig's recording: the rig's state runs before the first command and after the
+        # last (an experiment started and stopped while the rig runs), so the run is the span
+        # both cover; the edges outside it are said, not counted as lost
+        lo, hi = int(max(mk.min(), ck.min())), int(min(mk.max(), ck.max())) + 1
+        edges = [f'{n} at the {where}' for n, where in ((lo - k_first, 'start'),
+                                                         (end - hi, 'end')) if n > 0]
+        if edges and hi > lo:
+            notes.append('samples with only a measurement or only a command outside the span '
+                         f'both cover (not counted as missing): {", ".join(edges)}')
+            k_first, end = lo, hi
     expected = end - k_first
     pm = np.unique(mk)
     pc = np.unique(ck)

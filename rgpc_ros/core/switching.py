@@ -143,6 +143,15 @@ class LawSwitcher:
             src.applied(u)
         return u
 
+    def track(self, y, w_at, u):
+        """One sample while no law commands (the actuator holds ``u``): every law in observer
+        form on the measurement y with ``u`` applied; a transfer under way is over (the next
+        command blends from the held one: :meth:`resume`)."""
+        for rt in self.laws.values():
+            rt.track(y, w_at(rt.lead), u)
+        self._source = None
+        return float(u)
+
     def hold(self, u):
         """Advance every law one sample with ``u`` applied and no new measurement."""
         for rt in self.laws.values():

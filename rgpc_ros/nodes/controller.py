@@ -47,9 +47,12 @@ state message or on a timer at Te (:mod:`rgpc_ros.nodes.rig_io`, doc/ros2-contro
 fetches the laws from the design service and logs the active law's verdict and margins (disk
 margin included) when they arrive; *activate* starts commanding — after a deactivate, through
 the same blend as leaving the safe output (bumpless from the held command the state carries,
-or the last one sent); *deactivate* stops commanding at once (the laws are conditioned on the
-command held from then: the last one sent, or ``safe_output``, sent once, with
-``deactivate_safe_output``); *cleanup* forgets the laws; *shutdown* from any state.
+or the last one sent); *deactivate* stops commanding at once; while inactive every law
+follows the plant sample by sample in observer form, with the command held applied (the last
+one sent, or ``safe_output``, sent once, with ``deactivate_safe_output``), so that an activate
+after any time, whatever the plant did meanwhile, starts from the plant's present, not from
+the memory of the deactivate (:meth:`rgpc_ros.core.controller.Controller.track`); *cleanup*
+forgets the laws; *shutdown* from any state.
 ``autostart`` (default true) configures and activates at start: ``ros2 run`` as before;
 ``autostart: false`` waits in *unconfigured*.
 
@@ -187,6 +190,8 @@ class ControllerNode(LifecycleNode):
         self.core = Controller(self.scenario, self.te, self._limits, history)
         self.core.law_name = law_name
         self._configured = self._active = False
+        #: the command the actuator holds while inactive (the last sent, or safe_output)
+        self._held = 0.0
         self.verdicts = {}             # law → verdict served with the design (JSON-decoded)
         self._verdict_logged = None    # (design_id, law) whose verdict was logged
 
@@ -273,7 +278,7 @@ class ControllerNode(LifecycleNode):
                 self._retry = min(self.retry_max, self._retry * 2)
                 return
             self._fetch()
-        if self.timeout > 0 and self.core.last_k >= 0 and \
+        if self.timeout > 0 and self.core.last_k >= 0 and self._active and \
                 now - max(self._last_meas_wall, self._silence_from) > self.timeout:
             if not self.plant_silent:
                 self.plant_silent = True
@@ -640,10 +645,15 @@ class ControllerNode(LifecycleNode):
         """A serialized /rgpc/measurement: answered while active; while inactive only the
         plant's liveness is noted (no command, and no silence declared).  Bytes that are no
         JointState at all are refused and counted (``malformed``), never raised."""
+        msg = self._decoded(data)
         if not self._active:
             self._last_meas_wall = time.monotonic()
+            checked = self._checked(msg) if msg is not None and self.core.running else None
+            if checked is not None:            # the laws follow the plant, nothing sent
+                k, y, u_held = checked
+                self.gate.answered(k)
+                self.core.track(k, y, u_held if math.isfinite(u_held) else self._held)
             return
-        msg = self._decoded(data)
         if msg is not None:
             self._on_measurement(msg)
 
@@ -652,7 +662,10 @@ class ControllerNode(LifecycleNode):
         the last (lost ones are advanced through with the held command), the held command
         unknown (the laws take the one they sent)."""
         self._last_meas_wall = time.monotonic()
-        if not self._active or not self.core.running:
+        if not self.core.running:
+            return
+        if not self._active:                   # the laws follow the rig, nothing sent
+            self.core.track(self.core.last_k + step, y, self._held)
             return
         if self.plant_silent:
             self.plant_silent = False
@@ -743,10 +756,12 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
-        """Stop commanding at once; the laws are conditioned on the command now held."""
+        """Stop commanding at once; from now the laws follow the plant with the command held
+        applied (:meth:`Controller.track`, at every sample while inactive)."""
         self._active = False
         if self.core.running and self.core.last_k >= 0:
             held = self.safe_output if self.deactivate_safe_output else self.rt.last_u
+            self._held = held
             self.core.silent(held)
             if self.deactivate_safe_output:
                 self._publish_command(self.core.last_k + 1, held, math.nan, force=True)

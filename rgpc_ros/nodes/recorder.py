@@ -30,6 +30,12 @@ restart ends with an ``rgpc_run_end`` record (``reason``, ``next_file``).  ``met
 lists every file of the directory (a split bag, read whole by rosbag2 readers).  As its own
 process, with ``stop_after_run`` (default) the recorder takes the rest of the run, closes the
 file and exits 0 once the plant reports its run complete (/rgpc/diagnostics ``state: done``).
+
+Any other topic is recorded too, of the type discovery finds for it (``topics``, looked up
+every 0.5 s until it appears).  ``interface: ros2_control`` (a rig, doc/ros2-control.md): the
+default topics are the rig profile's (:data:`RIG_TOPICS`), and the file carries no ``rgpc``
+run record — this package's parameters do not describe a rig (its plant is what is to be
+identified), so ``rgpc identify`` takes Te from ``--te`` or the stamps and writes no plant.
 """
 
 import os
@@ -50,13 +56,19 @@ from ..interface import (CLOCK, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMENT,
                          STAMPED_TYPES, TICK, TOPIC_TYPES)
 from . import parameters, runtime
 from .qos import qos_for
+from .rig_io import declare_profile
 from .snapshot import Snapshots
 from .wire import MEASUREMENT_LAYOUT
 
-__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'main', 'msg_class', 'closing_logger']
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'RIG_TOPICS', 'main', 'msg_class',
+           'closing_logger']
 
 #: topics recorded by default: everything the loop publishes
 DEFAULT_TOPICS = TOPIC_TYPES
+#: topics recorded by default with ``interface: ros2_control``: the rig profile's defaults (the
+#: state, the command, the controller's reference) and the controller's diagnostics
+RIG_TOPICS = ('/joint_states', '/effort_controller/commands', '/controller/reference',
+              DIAGNOSTICS)
 #: topics with one message per loop sample (or every few, /clock), stamped with it: a drain
 #: waits until each has reached the last sample any of them had when it began
 PER_SAMPLE_TOPICS = CLOCK_TOPICS       # measurement, command, /clock
@@ -109,7 +121,9 @@ class RecorderNode(Node):
         param = parameters.node_param
         self.path = param(self, 'path', path or time.strftime('runs/%Y%m%d-%H%M%S/run.mcap'),
                           'output MCAP file')
-        topics = param(self, 'topics', list(topics or DEFAULT_TOPICS), 'topics to record')
+        rig = declare_profile(self) == 'ros2_control'
+        topics = param(self, 'topics', list(topics or (RIG_TOPICS if rig else DEFAULT_TOPICS)),
+                       'topics to record')
         flush_period = float(param(self, 'flush_period', 0.5,
                                    'seconds between pushes of buffered data to the OS'))
         self.drain_timeout = float(param(self, 'drain_timeout', 10.0, 'on Ctrl-C/SIGTERM: wall '
@@ -120,8 +134,8 @@ class RecorderNode(Node):
         self.lost = {}               #: topic → messages the middleware reported lost
         shared = list(FIELD_BY_NAME)
         parameters.declare_fields(self, shared, read_only=True)
-        self._meta = run_metadata(parameters.current_values(self, shared), law='', mode='',
-                                  extra=metadata or {})
+        self._meta = None if rig else run_metadata(parameters.current_values(self, shared),
+                                                   law='', mode='', extra=metadata or {})
         self.rec = McapRecorder(self.path, metadata=self._meta)  # fails at once: RecordingError
         self.rec.add_metadata('rgpc_run', {'run': 1, 'file': os.path.basename(self.path)})
         self.runs = [self.path]      #: the files of this recording, one per run

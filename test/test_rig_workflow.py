@@ -1,0 +1,177 @@
+"""The whole workflow on a ros2_control rig, end to end, as a user runs it: experiment →
+record → identify → design → run, every node a separate process, on a rig the package was
+not configured for.
+
+The rig (test/rig_node.py, written from the ros2_control conventions only: /joint_states with
+the controlled joint second of three, ROS-time stamps; Float64MultiArray commands for the
+effort controller's joints [gripper, boom_cylinder]) simulates under ZOH at 100 Hz (scipy)
+
+    G_rig(s) = 9000 / ((s + 2.5)(s² + 21 s + 900)) = 9000 / (s³ + 23.5 s² + 952.5 s + 2250)
+
+— a valve-driven actuator with a slow pole at 2.5 rad/s and a hydraulic mode at 30 rad/s,
+ζ = 0.35; DC gain 4 — where config/paper.yaml has 9000 / (s³ + 30 s² + 700 s + 1000) (poles
+1.52 rad/s and 25.6 rad/s at ζ = 0.56, DC gain 9).  A command answering the state of tick k
+is applied from tick k + 1 (the rig's loop: read, publish, then the command that came in),
+so the plant every node sees at Te = 10 ms is z⁻¹·ZOH(G_rig): that is the true plant the
+identified model and the law are checked against, computed with python-control from G_rig.
+
+1. excitation_node, ``interface: ros2_control``: the PRBS of config/identify_experiment.yaml
+   (amplitude 0.5, band 60 rad/s) on the rig's command topic, open loop;
+2. recorder_node, ``interface: ros2_control``: the rig's /joint_states and command topic;
+3. ``rgpc identify`` on the MCAP with ``--measurement /joint_states:boom_cylinder
+   --command /effort_controller/commands:1 --te 0.01 --open-loop --auto``, the weights and
+   tuning of config/paper.yaml (``--params``);
+4. ``rgpc design --params identified.yaml`` and design_server on the same file;
+5. controller_node, ``interface: ros2_control``, law robustified, on the rig; a unit step on
+   its ``~/reference``.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import control as ct
+import numpy as np
+import pytest
+import yaml
+from rcl_interfaces.srv import GetParameters
+from rclpy.parameter import parameter_value_to_python
+
+from law_checks import served_bounds, true_plant_z
+from process_helpers import PAPER, ROOT, LoopProcesses, node_env
+from rig_helpers import Operator, Rig, wait, y_after
+from rgpc_ros.core.laws import spec_names, specs_from_values
+from rgpc_ros.paths import config_path
+
+pytestmark = pytest.mark.timeout(400)
+
+TE = 0.01
+RIG_NUM, RIG_DEN = [9000.0], [1.0, 23.5, 952.5, 2250.0]
+#: the rig's loop delay: a command is applied from the tick after the state it answers
+RIG_DELAY = 1
+EXPERIMENT = config_path('identify_experiment.yaml')
+#: the experiment: 3 s at rest (the recorder finds the command topic), then 20 s of PRBS
+EXC_START, EXC_SECONDS = 3.0, 20.0
+#: the identified response within this relative error of the true one up to BANDWIDTH
+MODEL_TOLERANCE, BANDWIDTH = 0.10, 30.0
+LAW = 'robustified'
+
+
+def rgpc(*args):
+    """The ``rgpc`` command as a user types it; its stdout (exit code 0 asserted)."""
+    res = subprocess.run([sys.executable, '-m', 'rgpc_ros.cli', *args], cwd=ROOT,
+                         env=node_env(), capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return res.stdout
+
+
+def served_specs(op, service):
+    """The runtime specs the design service serves now (what a controller fetches)."""
+    cli = op.node.create_client(GetParameters, service)
+    names = spec_names()
+    res = op.call(cli, GetParameters.Request(names=names))
+    return specs_from_values(dict(zip(names, [parameter_value_to_python(v)
+                                              for v in res.values])))
+
+
+def response(num_q, den_q, w):
+    """A discrete transfer function in ascending q⁻¹ at z = e^{jωTe}."""
+    zi = np.exp(-1j * np.outer(w * TE, np.arange(max(len(num_q), len(den_q)))))
+    return zi[:, :len(num_q)] @ np.asarray(num_q) / (zi[:, :len(den_q)] @ np.asarray(den_q))
+
+
+def settling(t, y, w, band):
+    """Seconds after the step at t = 0 from which |y − w| stays within ``band``."""
+    out = np.flatnonzero(np.abs(y - w) > band)
+    return float(t[out[-1] + 1]) if out.size else 0.0
+
+
+def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
+    prefix = f'rwf{os.getpid()}x{time.monotonic_ns() % 100000}'
+    ns = f'/{prefix}'
+    state, command = f'{ns}/joint_states', f'{ns}/effort_controller/commands'
+    rig_params = ['interface:=ros2_control', 'joint:=boom_cylinder', f'state_topic:={state}',
+                  f'command_topic:={command}', 'command_joints:=[gripper, boom_cylinder]',
+                  'command_hold:=[0.25]']
+    bag = tmp_path / 'rig.mcap'
+    rig = Rig(tmp_path / 'rig.log', ns, '--num', *map(str, RIG_NUM),
+              '--den', *map(str, RIG_DEN))
+    op = None
+    try:
+        with LoopProcesses(str(tmp_path), prefix=prefix) as procs:
+            assert wait(lambda: 'rig ready' in open(rig.path).read(), 30)
+            # 1 + 2: the recorder on the rig's topics, then the open-loop experiment
+            rec = procs.start('recorder', 'interface:=ros2_control', f'path:={bag}',
+                              f'topics:=[{state}, {command}]', 'drain_timeout:=2.0')
+            assert rec.wait_log('recording to', 60), rec.log
+            exc = procs.start('excitation', *rig_params, f'scenario.excitation.start:={EXC_START}',
+                              f'scenario.duration:={EXC_START + EXC_SECONDS}',
+                              param_files=(PAPER, EXPERIMENT))
+            n_exp = int((EXC_START + EXC_SECONDS) / TE) + 100
+            assert wait(lambda: len(rig.commands()) > n_exp, 120), exc.log
+            assert procs.stop('recorder') == 0, rec.log
+            assert procs.stop('excitation') == 0, exc.log
+            assert 'messages lost: 0' in rec.log, rec.log
+            cmd = rig.commands()
+            assert np.all(cmd[:, 2] == 0.25)           # the gripper at its hold value
+            # 3: identify from the MCAP alone, the rig's topics mapped
+            ident_yaml = tmp_path / 'identified.yaml'
+            doc = json.loads(rgpc('identify', str(bag), '--measurement',
+                                  f'{state}:boom_cylinder', '--command', f'{command}:1',
+                                  '--te', str(TE), '--open-loop', '--auto', '--params', PAPER,
+                                  '--out', str(ident_yaml), '--json'))
+            assert not doc['closed_loop'] and not doc['recorded_plant']
+            assert doc['samples'] > EXC_SECONDS / TE
+            # against the true plant, z⁻¹·ZOH(G_rig) by python-control, up to 30 rad/s
+            gz = ct.sample_system(ct.tf(RIG_NUM, RIG_DEN), TE, 'zoh') * ct.tf([1], [1, 0], TE)
+            w = np.geomspace(0.1, BANDWIDTH, 60)
+            g_true = gz(np.exp(1j * w * TE))
+            A, B = doc['discrete']['A'], doc['discrete']['B']
+            g_id = response(np.r_[0.0, B], A, w)
+            model_err = float(np.max(np.abs(g_id / g_true - 1)))
+            dc_id = float(np.sum(B) / np.sum(A))
+            # 4: the design from the identified model, by the CLI and by the design server
+            flat = yaml.safe_load(ident_yaml.read_text())['/**']['ros__parameters']
+            w1 = (flat['hinf']['w1']['num'], flat['hinf']['w1']['den'])
+            w3 = (flat['hinf']['w3']['num'], flat['hinf']['w3']['den'])
+            server = procs.start('design_server', param_files=(str(ident_yaml),))
+            des = json.loads(rgpc('design', '--params', str(ident_yaml), '--json'))
+            assert LAW in des['laws'], des.get('failures')
+            assert server.wait_log('served in', 180), server.log
+            # 5: the designed law on the rig, the reference on the controller's ~/reference
+            ctl = procs.start('controller', *rig_params, f'law:={LAW}',
+                              'scenario.reference.amplitude:=0.0',
+                              ros_args=['-r', f'__ns:={ns}'], param_files=(str(ident_yaml),))
+            op = Operator(f'{ns}/controller')
+            assert ctl.wait_log(f'verdict of {LAW}: spec met', 180), ctl.log
+            specs = served_specs(op, f'/{prefix}/rgpc/get_law')
+            rad, peak, w1sd, w3sc = served_bounds(specs[LAW], w1, w3,
+                                                  true_plant_z(RIG_NUM, RIG_DEN, TE,
+                                                               RIG_DELAY), TE)
+            t_ctl = time.monotonic()
+            assert wait(lambda: np.count_nonzero(rig.commands()[:, 0] > t_ctl) > 100, 30), \
+                ctl.log
+            op.reference(1.0)
+            t_step = time.monotonic()
+            time.sleep(4.0)
+            st = rig.states()
+            after = st[st[:, 0] >= t_step]
+            y_end = y_after(rig, t_step + 3.0, t_step + 4.0)
+            settle = settling(after[:, 0] - t_step, after[:, 1], 1.0, 0.02)
+            e_ss = float(np.max(np.abs(y_end - 1.0)))
+            print(f'identified order {doc["order"]}, fit {doc["validation"]["fit_pct"]:.1f} %; '
+                  f'max |Ĝ/G − 1| up to {BANDWIDTH:g} rad/s {model_err:.4f}, DC gain '
+                  f'{dc_id:.4f} (true 4); W3 num {w3[0]} den {w3[1]}; {LAW} on the true '
+                  f'plant: pole radius {rad:.5f}, mixed peak {peak:.4f}, max |W1·Sd| '
+                  f'{w1sd:.4f}, max |W3·Sc| {w3sc:.4f}; step: settled within 2 % after '
+                  f'{settle:.3f} s, max |y − w| 3–4 s after {e_ss:.2e}')
+            assert model_err < MODEL_TOLERANCE
+            assert rad < 1 and w1sd < 1 and w3sc < 1
+            assert y_end.size > 50 and e_ss < 0.01
+            assert settle < 1.5
+    finally:
+        if op is not None:
+            op.close()
+        rig.stop()
