@@ -31,14 +31,15 @@ class Rig:
     def events(self, kind):
         with open(self.path) as fh:
             rows = [ln.split()[1:] for ln in fh if ln.startswith(kind + ' ')]
-        return np.array([[float(v) for v in r[:3]] for r in rows]).reshape(-1, 3 if kind ==
-                                                                           'cmd' else 2)
+        # (a last line still being written is left out)
+        return np.array([[float(v) for v in r[:3]] for r in rows
+                         if len(r) >= 3]).reshape(-1, 3)
 
     def commands(self):
         return self.events('cmd')          # rows: monotonic, u held, data[0] (gripper)
 
     def states(self):
-        return self.events('state')        # rows: monotonic, y
+        return self.events('state')        # rows: monotonic, y published, y true
 
     def stop(self):
         if self.proc.poll() is None:

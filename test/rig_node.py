@@ -8,7 +8,8 @@ controlled one not first, stamps in ROS time, default reliable QoS) and a
 ordered as its ``joints``; the last command is held).
 
 Prints one line per event, for the test to read:
-``state <monotonic> <y>``, ``cmd <monotonic> <u> <data…>``.
+``state <monotonic> <y published> <y true>``, ``cmd <monotonic> <u> <data…>``.
+``--noise σ``: a sensor's white noise on the published position, N(0, σ²) (``--seed``).
 Faults on request, in ticks counted from the first command received: ``--drop-joint A:B``
 (ticks without the controlled joint), ``--nan A:B`` (NaN position), ``--silent A:B`` (no
 state published).
@@ -46,7 +47,10 @@ def main():
     ap.add_argument('--drop-joint', type=span, default=range(0))
     ap.add_argument('--nan', type=span, default=range(0))
     ap.add_argument('--silent', type=span, default=range(0))
+    ap.add_argument('--noise', type=float, default=0.0)
+    ap.add_argument('--seed', type=int, default=0)
     args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
     dt = 1.0 / args.rate
     a, b, c, d, _ = cont2discrete(tf2ss(args.num, args.den), dt, method='zoh')
     x = np.zeros((a.shape[0], 1))
@@ -72,19 +76,20 @@ def main():
         tick[0] += 1
         y = float((c @ x)[0, 0] + d[0, 0] * u[0])
         x = a @ x + b * u[0]
+        y_meas = y + float(rng.normal(0.0, args.noise)) if args.noise > 0 else y
         if k in args.silent:
             return
         msg = JointState()
         ns = t_start + int(round((tick[0] - 1) * dt * 1e9))
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.name = [n for n in JOINTS if not (k in args.drop_joint and n == 'boom_cylinder')]
-        pos = {'base_joint': 0.3, 'boom_cylinder': math.nan if k in args.nan else y,
+        pos = {'base_joint': 0.3, 'boom_cylinder': math.nan if k in args.nan else y_meas,
                'gripper': -0.1}
         msg.position = [pos[n] for n in msg.name]
         msg.velocity = [0.0] * len(msg.name)
         msg.effort = [u[0] if n == 'boom_cylinder' else 0.0 for n in msg.name]
         pub.publish(msg)
-        print('state', time.monotonic(), y, flush=True)
+        print('state', time.monotonic(), y_meas, y, flush=True)
 
     t_start = node.get_clock().now().nanoseconds
     node.create_timer(dt, on_tick)

@@ -41,7 +41,7 @@ from rclpy.parameter import parameter_value_to_python
 
 from law_checks import served_bounds, true_plant_z
 from process_helpers import PAPER, ROOT, LoopProcesses, node_env
-from rig_helpers import Operator, Rig, wait, y_after
+from rig_helpers import Operator, Rig, wait
 from rgpc_ros.core.laws import spec_names, specs_from_values
 from rgpc_ros.paths import config_path
 
@@ -57,6 +57,8 @@ EXC_START, EXC_SECONDS = 3.0, 20.0
 #: the identified response within this relative error of the true one up to BANDWIDTH
 MODEL_TOLERANCE, BANDWIDTH = 0.10, 30.0
 LAW = 'robustified'
+#: the rig's sensor noise on the published position [same unit as y], σ of white noise
+NOISE = 0.005
 
 
 def rgpc(*args):
@@ -97,7 +99,7 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
                   'command_hold:=[0.25]']
     bag = tmp_path / 'rig.mcap'
     rig = Rig(tmp_path / 'rig.log', ns, '--num', *map(str, RIG_NUM),
-              '--den', *map(str, RIG_DEN))
+              '--den', *map(str, RIG_DEN), '--noise', str(NOISE), '--seed', '3')
     op = None
     try:
         with LoopProcesses(str(tmp_path), prefix=prefix) as procs:
@@ -156,20 +158,22 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             op.reference(1.0)
             t_step = time.monotonic()
             time.sleep(4.0)
-            st = rig.states()
+            st = rig.states()                    # the rig's true output (column 2)
             after = st[st[:, 0] >= t_step]
-            y_end = y_after(rig, t_step + 3.0, t_step + 4.0)
-            settle = settling(after[:, 0] - t_step, after[:, 1], 1.0, 0.02)
+            y_end = after[after[:, 0] >= t_step + 3.0, 2]
+            settle = settling(after[:, 0] - t_step, after[:, 2], 1.0, 0.02)
             e_ss = float(np.max(np.abs(y_end - 1.0)))
+            e_mean = float(abs(np.mean(y_end) - 1.0))
             print(f'identified order {doc["order"]}, fit {doc["validation"]["fit_pct"]:.1f} %; '
                   f'max |Ĝ/G − 1| up to {BANDWIDTH:g} rad/s {model_err:.4f}, DC gain '
                   f'{dc_id:.4f} (true 4); W3 num {w3[0]} den {w3[1]}; {LAW} on the true '
                   f'plant: pole radius {rad:.5f}, mixed peak {peak:.4f}, max |W1·Sd| '
                   f'{w1sd:.4f}, max |W3·Sc| {w3sc:.4f}; step: settled within 2 % after '
-                  f'{settle:.3f} s, max |y − w| 3–4 s after {e_ss:.2e}')
+                  f'{settle:.3f} s, true y 3–4 s after: max |y − w| {e_ss:.2e}, |mean − w| '
+                  f'{e_mean:.2e}')
             assert model_err < MODEL_TOLERANCE
             assert rad < 1 and w1sd < 1 and w3sc < 1
-            assert y_end.size > 50 and e_ss < 0.01
+            assert y_end.size > 50 and e_ss < 0.02 and e_mean < 0.005
             assert settle < 1.5
     finally:
         if op is not None:
