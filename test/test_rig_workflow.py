@@ -59,6 +59,8 @@ MODEL_TOLERANCE, BANDWIDTH = 0.10, 30.0
 LAW = 'robustified'
 #: the rig's sensor noise on the published position [same unit as y], σ of white noise
 NOISE = 0.005
+#: the band a settled step stays in (of the unit step)
+SETTLE_BAND = 0.05
 
 
 def rgpc(*args):
@@ -161,20 +163,20 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             st = rig.states()                    # the rig's true output (column 2)
             after = st[st[:, 0] >= t_step]
             y_end = after[after[:, 0] >= t_step + 3.0, 2]
-            settle = settling(after[:, 0] - t_step, after[:, 2], 1.0, 0.02)
+            settle = settling(after[:, 0] - t_step, after[:, 2], 1.0, SETTLE_BAND)
             e_ss = float(np.max(np.abs(y_end - 1.0)))
             e_mean = float(abs(np.mean(y_end) - 1.0))
             print(f'identified order {doc["order"]}, fit {doc["validation"]["fit_pct"]:.1f} %; '
                   f'max |Ĝ/G − 1| up to {BANDWIDTH:g} rad/s {model_err:.4f}, DC gain '
                   f'{dc_id:.4f} (true 4); W3 num {w3[0]} den {w3[1]}; {LAW} on the true '
                   f'plant: pole radius {rad:.5f}, mixed peak {peak:.4f}, max |W1·Sd| '
-                  f'{w1sd:.4f}, max |W3·Sc| {w3sc:.4f}; step: settled within 2 % after '
-                  f'{settle:.3f} s, true y 3–4 s after: max |y − w| {e_ss:.2e}, |mean − w| '
-                  f'{e_mean:.2e}')
+                  f'{w1sd:.4f}, max |W3·Sc| {w3sc:.4f}; step: settled within '
+                  f'{SETTLE_BAND:.0%} after {settle:.3f} s, true y 3–4 s after: max |y − w| '
+                  f'{e_ss:.2e}, |mean − w| {e_mean:.2e}')
             assert model_err < MODEL_TOLERANCE
             assert rad < 1 and w1sd < 1 and w3sc < 1
             assert y_end.size > 50 and e_ss < 0.02 and e_mean < 0.005
-            assert settle < 1.5
+            assert settle < 1.0
     finally:
         if op is not None:
             op.close()
