@@ -181,3 +181,59 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
         if op is not None:
             op.close()
         rig.stop()
+
+
+@pytest.mark.timeout(120)
+def test_excitation_profile_packs_and_counts_samples_as_the_controller():
+    """excitation_node in the ros2_control profile, message by message: one command per
+    state, u at boom_cylinder's place in [gripper, boom_cylinder] and the gripper's hold
+    value; the samples counted by the state stamps (ROS time, a lost state is a sample
+    skipped), the first state being k = 0."""
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from ros_helpers import executor_for, new_context, overrides, wait_for
+    from rgpc_ros.core.config import load_yaml, validate
+    from rgpc_ros.nodes.excitation import ExcitationNode
+
+    flat = load_yaml(PAPER)
+    flat.update(load_yaml(EXPERIMENT))
+    flat['scenario.excitation.start'] = 0.0
+    ns = f'/exc{os.getpid()}'
+    text = Parameter.Type.STRING
+    ov = overrides(flat) + [
+        Parameter('interface', text, 'ros2_control'), Parameter('joint', text, 'boom_cylinder'),
+        Parameter('state_topic', text, f'{ns}/joint_states'),
+        Parameter('command_topic', text, f'{ns}/effort_controller/commands'),
+        Parameter('command_joints', Parameter.Type.STRING_ARRAY, ['gripper', 'boom_cylinder']),
+        Parameter('command_hold', Parameter.Type.DOUBLE_ARRAY, [0.25])]
+    ctx = new_context()
+    try:
+        exc = ExcitationNode(context=ctx, parameter_overrides=ov)
+        import rclpy
+        probe = rclpy.create_node('probe', context=ctx)
+        got = []
+        probe.create_subscription(Float64MultiArray, f'{ns}/effort_controller/commands',
+                                  lambda m: got.append(list(m.data)), 10)
+        pub = probe.create_publisher(JointState, f'{ns}/joint_states', 10)
+        ex = executor_for(ctx, [exc, probe])
+        assert wait_for(ex, lambda: pub.get_subscription_count() > 0, 20)
+        t0 = 1_750_000_000 * 10**9
+        ks = [0, 1, 2, 3, 4, 15, 16, 17]            # the states of 5–14 lost on the way
+        for i, k in enumerate(ks):
+            msg = JointState(name=['base_joint', 'boom_cylinder', 'gripper'],
+                             position=[0.3, 0.01 * k, -0.1])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t0 + k * 10_000_000,
+                                                                    10**9)
+            pub.publish(msg)
+            assert wait_for(ex, lambda: len(got) > i, 10), (k, got)
+        p = validate(flat)
+        assert p['plant.te'] == TE
+        want = [[0.25, float(np.clip(exc.exc.at(k), p['limits.u_min'], p['limits.u_max']))]
+                for k in ks]
+        assert got == want
+        # (counted by messages instead of stamps, the commands would differ)
+        assert want != [[0.25, float(exc.exc.at(i))] for i in range(len(ks))]
+    finally:
+        ctx.try_shutdown()
