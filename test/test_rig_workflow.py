@@ -35,14 +35,20 @@ import time
 import control as ct
 import numpy as np
 import pytest
+import rclpy
 import yaml
 from rcl_interfaces.srv import GetParameters
-from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter import Parameter, parameter_value_to_python
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from law_checks import served_bounds, true_plant_z
 from process_helpers import PAPER, ROOT, LoopProcesses, node_env
 from rig_helpers import Operator, Rig, wait
+from ros_helpers import executor_for, new_context, overrides, wait_for
+from rgpc_ros.core.config import load_yaml, validate
 from rgpc_ros.core.laws import spec_names, specs_from_values
+from rgpc_ros.nodes.excitation import ExcitationNode
 from rgpc_ros.paths import config_path
 
 pytestmark = pytest.mark.timeout(400)
@@ -189,14 +195,6 @@ def test_excitation_profile_packs_and_counts_samples_as_the_controller():
     state, u at boom_cylinder's place in [gripper, boom_cylinder] and the gripper's hold
     value; the samples counted by the state stamps (ROS time, a lost state is a sample
     skipped), the first state being k = 0."""
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from ros_helpers import executor_for, new_context, overrides, wait_for
-    from rgpc_ros.core.config import load_yaml, validate
-    from rgpc_ros.nodes.excitation import ExcitationNode
-
     flat = load_yaml(PAPER)
     flat.update(load_yaml(EXPERIMENT))
     flat['scenario.excitation.start'] = 0.0
@@ -211,7 +209,6 @@ def test_excitation_profile_packs_and_counts_samples_as_the_controller():
     ctx = new_context()
     try:
         exc = ExcitationNode(context=ctx, parameter_overrides=ov)
-        import rclpy
         probe = rclpy.create_node('probe', context=ctx)
         got = []
         probe.create_subscription(Float64MultiArray, f'{ns}/effort_controller/commands',
