@@ -371,3 +371,34 @@ def test_60000_samples_at_ros_time_in_bounded_memory(tmp_path):
         assert rss < 500 and wall < 60, (cmd, rss, wall)
     print('60 000 samples at 1.75e9 s:', {k: f'{r:.0f} MB, {t:.1f} s'
                                           for k, (r, t) in figures.items()})
+
+
+def test_a_rig_recordings_edges_are_not_losses(tmp_path, capsys):
+    """A rig's recording as a live one is: the rig's state for 50 samples before the first
+    command and 30 after the last (the experiment started and stopped while the rig ran), and
+    one state missing inside.  The run is the span both cover, its edges said in one line;
+    the sample missing inside it is still a loss."""
+    te = 0.01
+    msgs = messages('ros2c', te, ROS_TIME)
+    t = instants(te, ROS_TIME, 0.0, N + 80)
+    state = [m for m in msgs if m[0] == '/joint_states'][0]
+
+    def state_at(i):
+        return (state[0], state[1], t[i] + 300_000, t[i], dict(state[4], position=[0.1, 0.0,
+                                                                                   -0.2]))
+    shifted = [(tp, ty, log + 50 * 10**7, None if st is None else st + 50 * 10**7, f)
+               for tp, ty, log, st, f in msgs]
+    edged = [state_at(i) for i in range(50)] + shifted + [state_at(N + 50 + i)
+                                                          for i in range(30)]
+    path = str(write_mcap_ros2(tmp_path / 'edged.mcap', edged))
+    assert rgpc(['replay', path, '--json', *ROS2C]) == 0, capsys.readouterr().err
+    run = next(iter(json.loads(capsys.readouterr().out)['runs'].values()))
+    assert run['samples'] == run['expected_samples'] == N and run['complete']
+    assert 'outside the span both cover (not counted as missing): 50 at the start, 30 at ' \
+        'the end' in json.dumps(run)
+    assert rgpc(['identify', path, *ROS2C, '--order', '3', '3', '1', '--json']) == 0
+    assert json.loads(capsys.readouterr().out)['samples'] == N
+    inner = [m for m in edged if not (m[0] == '/joint_states' and m[3] == t[50 + 1000])]
+    path = str(write_mcap_ros2(tmp_path / 'inner.mcap', inner))
+    assert rgpc(['identify', path, *ROS2C, '--order', '3', '3', '1']) == 2
+    assert f'lost samples: 1 of {N}' in capsys.readouterr().err
