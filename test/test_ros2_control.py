@@ -128,6 +128,37 @@ def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     assert np.max(np.abs(y - 1.0)) < max(0.02, 1.5 * e_ordinary)
 
 
+def test_activate_after_the_rig_moved_resumes_from_its_present(rig_loop):
+    """Deactivated with the safe output 0.0 sent: the rig falls from y = 1 towards 0 for 1 s
+    (to ≈ 0.2); the activate then starts from the held 0.0 and from the rig's present — the
+    laws followed it while inactive.  Offline, on the paper's plant (core.Controller): laws
+    that saw nothing while inactive (the node before) swung u by up to 0.59 per sample over
+    the 50 samples after the activate, down to −0.48 while y had to rise, and y overshot to
+    1.25; having followed: 0.11 per sample, y to 1.13."""
+    rig, ctl, op = rig_loop(deactivate_safe_output='true', safe_output=0.0)
+    assert wait(lambda: 'verdict of robustified: spec met' in ctl_log(ctl), 150), ctl_log(ctl)
+    assert wait(lambda: len(rig.commands()) > 300, 30), ctl_log(ctl)
+    assert np.max(np.abs(y_after(rig, time.monotonic() - 0.5, time.monotonic()) - 1)) < 0.02
+    assert op.transition(Transition.TRANSITION_DEACTIVATE)[0]
+    time.sleep(1.0)
+    assert rig.commands()[-1, 1] == 0.0                   # the safe output, held
+    y_act = rig.states()[-1, 1]
+    assert y_act < 0.5                                    # the rig moved
+    ok, t_act, _ = op.transition(Transition.TRANSITION_ACTIVATE)
+    assert ok
+    assert wait(lambda: np.count_nonzero(rig.commands()[:, 0] > t_act) > 150, 10)
+    cm = rig.commands()
+    after = cm[cm[:, 0] > t_act, 1]
+    y = y_after(rig, t_act, t_act + 2.0)
+    du = float(np.max(np.abs(np.diff(np.r_[0.0, after[:50]]))))
+    print(f'activate at y = {y_act:.3f}: first command {after[0]:.4f}, max |Δu| over 50 '
+          f'samples {du:.3f}, u from {after[:150].min():.3f} to {after[:150].max():.3f}, '
+          f'y up to {y.max():.3f}')
+    assert abs(after[0]) < 0.02                           # from the held command
+    assert du < 0.25 and after[:150].min() > -0.25
+    assert y.max() < 1.2
+
+
 def test_te_mismatch_is_warned(rig_loop):
     rig, ctl, op = rig_loop(['--rate', '50'])          # the rig runs at 20 ms, Te = 10 ms
     assert wait(lambda: 'sampling period' in ctl_log(ctl), 180), ctl_log(ctl)

@@ -21,9 +21,13 @@ Samples (memory and time O(messages), never O(stamp value)):
   jitter, reported (max, p99, in units of Te); beyond :data:`JITTER_LIMIT`·Te the recording
   is refused with the figures (a sample cannot be told from its neighbour).
 * **Messages without a stamp** (Float64MultiArray, a JointState stamped 0) are placed by
-  receive (log) time: interpolated between the measurements' receive times, less the typical
-  lag of that topic (its circular mean over the run, taken in [−¼, ¾) of a period: a command
-  answers the measurement it follows).
+  receive (log) time: interpolated between the measurements' receive times, and given to the
+  measurement they follow — the sample whose window, from ¼ of a period before the topic's
+  typical lag (its circular mean over the run, taken in [−¼, ¾) of a period) to ¾ after it,
+  holds them: a command answers the measurement it follows, and a busy recorder or answering
+  node makes it later, seldom earlier.  Their lateness is reported as their jitter, never
+  refused: one too late to tell shows as two commands for one sample and none for the one
+  before (a gap).
 * **Runs**: a measurement stamp (or ``/clock``) going back — a restarted plant — starts a
   new run; each is a :class:`Segment`, and one (the last by default) is analysed.
 * **Two commands for one sample** (two controllers publishing) are reported; where the
@@ -55,6 +59,9 @@ __all__ = ['Run', 'Segment', 'LoopMapping', 'Source', 'load_run', 'compare_runs'
 #: a stamp (or receive time) farther than this fraction of Te from its sample's grid point
 #: is refused: up to it a sample is told from its neighbours without doubt
 JITTER_LIMIT = 0.3
+#: a message without a stamp is given to the measurement it follows: from this fraction of
+#: Te before its topic's typical lag to 1 − EARLY after it
+EARLY = 0.25
 #: Te given (record, ``te``) and Te of the stamps may differ by this much (relative)
 TE_TOLERANCE = 0.02
 STATE_INTERFACES = ('position', 'velocity', 'effort')
@@ -453,15 +460,19 @@ def _place_by_log(log, meas_log, meas_k, te):
     step = te * _NS
     x = np.where(log < ml[0], mk[0] + (log - ml[0]) / step, x)
     x = np.where(log > ml[-1], mk[-1] + (log - ml[-1]) / step, x)
-    phi = _phase(x, low=-0.25)
-    k = np.rint(x - phi)
+    phi = _phase(x, low=-EARLY)
+    k = np.floor(x - phi + EARLY)
     return k.astype(np.int64), np.abs(x - phi - k), phi
 
 
-def _jitter_check(path, what, dev, te, source):
+def _jitter_stats(dev):
     if not len(dev):
         return {'max': 0.0, 'p99': 0.0}
-    out = {'max': float(np.max(dev)), 'p99': float(np.percentile(dev, 99))}
+    return {'max': float(np.max(dev)), 'p99': float(np.percentile(dev, 99))}
+
+
+def _jitter_check(path, what, dev, te, source):
+    out = _jitter_stats(dev)
     bad = int(np.sum(dev > JITTER_LIMIT))
     if bad:
         raise RgpcError(
@@ -673,8 +684,9 @@ def load_run(path, mapping=None, te=None, segment=None):
             k[st], dev[st] = _place_stamped(s[st], origin, te_used)
         if (~st).any():
             k[~st], dev[~st], phases[role] = _place_by_log(lg[~st], ml, mk, te_used)
-        jitter[role] = _jitter_check(path, role, dev, te_used,
-                                     'stamps' if st.all() else 'receive times')
+        if st.any():
+            _jitter_check(path, role, dev[st], te_used, 'stamps')
+        jitter[role] = _jitter_stats(dev)
         placed[role] = _Placed(k, np.flatnonzero(sel[role]), dev)
     if 'command' not in placed:
         raise RgpcError(f'{path}: no command samples in run {pick}')
