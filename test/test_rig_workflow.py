@@ -10,23 +10,42 @@ effort controller's joints [gripper, boom_cylinder]) simulates under ZOH at 100 
 
 — a valve-driven actuator with a slow pole at 2.5 rad/s and a hydraulic mode at 30 rad/s,
 ζ = 0.35; DC gain 4 — where config/paper.yaml has 9000 / (s³ + 30 s² + 700 s + 1000) (poles
-1.52 rad/s and 25.6 rad/s at ζ = 0.56, DC gain 9).  A command answering the state of tick k
-is applied from tick k + 1 (the rig's loop: read, publish, then the command that came in),
-so the plant every node sees at Te = 10 ms is z⁻¹·ZOH(G_rig): that is the true plant the
-identified model and the law are checked against, computed with python-control from G_rig.
+1.52 rad/s and 25.6 rad/s at ζ = 0.56, DC gain 9).  The rig reports the effort it holds in
+its JointState (the command applied over the tick); a command answering the state of tick k
+is applied from tick k + 1 (read, publish, then the command that came in), so the loop the
+controller closes is z⁻¹·ZOH(G_rig).  The true plants, by python-control from G_rig:
+ZOH(G_rig) from the applied effort to the position (what is identified), z⁻¹·ZOH(G_rig) for
+the law.
 
 1. excitation_node, ``interface: ros2_control``: the PRBS of config/identify_experiment.yaml
    (amplitude 0.5, band 60 rad/s) on the rig's command topic, open loop;
 2. recorder_node, ``interface: ros2_control``: the rig's /joint_states and command topic;
 3. ``rgpc identify`` on the MCAP with ``--measurement /joint_states:boom_cylinder
-   --command /effort_controller/commands:1 --te 0.01 --open-loop --auto``, the weights and
-   tuning of config/paper.yaml (``--params``);
-4. ``rgpc design --params identified.yaml`` and design_server on the same file;
+   --command /joint_states:boom_cylinder --te 0.01 --open-loop --auto`` (u: the effort the rig
+   reports it applied), the weights and tuning of config/paper.yaml (``--params``).  The
+   command topic (``--command /effort_controller/commands:1``) was the first try: on the
+   shared 2-core machine 10 % of the commands reached the rig after its next tick (241 of
+   2677; the rig's own period up to 120 ms), so the command recorded for a sample is not
+   always the one the rig applied, and identify refused the run (``lost samples: 130 of
+   2627``: a late command lands on the next sample);
+4. ``rgpc design --params identified.yaml --set plant.delay=D --set model.extra_delay=0`` and
+   design_server on the same file with the same ``-p``, D = the identified dead time + 1: the
+   loop's one tick of transport delay (the command route over topics), which the applied
+   effort does not show, is part of the plant's dead time for the design (doc/your-plant.md:
+   ``plant.delay``, the computation or transport delay of the real loop), and the GPC is
+   designed on that plant (the consistent design of config/default.yaml); without it the
+   primary GPC on the paper's two-delay model was refused (pole radius 1.037, with the hint
+   ``model.extra_delay = 0``).  W3 is the paper's, which covers the W3
+   identify proposes at every frequency (checked): the proposed one (≈ 0.1, the data's model
+   error) knows nothing of the loop's timing on a loaded machine, and the law designed on it
+   (GM 7.9 dB, PM 32°, u swinging ±2 on a sensor noise of 0.005) did not settle a step on the
+   rig (bursts of ±0.4 in y when the loop's delay grew under load);
 5. controller_node, ``interface: ros2_control``, law robustified, on the rig; a unit step on
    its ``~/reference``.
 """
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -63,6 +82,8 @@ EXC_START, EXC_SECONDS = 3.0, 20.0
 #: the identified response within this relative error of the true one up to BANDWIDTH
 MODEL_TOLERANCE, BANDWIDTH = 0.10, 30.0
 LAW = 'robustified'
+#: W3 of config/paper.yaml, (1 + s/10)/(3.16 (1 + s/300)): the design's
+W3_PAPER = ([0.1, 1.0], [0.010533333333333334, 3.16])
 #: the rig's sensor noise on the published position [same unit as y], σ of white noise
 NOISE = 0.005
 #: the band a settled step stays in (of the unit step)
@@ -95,6 +116,8 @@ def response(num_q, den_q, w):
 def settling(t, y, w, band):
     """Seconds after the step at t = 0 from which |y − w| stays within ``band``."""
     out = np.flatnonzero(np.abs(y - w) > band)
+    if out.size and out[-1] + 1 >= len(t):
+        return math.inf
     return float(t[out[-1] + 1]) if out.size else 0.0
 
 
@@ -118,6 +141,7 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             assert rec.wait_log('recording to', 60), rec.log
             exc = procs.start('excitation', *rig_params, f'scenario.excitation.start:={EXC_START}',
                               f'scenario.duration:={EXC_START + EXC_SECONDS}',
+                              f'scenario.excitation.length:={EXC_SECONDS}',
                               param_files=(PAPER, EXPERIMENT))
             n_exp = int((EXC_START + EXC_SECONDS) / TE) + 100
             assert wait(lambda: len(rig.commands()) > n_exp, 120), exc.log
@@ -129,13 +153,13 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             # 3: identify from the MCAP alone, the rig's topics mapped
             ident_yaml = tmp_path / 'identified.yaml'
             doc = json.loads(rgpc('identify', str(bag), '--measurement',
-                                  f'{state}:boom_cylinder', '--command', f'{command}:1',
+                                  f'{state}:boom_cylinder', '--command', f'{state}:boom_cylinder',
                                   '--te', str(TE), '--open-loop', '--auto', '--params', PAPER,
                                   '--out', str(ident_yaml), '--json'))
             assert not doc['closed_loop'] and not doc['recorded_plant']
             assert doc['samples'] > EXC_SECONDS / TE
-            # against the true plant, z⁻¹·ZOH(G_rig) by python-control, up to 30 rad/s
-            gz = ct.sample_system(ct.tf(RIG_NUM, RIG_DEN), TE, 'zoh') * ct.tf([1], [1, 0], TE)
+            # against the true plant, ZOH(G_rig) by python-control, up to 30 rad/s
+            gz = ct.sample_system(ct.tf(RIG_NUM, RIG_DEN), TE, 'zoh')
             w = np.geomspace(0.1, BANDWIDTH, 60)
             g_true = gz(np.exp(1j * w * TE))
             A, B = doc['discrete']['A'], doc['discrete']['B']
@@ -145,9 +169,20 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             # 4: the design from the identified model, by the CLI and by the design server
             flat = yaml.safe_load(ident_yaml.read_text())['/**']['ros__parameters']
             w1 = (flat['hinf']['w1']['num'], flat['hinf']['w1']['den'])
-            w3 = (flat['hinf']['w3']['num'], flat['hinf']['w3']['den'])
-            server = procs.start('design_server', param_files=(str(ident_yaml),))
-            des = json.loads(rgpc('design', '--params', str(ident_yaml), '--json'))
+            w3_id = (flat['hinf']['w3']['num'], flat['hinf']['w3']['den'])
+            w3 = W3_PAPER
+            # the loop's tick on top of the identified dead time; the GPC on that plant
+            delay = int(flat['plant'].get('delay', 0)) + RIG_DELAY
+            w3_set = [f'hinf.w3.num={W3_PAPER[0]}', f'hinf.w3.den={W3_PAPER[1]}',
+                      f'plant.delay={delay}', 'model.extra_delay=0']
+            nu = np.geomspace(0.01, 2 / TE * np.tan(np.pi / 2 * 0.999), 400)
+            assert np.all(np.abs(np.polyval(w3[0], 1j * nu) / np.polyval(w3[1], 1j * nu))
+                          >= np.abs(np.polyval(w3_id[0], 1j * nu)
+                                    / np.polyval(w3_id[1], 1j * nu)))
+            server = procs.start('design_server', *[a.replace('=', ':=', 1) for a in w3_set],
+                                 param_files=(str(ident_yaml),))
+            sets = [x for a in w3_set for x in ('--set', a)]
+            des = json.loads(rgpc('design', '--params', str(ident_yaml), *sets, '--json'))
             assert LAW in des['laws'], des.get('failures')
             assert server.wait_log('served in', 180), server.log
             # 5: the designed law on the rig, the reference on the controller's ~/reference
@@ -160,6 +195,7 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             rad, peak, w1sd, w3sc = served_bounds(specs[LAW], w1, w3,
                                                   true_plant_z(RIG_NUM, RIG_DEN, TE,
                                                                RIG_DELAY), TE)
+            assert des['laws'][LAW]['verdict']['spec_met']
             t_ctl = time.monotonic()
             assert wait(lambda: np.count_nonzero(rig.commands()[:, 0] > t_ctl) > 100, 30), \
                 ctl.log
@@ -174,8 +210,8 @@ def test_experiment_record_identify_design_run_on_a_rig(tmp_path):
             e_mean = float(abs(np.mean(y_end) - 1.0))
             print(f'identified order {doc["order"]}, fit {doc["validation"]["fit_pct"]:.1f} %; '
                   f'max |Ĝ/G − 1| up to {BANDWIDTH:g} rad/s {model_err:.4f}, DC gain '
-                  f'{dc_id:.4f} (true 4); W3 num {w3[0]} den {w3[1]}; {LAW} on the true '
-                  f'plant: pole radius {rad:.5f}, mixed peak {peak:.4f}, max |W1·Sd| '
+                  f'{dc_id:.4f} (true 4); W3 proposed num {w3_id[0]} den {w3_id[1]}; {LAW} '
+                  f'on the true plant: pole radius {rad:.5f}, mixed peak {peak:.4f}, max |W1·Sd| '
                   f'{w1sd:.4f}, max |W3·Sc| {w3sc:.4f}; step: settled within '
                   f'{SETTLE_BAND:.0%} after {settle:.3f} s, true y 3–4 s after: max |y − w| '
                   f'{e_ss:.2e}, |mean − w| {e_mean:.2e}')
