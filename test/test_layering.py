@@ -19,6 +19,8 @@ def _modules(*parts):
         path = PACKAGE / part
         files = sorted(path.glob('*.py')) if path.is_dir() else [path.with_suffix('.py')]
         for f in files:
+            if f.stem == '__main__':           # runs the command when imported
+                continue
             rel = f.relative_to(PACKAGE.parent).with_suffix('')
             name = '.'.join(rel.parts)
             yield name[:-len('.__init__')] if name.endswith('.__init__') else name

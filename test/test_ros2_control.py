@@ -15,93 +15,13 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from lifecycle_msgs.msg import State, Transition
-from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
-from std_msgs.msg import Float64MultiArray
 
 from process_helpers import PAPER, ROOT, NodeProcess, node_env, remaps
+from rig_helpers import Operator, Rig, wait, y_after
 
 pytestmark = pytest.mark.timeout(400)
 TE = 0.01
-RIG = os.path.join(ROOT, 'test', 'rig_node.py')
-
-
-class Rig:
-    """test/rig_node.py as a process; its event lines parsed."""
-
-    def __init__(self, path, ns, *args):
-        self.path = str(path)
-        self._fh = open(self.path, 'w')
-        self.proc = subprocess.Popen([sys.executable, RIG, '--ns', ns, *args], cwd=ROOT,
-                                     env=node_env(), stdout=self._fh, stderr=subprocess.STDOUT)
-
-    def events(self, kind):
-        width = 3 if kind == 'cmd' else 2
-        with open(self.path) as fh:
-            # (a last line the rig is still writing is left out)
-            rows = [ln.split()[1:] for ln in fh if ln.startswith(kind + ' ') and
-                    ln.endswith('\n')]
-        return np.array([[float(v) for v in r[:width]] for r in rows
-                         if len(r) >= width]).reshape(-1, width)
-
-    def commands(self):
-        return self.events('cmd')          # rows: monotonic, u held, data[0] (gripper)
-
-    def states(self):
-        return self.events('state')        # rows: monotonic, y
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(2)
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self._fh.close()
-
-
-class Operator:
-    """What a user does from a shell (``ros2 lifecycle set``, ``ros2 topic pub``): the
-    standard lifecycle services and the reference topic, from an rclpy node of the test."""
-
-    def __init__(self, controller):
-        self.ctx = rclpy.Context()
-        self.ctx.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
-        self.node = rclpy.create_node('operator', context=self.ctx)
-        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
-        self.ex.add_node(self.node)
-        self.get = self.node.create_client(GetState, f'{controller}/get_state')
-        self.change = self.node.create_client(ChangeState, f'{controller}/change_state')
-        self.avail = self.node.create_client(GetAvailableTransitions,
-                                             f'{controller}/get_available_transitions')
-        self.ref = self.node.create_publisher(Float64MultiArray, f'{controller}/reference', 10)
-
-    def call(self, client, request, timeout=60):
-        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
-        fut = client.call_async(request)
-        self.ex.spin_until_future_complete(fut, timeout_sec=timeout)
-        assert fut.done(), client.srv_name
-        return fut.result()
-
-    def state(self):
-        return self.call(self.get, GetState.Request()).current_state.label
-
-    def transition(self, tid):
-        t0 = time.monotonic()
-        ok = self.call(self.change, ChangeState.Request(transition=Transition(id=tid))).success
-        return ok, t0, time.monotonic()
-
-    def transitions(self):
-        res = self.call(self.avail, GetAvailableTransitions.Request())
-        return sorted(t.transition.label for t in res.available_transitions)
-
-    def reference(self, w):
-        self.ref.publish(Float64MultiArray(data=[float(w)]))
-
-    def close(self):
-        self.node.destroy_node()
-        self.ctx.try_shutdown()
 
 
 @pytest.fixture
@@ -156,20 +76,6 @@ def ctl_log(ctl):
     return open(ctl.log_path).read()
 
 
-def wait(cond, timeout, step=0.1):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if cond():
-            return True
-        time.sleep(step)
-    return cond()
-
-
-def y_after(rig, t0, t1):
-    s = rig.states()
-    return s[(s[:, 0] >= t0) & (s[:, 0] < t1), 1]
-
-
 @pytest.mark.parametrize('trigger', ['measurement', 'timer'])
 def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     rig, ctl, op = rig_loop(trigger=trigger)
@@ -220,6 +126,42 @@ def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     assert np.max(np.abs(np.diff(after[:50]))) < bound
     y = y_after(rig, t_act, t_act + 0.5)
     assert np.max(np.abs(y - 1.0)) < max(0.02, 1.5 * e_ordinary)
+
+
+def test_activate_after_the_rig_moved_resumes_from_its_present(rig_loop):
+    """Deactivated with the safe output 0.0 sent: the rig falls from y = 1 towards 0 for 1 s
+    (to ≈ 0.2); the activate then starts from the held 0.0 and from the rig's present — the
+    laws followed it while inactive.  Measured on this rig: laws that saw nothing while
+    inactive (the node before) swung u by up to 0.68 per sample over the 50 samples after the
+    activate, down to −0.64 while y had to rise, and y overshot to 1.34; having followed:
+    0.125 per sample, down to −0.26, y to 1.20."""
+    rig, ctl, op = rig_loop(deactivate_safe_output='true', safe_output=0.0)
+    assert wait(lambda: 'verdict of robustified: spec met' in ctl_log(ctl), 150), ctl_log(ctl)
+    assert wait(lambda: len(rig.commands()) > 300, 30), ctl_log(ctl)
+    assert np.max(np.abs(y_after(rig, time.monotonic() - 0.5, time.monotonic()) - 1)) < 0.02
+    assert op.transition(Transition.TRANSITION_DEACTIVATE)[0]
+    time.sleep(1.0)
+    assert rig.commands()[-1, 1] == 0.0                   # the safe output, held
+    y_act = rig.states()[-1, 1]
+    assert y_act < 0.5                                    # the rig moved
+    ok, t_act, _ = op.transition(Transition.TRANSITION_ACTIVATE)
+    assert ok
+    assert wait(lambda: np.count_nonzero(rig.commands()[:, 0] > t_act) > 150, 10)
+    cm = rig.commands()
+    t_after, after = cm[cm[:, 0] > t_act, 0], cm[cm[:, 0] > t_act, 1]
+    y = y_after(rig, t_act, t_act + 2.0)
+    # the resume is judged up to the first stall of the loaded machine (a command more than
+    # 2.5 periods after the last: seen, 40 ms — the samples lost then swing u by themselves)
+    stalls = np.flatnonzero(np.diff(t_after) > 2.5 * TE)
+    n = min(50, int(stalls[0]) + 1 if stalls.size else 50)
+    assert n >= 10, t_after[:12] - t_act
+    du = float(np.max(np.abs(np.diff(np.r_[0.0, after[:n]]))))
+    print(f'activate at y = {y_act:.3f}: first command {after[0]:.4f}, max |Δu| over {n} '
+          f'samples {du:.3f}, u from {after[:150].min():.3f} to {after[:150].max():.3f}, '
+          f'y up to {y.max():.3f}')
+    assert abs(after[0]) < 0.02                           # from the held command
+    assert du < 0.3 and after[:n].min() > -0.45
+    assert y.max() < 1.27
 
 
 def test_te_mismatch_is_warned(rig_loop):

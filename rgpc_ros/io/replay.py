@@ -21,9 +21,13 @@ Samples (memory and time O(messages), never O(stamp value)):
   jitter, reported (max, p99, in units of Te); beyond :data:`JITTER_LIMIT`·Te the recording
   is refused with the figures (a sample cannot be told from its neighbour).
 * **Messages without a stamp** (Float64MultiArray, a JointState stamped 0) are placed by
-  receive (log) time: interpolated between the measurements' receive times, less the typical
-  lag of that topic (its circular mean over the run, taken in [−¼, ¾) of a period: a command
-  answers the measurement it follows).
+  receive (log) time: interpolated between the measurements' receive times, and given to the
+  measurement they follow — the sample whose window, from ¼ of a period before the topic's
+  typical lag (its circular mean over the run, taken in [−¼, ¾) of a period) to ¾ after it,
+  holds them: a command answers the measurement it follows, and a busy recorder or answering
+  node makes it later, seldom earlier.  Their lateness is reported as their jitter, never
+  refused: one too late to tell shows as two commands for one sample and none for the one
+  before (a gap).
 * **Runs**: a measurement stamp (or ``/clock``) going back — a restarted plant — starts a
   new run; each is a :class:`Segment`, and one (the last by default) is analysed.
 * **Two commands for one sample** (two controllers publishing) are reported; where the
@@ -55,6 +59,9 @@ __all__ = ['Run', 'Segment', 'LoopMapping', 'Source', 'load_run', 'compare_runs'
 #: a stamp (or receive time) farther than this fraction of Te from its sample's grid point
 #: is refused: up to it a sample is told from its neighbours without doubt
 JITTER_LIMIT = 0.3
+#: a message without a stamp is given to the measurement it follows: from this fraction of
+#: Te before its topic's typical lag to 1 − EARLY after it
+EARLY = 0.25
 #: Te given (record, ``te``) and Te of the stamps may differ by this much (relative)
 TE_TOLERANCE = 0.02
 STATE_INTERFACES = ('position', 'velocity', 'effort')
@@ -453,15 +460,19 @@ def _place_by_log(log, meas_log, meas_k, te):
     step = te * _NS
     x = np.where(log < ml[0], mk[0] + (log - ml[0]) / step, x)
     x = np.where(log > ml[-1], mk[-1] + (log - ml[-1]) / step, x)
-    phi = _phase(x, low=-0.25)
-    k = np.rint(x - phi)
+    phi = _phase(x, low=-EARLY)
+    k = np.floor(x - phi + EARLY)
     return k.astype(np.int64), np.abs(x - phi - k), phi
 
 
-def _jitter_check(path, what, dev, te, source):
+def _jitter_stats(dev):
     if not len(dev):
         return {'max': 0.0, 'p99': 0.0}
-    out = {'max': float(np.max(dev)), 'p99': float(np.percentile(dev, 99))}
+    return {'max': float(np.max(dev)), 'p99': float(np.percentile(dev, 99))}
+
+
+def _jitter_check(path, what, dev, te, source):
+    out = _jitter_stats(dev)
     bad = int(np.sum(dev > JITTER_LIMIT))
     if bad:
         raise RgpcError(
@@ -644,7 +655,8 @@ def load_run(path, mapping=None, te=None, segment=None):
                                   te_used)
     ks = np.array(sorted(k for k in meas if k in chosen), np.int64)
     planned = (int(round(params['scenario.duration'] / te_used)) + 1) if has_record else 0
-    expected, missing = _missing(placed, mk, k_first, planned if loop_time else 0)
+    k_first, end = _span(mk, ck, k_first, planned if loop_time else 0, loop_time, notes)
+    expected, missing = end - k_first, _missing(placed, mk, k_first, end)
     if not len(ks):
         raise RgpcError(f'{path}: no matching measurement/command samples in the recording '
                         f'({reader.note or "topics: " + _inventory(reader)})')
@@ -682,15 +694,31 @@ def _first_sample(grid, ck, notes):
     return first_k if not grid.loop_time else 0
 
 
-def _missing(placed, mk, k_first, planned):
-    """(samples expected, {role: [(first, end), …] missing}) from ``k_first`` to the later of
-    the last sample recorded and the ``planned`` end of the run (0: none planned)."""
-    end = max(planned, int(max(mk.max(), placed['command'].k.max())) + 1)
+def _span(mk, ck, k_first, planned, loop_time, notes):
+    """(first, end) of the samples the run is judged on: from ``k_first`` to the later of the
+    last sample recorded and the ``planned`` end of the run (0: none planned).  A rig's
+    recording (stamps not the loop's time): the rig's state runs before the first command and
+    after the last (an experiment started and stopped while the rig runs), so the run is the
+    span both cover; the edges outside it are said in ``notes``, not counted as lost."""
+    end = max(planned, int(max(mk.max(), ck.max())) + 1)
+    if not loop_time:
+        lo, hi = int(max(mk.min(), ck.min())), int(min(mk.max(), ck.max())) + 1
+        edges = [f'{n} at the {where}' for n, where in ((lo - k_first, 'start'),
+                                                         (end - hi, 'end')) if n > 0]
+        if edges and hi > lo:
+            notes.append('samples with only a measurement or only a command outside the span '
+                         f'both cover (not counted as missing): {", ".join(edges)}')
+            return lo, hi
+    return k_first, end
+
+
+def _missing(placed, mk, k_first, end):
+    """{role: [(first, end), …] missing} over samples ``k_first`` … ``end`` − 1."""
     missing = {'measurement': _ranges_of(np.unique(mk), k_first, end),
                'command': _ranges_of(np.unique(placed['command'].k), k_first, end)}
     if 'reference' in placed:
         missing['reference'] = _ranges_of(np.unique(placed['reference'].k), k_first, end)
-    return end - k_first, missing
+    return missing
 
 
 def _require_samples(path, reader, mp, series):
@@ -783,8 +811,9 @@ def _place_roles(path, series, sel, grid, ml, te):
             k[st], dev[st] = _place_stamped(s[st], grid.origin, te)
         if (~st).any():
             k[~st], dev[~st], phases[role] = _place_by_log(lg[~st], ml, grid.k, te)
-        jitter[role] = _jitter_check(path, role, dev, te,
-                                     'stamps' if st.all() else 'receive times')
+        if st.any():
+            _jitter_check(path, role, dev[st], te, 'stamps')
+        jitter[role] = _jitter_stats(dev)
         placed[role] = _Placed(k, np.flatnonzero(sel[role]), dev)
     return placed, phases, jitter
 
