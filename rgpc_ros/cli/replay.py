@@ -11,7 +11,8 @@ __all__ = ['add_parser', 'cmd_replay', 'add_mapping_arguments', 'load_from_args'
 
 def add_mapping_arguments(r):
     """Where the loop's signals are in a recording, Te, and which run (replay and identify)."""
-    from ..io.replay import JITTER_LIMIT, STATE_INTERFACES
+    from ..io.mapping import STATE_INTERFACES
+    from ..io.replay import JITTER_LIMIT
     from ..interface import COMMAND, MEASUREMENT
     g = r.add_argument_group('recording', 'where the loop is in the recording (defaults: '
                              "this package's topics)")
@@ -37,7 +38,8 @@ def add_mapping_arguments(r):
 def load_from_args(path, args):
     """:func:`~rgpc_ros.io.replay.load_run` with the mapping options of ``args``."""
     from ..core.errors import RgpcError
-    from ..io.replay import LoopMapping, Source, load_run
+    from ..io.mapping import LoopMapping, Source
+    from ..io.replay import load_run
     try:
         mp = LoopMapping(measurement=Source.parse(args.measurement),
                          command=Source.parse(args.command),
