@@ -87,3 +87,21 @@ def served_bounds(spec, w1, w3, gz, te):
     w1sd, w3sc = parts(w, nu)
     return (rad, float(max(m[i], np.max(mixed(fine, 2 / te * np.tan(fine * te / 2))))),
             float(np.max(w1sd)), float(np.max(w3sc)))
+
+
+def served_step(spec, gz, te, seconds, limits=None):
+    """A unit reference step at t = 0 under the served runtime ``spec`` (stepped by
+    RuntimeLaw, the class the controller runs) on the discrete plant ``gz`` (python-control),
+    from rest, noise-free: (t [s], y, u).  ``limits``: {'u_min', 'u_max', 'du_max'}."""
+    from rgpc_ros.core.rst import RuntimeLaw
+    law = RuntimeLaw.from_spec(spec, **(limits or {}))
+    a, b, c, d = (np.asarray(m, float) for m in (gz.A, gz.B, gz.C, gz.D))
+    assert not np.any(d), 'a sampled plant answers a command from the next sample on'
+    x = np.zeros(a.shape[0])
+    n = int(round(seconds / te))
+    y, u = np.empty(n), np.empty(n)
+    for k in range(n):
+        y[k] = float(c[0] @ x)
+        u[k] = law.step(y[k], 1.0)
+        x = a @ x + b[:, 0] * u[k]
+    return np.arange(n) * te, y, u
