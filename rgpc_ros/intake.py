@@ -57,9 +57,9 @@ class MeasurementIntake:
         #: wall time of the last measurement answered (while inactive: seen) — the plant's
         #: liveness, from which its silence is timed
         self.last_wall = clock()
-        self._candidate = None      # a well-formed measurement refused for its stamp
-        self._run = 0               # how many such stamps advanced by one sample in a row
-        self._went_back = False     # whether that stamp went back (a new run)
+        #: a well-formed measurement refused for its stamp, how many such stamps advanced by
+        #: one sample in a row up to it, and whether it went back (a new run); or None
+        self._candidate = None
 
     def reset(self):
         """Forget the samples answered (a cleaned-up controller starts from any sample)."""
@@ -73,7 +73,7 @@ class MeasurementIntake:
         """Sample ``k`` is answered: the gate moves on, the plant is alive, no resync is due."""
         self.gate.answered(k)
         self.last_wall = self._clock()
-        self._candidate, self._run = None, 0
+        self._candidate = None
 
     def window(self):
         """How far ahead of the last answered sample a measurement may be now (module
@@ -91,8 +91,8 @@ class MeasurementIntake:
             return k, y, float(msg.effort[0])
         y, k, refusal, expected = validation.verdict(
             lambda: self._values(msg), lambda: self._sample(msg))
-        if refusal is None:
-            return k, y, float(msg.effort[0]) if len(msg.effort) else math.nan
+        if refusal is None:                  # (the layout is checked: two efforts)
+            return k, y, float(msg.effort[0])
         line = self.refusals.refuse('measurement', refusal)
         if line:
             self._warn(line)
@@ -108,14 +108,14 @@ class MeasurementIntake:
         """The kept candidate to answer now, once RESYNC_AFTER s passed with no measurement
         answered (None: keep waiting): the gate starts again from it, and a stamp that went
         back starts a new run (``on_new_run``)."""
-        msg = self._candidate
-        if msg is None or self._clock() - self.last_wall <= validation.RESYNC_AFTER:
+        if self._candidate is None or self._clock() - self.last_wall <= validation.RESYNC_AFTER:
             return None
+        msg, run, went_back = self._candidate
         k = interface.sample_of(msg.header.stamp, self.te)
-        if not (self._run >= RESYNC_RUN or (self._went_back and k == 0)):
+        if not (run >= RESYNC_RUN or (went_back and k == 0)):
             return None
         self._candidate = None
-        if self._went_back:
+        if went_back:
             self._warn(f'sample {k} after {validation.RESYNC_AFTER} s with no measurement '
                        f'answered (last answered {self.gate.last}): the plant restarted, a new '
                        'run')
@@ -151,6 +151,6 @@ class MeasurementIntake:
         RESYNC_AFTER s of silence (module docstring)."""
         k = interface.sample_of(msg.header.stamp, self.te)
         prev = self._candidate
-        advancing = prev is not None and k == interface.sample_of(prev.header.stamp, self.te) + 1
-        self._run = self._run + 1 if advancing else 0
-        self._candidate, self._went_back = msg, reason == 'stale'
+        advancing = prev is not None and k == interface.sample_of(prev[0].header.stamp,
+                                                                  self.te) + 1
+        self._candidate = (msg, prev[1] + 1 if advancing else 0, reason == 'stale')

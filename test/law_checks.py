@@ -18,30 +18,49 @@ def _fir(p, te):
     return ct.tf(p, np.r_[1.0, np.zeros(len(p) - 1)], te)
 
 
-def served_closed_loop(spec, gz, te):
-    """The loop a served runtime spec closes around the plant ``gz`` (w = 0), as it runs:
-    RST: S u = −R y; Youla: S0Δ u = −R0 y − Qf·x, x = Δε or ε, ε = A y − q⁻¹B u.
-    Returns (closed-loop state space with every internal state, loop gain L(z) function)."""
+def _q_filter(spec, te):
+    """The served Youla filter Qf as a python-control state space."""
+    n = spec['q_n']
+    return ct.ss(np.reshape(spec['q_a'], (n, n)), np.reshape(spec['q_b'], (n, 1)),
+                 np.reshape(spec['q_c'], (1, n)), np.reshape(spec['q_d'], (1, 1)), te)
+
+
+def _controller_blocks(spec, te):
+    """The served law as python-control blocks, y → u (w = 0): RST: S u = −R y; Youla:
+    S0Δ u = −R0 y − Qf·x, x = Δε or ε, ε = A y − q⁻¹B u.  (blocks, summing junctions)."""
     def ss(sys, name, inp, out):
         return ct.ss(sys, name=name, inputs=inp, outputs=out)
 
-    plant = ss(gz, 'P', 'u', 'y')
     s = np.asarray(spec['S'])
     h1 = ss(ct.tf(np.r_[1.0, np.zeros(len(s) - 1)], s, te), 'H', 'e', 'u')
-    blocks = [plant, h1, ss(-1 * _fir(spec['R'], te), 'R', 'y', 'r')]
+    blocks = [h1, ss(-1 * _fir(spec['R'], te), 'R', 'y', 'r')]
     if spec['kind'] == 'rst':
         sums = [ct.summing_junction(['r'], 'e', dt=te)]
     else:
-        n = spec['q_n']
-        qf = ct.ss(np.reshape(spec['q_a'], (n, n)), np.reshape(spec['q_b'], (n, 1)),
-                   np.reshape(spec['q_c'], (1, n)), np.reshape(spec['q_d'], (1, 1)), te)
+        qf = _q_filter(spec, te)
         drive = _fir([1.0, -1.0] if spec['q_drive'] == 'delta_eps' else [1.0], te)
         blocks += [ss(_fir(spec['A'], te), 'A', 'y', 'ay'),
                    ss(_fir(np.r_[0.0, spec['B']], te), 'B', 'u', 'bu'),
                    ss(drive, 'D', 'eps', 'x'), ss(-1 * qf, 'Q', 'x', 'v')]
         sums = [ct.summing_junction(['ay', '-bu'], 'eps', dt=te),
                 ct.summing_junction(['r', 'v'], 'e', dt=te)]
-    cl = ct.interconnect(blocks + sums, inplist=['u'], outlist=['y'], dt=te)
+    return blocks, sums
+
+
+def served_controller(spec, te):
+    """The served law y → u (w = 0) as one python-control state space."""
+    blocks, sums = _controller_blocks(spec, te)
+    return ct.interconnect(blocks + sums, inplist=['y'], outlist=['u'], dt=te)
+
+
+def served_closed_loop(spec, gz, te):
+    """The loop a served runtime spec closes around the plant ``gz`` (w = 0), as it runs
+    (:func:`_controller_blocks`).  Returns (closed-loop state space with every internal
+    state, loop gain L(z) function)."""
+    blocks, sums = _controller_blocks(spec, te)
+    plant = ct.ss(gz, name='P', inputs='u', outputs='y')
+    cl = ct.interconnect([plant] + blocks + sums, inplist=['u'], outlist=['y'], dt=te)
+    qf = _q_filter(spec, te) if spec['kind'] != 'rst' else None
 
     def loop(z):                                  # L = G·K, K = (R0 + D·Qf·A)/(S − D·Qf·q⁻¹B)
         ev = lambda p: np.polyval(np.asarray(p, float)[::-1], 1 / z)   # noqa: E731

@@ -60,6 +60,16 @@ def test_zoh_simulator_equals_python_control_with_the_dead_time(num, den, delay)
     assert np.all(y[:delay] == 0.0)            # nothing reaches the output before the delay
 
 
+def test_the_simulator_refuses_a_biproper_plant_without_a_delay_in_words():
+    """What plant_node says at start for such a plant (the design refuses it before, with
+    its own words: the next test)."""
+    with pytest.raises(ConfigError) as exc:
+        ZOHSimulator(ContinuousPlant.from_lists(*BIPROPER, delay=0), TE)
+    assert str(exc.value) == ('plant: a sampled loop needs a strictly proper plant or a dead '
+                              'time: the plant is biproper (numerator degree = denominator '
+                              'degree); set plant.delay ≥ 1')
+
+
 def test_sampled_model_carries_the_dead_time():
     m = discretize(ContinuousPlant.from_lists(*PAPER, delay=3), TE)
     ref = ct.sample_system(ct.tf(*PAPER), TE, 'zoh')

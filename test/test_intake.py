@@ -108,10 +108,12 @@ def test_stamps_advancing_beyond_the_window_are_followed_copies_of_one_never():
     wall.t += 2 * validation.RESYNC_AFTER
     assert it.follow() is None
     assert answer(it, 900) is None                  # still a copy: never followed
-    for k in range(901, 901 + RESYNC_RUN):           # advancing one by one: followed
-        got = answer(it, k)
-    assert got == (900 + RESYNC_RUN, 0.5, 0.1)
+    for k in range(901, 900 + RESYNC_RUN):           # advancing, not yet RESYNC_RUN of them
+        assert answer(it, k) is None
+    # the RESYNC_RUN-th stamp in a row one sample on is followed, not one before
+    assert answer(it, 900 + RESYNC_RUN) == (900 + RESYNC_RUN, 0.5, 0.1)
     assert runs == [] and 'following the plant\'s stamps again' in said[-1]
+    assert answer(it, 901 + RESYNC_RUN) == (901 + RESYNC_RUN, 0.5, 0.1)   # and then as usual
 
 
 @pytest.mark.parametrize('mode', ['lock_step', 'real_time'])
@@ -123,3 +125,57 @@ def test_answered_moves_the_plants_liveness_heard_does_too(mode):
     wall.t += 1.0
     answer(it, 0)
     assert it.last_wall == wall.t
+
+
+def test_the_resync_waits_until_the_silence_is_longer_than_resync_after():
+    it, wall, _, runs = intake()
+    answer(it, 500)
+    assert answer(it, 0) is None                    # a restarted plant's k = 0
+    wall.t += validation.RESYNC_AFTER               # exactly RESYNC_AFTER: not yet
+    assert it.follow() is None and runs == []
+    wall.t += 0.01
+    assert it.follow() is not None and len(runs) == 1
+    assert it.follow() is None                      # followed once: nothing kept any more
+
+
+def test_a_silence_without_a_refused_stamp_follows_nothing():
+    it, wall, _, runs = intake()
+    wall.t += 10 * validation.RESYNC_AFTER           # before any measurement
+    assert it.follow() is None
+    answer(it, 500)
+    wall.t += 10 * validation.RESYNC_AFTER
+    assert it.follow() is None and runs == []
+
+
+def test_one_stamp_gone_back_but_not_to_zero_is_not_a_new_run_yet():
+    """A lock-step plant restarts at k = 0; a stamp that went back elsewhere (a stale copy, a
+    replay) is followed only as stamps advancing one by one, like any other."""
+    it, wall, _, runs = intake()
+    answer(it, 500)
+    assert answer(it, 7) is None
+    wall.t += 2 * validation.RESYNC_AFTER
+    assert it.follow() is None and runs == []
+    assert answer(it, 8) is None                    # one step on: RESYNC_RUN − 1 of them
+    assert answer(it, 9) == (9, 0.5, 0.1) and len(runs) == 1
+
+
+def test_a_copy_of_the_last_sample_does_not_hide_a_restart():
+    """After a lock-step plant's restart (it sends k = 0 only), a copy of the last answered
+    sample (a duplicate) must not replace k = 0 as the stamp to follow: the loop would
+    deadlock."""
+    it, wall, _, runs = intake()
+    for k in range(500, 503):
+        answer(it, k)
+    assert answer(it, 0) is None
+    assert answer(it, 502) is None                  # a duplicate, after the restart's k = 0
+    assert it.checked(meas(2 ** 40)) is None        # an absurd stamp (stamp_range)
+    wall.t += 2 * validation.RESYNC_AFTER
+    assert it.follow() is not None and len(runs) == 1
+
+
+def test_reset_takes_any_sample_next():
+    it, _, _, _ = intake()
+    answer(it, 500)
+    it.reset()
+    assert answer(it, 3) == (3, 0.5, 0.1)
+    assert answer(it, 4) == (4, 0.5, 0.1)

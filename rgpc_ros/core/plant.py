@@ -178,7 +178,6 @@ class ZOHSimulator:
         ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), te, method='zoh')
         self.ad, self.bd, self.cd = ad, bd[:, 0], cd[0]
         self.dd = float(dd[0, 0])
-        self.te = float(te)
         self.x = np.zeros(ad.shape[0])
         #: commands in transit, oldest first: u(k − delay) … u(k − 1)
         self.in_transit = deque([0.0] * plant.delay)
