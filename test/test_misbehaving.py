@@ -138,9 +138,15 @@ def test_second_controller_is_refused_and_named(tmp_path, watcher_env):
         k_refused = watcher.k
         assert watcher.wait(lambda: watcher.k > k_refused + 300, 60), 'the loop stopped'
         assert 'second commander /controller3' in plant.log
-        commands = dict(watcher.commands)      # (the watcher's thread adds to it meanwhile)
-        k_third = min(k for k, fs in commands.items()
-                      if any(f.startswith('/controller3#') for f in fs))
+
+        def third_seen():
+            commands = dict(watcher.commands)  # (the watcher's thread adds to it meanwhile)
+            return [k for k, fs in commands.items()
+                    if any(f.startswith('/controller3#') for f in fs)]
+        # the watcher publishes commands itself (test_hostile's tool), so controller3's first
+        # command does not wait for its subscription: it may see controller3 only later
+        assert watcher.wait(lambda: bool(third_seen()), 60), 'controller3 never seen'
+        k_third = min(third_seen())
         assert procs['controller'].proc.poll() is None
     y_offline = _offline_y(duration)
     dev, seen = _deviation(watcher, y_offline)

@@ -35,7 +35,8 @@ def wait_matched(node, publisher, topic, peers_of=None, listeners_of=None, timeo
     poll inside a callback is enough.  ``listeners_of``: every other node subscribing to that
     topic (a recorder of the loop) must show a subscription on ``topic`` too — but not the
     other writers of ``topic`` (another commander listens to the measurement, not to the
-    commands: a take_over controller waited 10 s for it, its loop stalled).  A subscription
+    commands: a take_over controller waited 10 s for it, its loop stalled; a node that writes
+    the commands and reads them too may miss the first ones).  A subscription
     whose QoS can never match the publisher's (:func:`can_match`) is not waited for.  Returns
     whether that was reached."""
     t_end = time.monotonic() + timeout
