@@ -19,12 +19,16 @@ import numpy as np
 
 from .validation import Refused
 
-__all__ = ['PROFILES', 'STATE_INTERFACES', 'COMMAND_TYPES', 'TRIGGERS', 'TE_MISMATCH',
+__all__ = ['PROFILES', 'STATE_TOPIC', 'COMMAND_TOPIC', 'STATE_INTERFACES', 'COMMAND_TYPES',
+           'TRIGGERS', 'TE_MISMATCH',
            'PERIOD_WINDOW', 'GAP_MAX', 'joint_value', 'command_vector', 'sample_step',
            'PeriodMonitor', 'HeldReference']
 
 #: the controller's I/O profiles: this package's own topics, or a ros2_control rig's
 PROFILES = ('rgpc', 'ros2_control')
+#: a rig's topics by default: joint_state_broadcaster's state, an effort
+#: forward_command_controller's command
+STATE_TOPIC, COMMAND_TOPIC = '/joint_states', '/effort_controller/commands'
 #: which JointState array the controlled joint's measurement is read from
 STATE_INTERFACES = ('position', 'velocity', 'effort')
 #: what the command is written as: a forward_command_controller's Float64MultiArray, or a

@@ -13,11 +13,11 @@ import numpy as np
 from ..core.errors import RgpcError
 from ..interface import (ACTUATOR, CLOCK, COMMAND, D_NAME, DIAGNOSTICS, DISTURBANCE, ETA_NAME,
                          MEASUREMENT, Y_MEASURED, Y_TRUE)
+from ..rig import STATE_INTERFACES
 from .recording import stamp_ns_of_cdr
 
 __all__ = ['Source', 'LoopMapping', 'STATE_INTERFACES', 'read_series']
 
-STATE_INTERFACES = ('position', 'velocity', 'effort')
 _NS = 1_000_000_000
 _JOINT_STATE = 'sensor_msgs/msg/JointState'
 _ARRAY = 'std_msgs/msg/Float64MultiArray'

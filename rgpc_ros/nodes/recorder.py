@@ -54,6 +54,7 @@ from ..io.recording import merge_bag_metadata, stamp_ns_of_cdr, write_bag_metada
 from ..io.loop_time import CLOCK_TOPICS
 from ..interface import (CLOCK, DIAGNOSTICS, LATCHED_TOPICS, MEASUREMENT, PLANT_STATUS,
                          STAMPED_TYPES, TICK, TOPIC_TYPES)
+from ..rig import COMMAND_TOPIC, STATE_TOPIC
 from . import parameters, runtime
 from .qos import qos_for
 from .rig_io import declare_profile
@@ -67,8 +68,7 @@ __all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'RIG_TOPICS', 'main', 'msg_class',
 DEFAULT_TOPICS = TOPIC_TYPES
 #: topics recorded by default with ``interface: ros2_control``: the rig profile's defaults (the
 #: state, the command, the controller's reference) and the controller's diagnostics
-RIG_TOPICS = ('/joint_states', '/effort_controller/commands', '/controller/reference',
-              DIAGNOSTICS)
+RIG_TOPICS = (STATE_TOPIC, COMMAND_TOPIC, '/controller/reference', DIAGNOSTICS)
 #: topics with one message per loop sample (or every few, /clock), stamped with it: a drain
 #: waits until each has reached the last sample any of them had when it began
 PER_SAMPLE_TOPICS = CLOCK_TOPICS       # measurement, command, /clock

@@ -69,12 +69,12 @@ class RigIO:
         self._last_stamp_ns = None
         self.refusals, self.on_sample, self.reference = refusals, on_sample, reference
         self.joint = param(node, 'joint', 'actuator', 'the controlled joint (by name)')
-        self.state_topic = param(node, 'state_topic', '/joint_states',
+        self.state_topic = param(node, 'state_topic', rig.STATE_TOPIC,
                                  'ros2_control: sensor_msgs/JointState with the joint')
         self.state_interface = param(node, 'state_interface', 'position',
                                      'ros2_control: which JointState array is measured',
                                      rig.STATE_INTERFACES)
-        self.command_topic = param(node, 'command_topic', '/effort_controller/commands',
+        self.command_topic = param(node, 'command_topic', rig.COMMAND_TOPIC,
                                    'ros2_control: where the command goes')
         self.command_type = param(node, 'command_type', 'float64_multi_array',
                                   'ros2_control: the command message', rig.COMMAND_TYPES)
