@@ -489,7 +489,8 @@ def test_rgpc_loop_serves_the_live_view_with_RGPC_LOOP_LIVE(tmp_path):
 
 def test_demo_live_serves_every_run(tmp_path):
     """``scripts/demo --real-time --live PORT``: one live view for the demo's runs, one after
-    the other; a viewer connected from the start gets the samples of both laws' runs."""
+    the other; a viewer connected from the start gets every sample from its subscription on,
+    across the change of run: the second run whole."""
     import sys
     from ros_helpers import process_env
     port = free_port()
@@ -515,8 +516,14 @@ def test_demo_live_serves_every_run(tmp_path):
             demo.kill()
     ks = [round(decode_joint_state(p).header.stamp.sec * 100
                 + decode_joint_state(p).header.stamp.nanosec / 1e7) for _s, _t, p in v.frames]
-    restarts = sum(1 for a, b in zip(ks, ks[1:]) if b < a - 100)    # a new run starts at k = 0
-    assert restarts == 1 and len(set(ks)) >= 0.95 * 300, (restarts, len(ks))
+    starts = [i + 1 for i, (a, b) in enumerate(zip(ks, ks[1:])) if b < a - 100]  # k back to 0
+    assert len(starts) == 1, (starts, len(ks))
+    first, second = set(ks[:starts[0]]), set(ks[starts[0]:])
+    # The first run began when the view did; the viewer sees it from its subscription on (on a
+    # fast machine some 70 samples later), every sample from there. It was subscribed before the
+    # second run began, so that run is there from k = 0 to its end (3 s at Te = 0.01 s).
+    assert len(first) >= 0.95 * (max(first) - min(first) + 1), (min(first), max(first), len(first))
+    assert len(second) >= 0.95 * 301, (min(second), max(second), len(second))
 
 
 def test_without_websockets_the_live_view_says_how_to_install_it(tmp_path):
