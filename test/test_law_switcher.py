@@ -100,3 +100,95 @@ def test_a_reloaded_law_runs_in_the_switchers_observer_form(reload_active):
         sw.replace('slow', new)
     assert new.observer == pytest.approx(observer_polynomial(new.S, 0.5))
     assert new.observer != pytest.approx(observer_polynomial(new.S))   # (the default radius)
+
+
+# -- the latent laws tracked together (LatentBank) --------------------------------------------
+
+def _paper_runtime_laws(design, scenario):
+    from rgpc_ros.core.simulate import seed_at_rest
+    laws = {}
+    for name, law in design.laws.items():
+        rt = law.runtime(u_min=-3.0, u_max=3.0, du_max=0.5)
+        seed_at_rest(rt, scenario, design.te, rt.lead)
+        laws[name] = rt
+    return laws
+
+
+def test_the_tracking_map_is_track(paper_design):
+    """F z + G x of RuntimeLaw.tracking_map against track() itself, 3000 samples of random y,
+    w and applied u (the limits clipping the law's own command most of the time, and a law
+    without anti-windup) — every entry of the memory within 1e-12 of its size."""
+    import copy
+
+    import numpy as np
+    from rgpc_ros.core.design import scenario_from
+    rng = np.random.default_rng(7)
+    laws = _paper_runtime_laws(paper_design, scenario_from(paper_design.params))
+    laws['naive'] = paper_design.laws['primary'].runtime(u_max=0.5, anti_windup=False)
+    for name, rt in laws.items():
+        rt.set_observer(observer_polynomial(rt.S))
+        F, G = rt.tracking_map()
+        z = np.array(rt.memory())
+        twin = copy.deepcopy(rt)
+        for _ in range(3000):
+            x = rng.normal(size=3) * (1.0, 1.0, 2.0)
+            twin.track(*x)
+            z = F @ z + G @ x
+        ref = np.array(twin.memory())
+        assert np.max(np.abs(z - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref))), name
+
+
+def test_laws_tracked_together_are_the_laws_tracked_alone(paper_design):
+    """A LawSwitcher over the paper's four laws against each law stepped by hand (the driving
+    law's step, the blend, every other law's track), through a switch, a held sample, a
+    safe output and back, a reference changing every sample: the commands within 1e-12, and
+    every law's memory (read through ``laws``) within 1e-12 of its size."""
+    import copy
+
+    import numpy as np
+    from rgpc_ros.core.design import scenario_from
+    sc = scenario_from(paper_design.params)
+    rng = np.random.default_rng(3)
+    laws = _paper_runtime_laws(paper_design, sc)
+    sw = LawSwitcher(copy.deepcopy(laws), 'robustified')
+    twins = {n: copy.deepcopy(rt) for n, rt in sw.laws.items()}    # with their observers
+
+    def w_at(k):            # a reference that changes every sample, so that each lead counts
+        return lambda lead: 1.0 + 0.5 * math.sin(0.05 * (k + lead))
+    active, source, j = 'robustified', None, 0
+    for k in range(600):
+        y = 0.8 + 0.1 * rng.normal()
+        if k == 200:
+            sw.switch('hinf')
+            active, source, j = 'hinf', twins['robustified'], 0
+        if k == 400:                                  # a bad sample: every law held
+            assert sw.hold(0.25) == 0.25
+            for rt in twins.values():
+                rt.hold(0.25)
+            continue
+        if k == 450:                                  # a safe output, then back
+            sw.resume(0.1)
+            for rt in twins.values():
+                rt.applied(0.1)
+            source, j = 0.1, 0
+        u = twins[active].step(y, w_at(k)(twins[active].lead))
+        if source is not None:
+            lam = blend_weight(j, BLEND_SAMPLES)
+            u_src = source if isinstance(source, float) else \
+                source.step(y, w_at(k)(source.lead))
+            if lam < 1.0:
+                u = (1.0 - lam) * u_src + lam * u
+                twins[active].applied(u)
+            j += 1
+        for rt in twins.values():
+            if rt is not twins[active] and rt is not source:
+                rt.track(y, w_at(k)(rt.lead), u)
+        if source is not None and not isinstance(source, float):
+            source.applied(u)
+        if source is not None and lam >= 1.0:
+            source = None
+        assert sw.step(y, w_at(k)) == pytest.approx(u, rel=1e-12, abs=1e-12), k
+    for name, rt in sw.laws.items():
+        ref = np.array(twins[name].memory())
+        got = np.array(rt.memory())
+        assert np.max(np.abs(got - ref)) <= 1e-12 * max(1.0, np.max(np.abs(ref))), name

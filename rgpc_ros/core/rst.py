@@ -16,6 +16,7 @@ integrator cannot wind up while the actuator is saturated.
 State lives in plain Python lists for speed (one update is a few µs).
 """
 
+import copy
 import math
 
 import numpy as np
@@ -170,11 +171,53 @@ class RuntimeLaw:
         self._ao = ao[1:] or [0.0]
         self._e = [0.0] * len(self._ao)      # e(t−1), e(t−2), … with e = v − u applied
         self._v = 0.0
+        self._map = None                     # tracking_map, for this observer
 
     @property
     def observer(self):
         """Ao, ascending q⁻¹."""
         return [1.0] + list(self._ao)
+
+    # -- the tracking recursion as a linear map -------------------------------------------------
+    def memory(self):
+        """The law's memory as one flat list: y(t), y(t−1), …; w(t+lead), …; u(t−1), …;
+        e(t−1), …; ε(t−1); v(t); the applied command; the Youla filter's state — what
+        :meth:`track` maps linearly (:meth:`tracking_map`)."""
+        z = self._y + self._w + self._u + self._e + [self._eps_prev, self._v, self._applied]
+        if self.q is not None:
+            z += self.q.x.tolist()
+        return z
+
+    def set_memory(self, z):
+        """Take the memory ``z`` (the layout of :meth:`memory`)."""
+        z = [float(v) for v in z]
+        i = 0
+        for attr in ('_y', '_w', '_u', '_e'):
+            n = len(getattr(self, attr))
+            setattr(self, attr, z[i:i + n])
+            i += n
+        self._eps_prev, self._v, self._applied = z[i:i + 3]
+        if self.q is not None:
+            self.q.x = np.array(z[i + 3:])
+
+    def tracking_map(self):
+        """(F, G): one :meth:`track` as z⁺ = F z + G [y, w(t + lead), u applied], z =
+        :meth:`memory`.  Exact: track is linear in the memory and its inputs — the limits act
+        only on the command :meth:`step` returns, which the applied one replaces (only
+        :attr:`saturated` is not in z).  Probed column by column on a copy; kept until the
+        observer changes."""
+        if self._map is None:
+            probe = copy.deepcopy(self)
+            n = len(self.memory())
+            F, G = np.empty((n, n)), np.empty((n, 3))
+            for j in range(n + 3):
+                unit = [0.0] * (n + 3)
+                unit[j] = 1.0
+                probe.set_memory(unit[:n])
+                probe.track(*unit[n:])
+                (F[:, j] if j < n else G[:, j - n])[:] = probe.memory()
+            self._map = (F, G)
+        return self._map
 
     def track(self, y, w_lead, u_applied):
         """One sample while another source drives the actuator: compute this law's own

@@ -33,7 +33,7 @@ from .polynomials import roots
 from .simulate import ScenarioSignals, run_closed_loop, seed_at_rest
 
 __all__ = ['BLEND_SAMPLES', 'OBSERVER_RADIUS', 'observer_polynomial', 'blend_weight',
-           'LawSwitcher', 'SwitchRun', 'ObserverBlend', 'HistorySeeding', 'run_alone',
+           'LatentBank', 'LawSwitcher', 'SwitchRun', 'ObserverBlend', 'HistorySeeding', 'run_alone',
            'simulate_switches',
            'switch_ratios']
 
@@ -68,38 +68,98 @@ def blend_weight(j, n):
     return 0.5 - 0.5 * math.cos(math.pi * j / n)
 
 
+class LatentBank:
+    """The laws that do not drive the actuator, tracked together: one
+    :meth:`~rgpc_ros.core.rst.RuntimeLaw.track` of each is z⁺ = F z + G x
+    (:meth:`RuntimeLaw.tracking_map`), so all of them are one block-diagonal matrix–vector
+    product per sample, x = [y, u applied, w(t + lead) for each lead].  Their memory lives
+    here, in z, until :meth:`flush` writes it back into the law objects.  Same recursion as
+    tracking each law, rounded in another order (1e-15 relative; ``test_law_switcher``).
+    """
+
+    def __init__(self, laws):
+        self.laws = tuple(laws)
+        self.leads = sorted({rt.lead for rt in self.laws})
+        maps = [rt.tracking_map() for rt in self.laws]
+        n = sum(F.shape[0] for F, _ in maps)
+        self._F, self._G = np.zeros((n, n)), np.zeros((n, 2 + len(self.leads)))
+        self._slices, i = [], 0
+        for rt, (F, G) in zip(self.laws, maps):
+            m = F.shape[0]
+            self._F[i:i + m, i:i + m] = F
+            self._G[i:i + m, 0] = G[:, 0]                               # y
+            self._G[i:i + m, 2 + self.leads.index(rt.lead)] = G[:, 1]  # w(t + lead)
+            self._G[i:i + m, 1] = G[:, 2]                               # u applied
+            self._slices.append(slice(i, i + m))
+            i += m
+        self.z = np.array([v for rt in self.laws for v in rt.memory()], float)
+        self._x = np.zeros(2 + len(self.leads))
+
+    def track(self, y, w_at, u):
+        """One sample of every law: measurement y, ``w_at(lead)`` → w(t + lead), u applied."""
+        x = self._x
+        x[0], x[1] = y, u
+        for j, lead in enumerate(self.leads):
+            x[2 + j] = w_at(lead)
+        self.z = self._F @ self.z + self._G @ x
+
+    def flush(self):
+        """Write the memory back into the law objects."""
+        for rt, sl in zip(self.laws, self._slices):
+            rt.set_memory(self.z[sl])
+
+
 class LawSwitcher:
     """Several :class:`~rgpc_ros.core.rst.RuntimeLaw` objects, one driving the actuator.
 
     ``laws``: name → RuntimeLaw (their memory already initialised).  Each gets its observer
     polynomial (``radius``).  Per sample call :meth:`step` with the measurement and a function
-    ``w_at(lead)`` → w(t + lead).
+    ``w_at(lead)`` → w(t + lead).  The laws that neither drive nor blend out are tracked
+    together in a :class:`LatentBank`; :attr:`laws` writes their memory back first.
     """
 
     def __init__(self, laws, active, blend=BLEND_SAMPLES, radius=OBSERVER_RADIUS):
-        self.laws = dict(laws)
-        if active not in self.laws:
+        self._laws = dict(laws)
+        if active not in self._laws:
             raise KeyError(active)
         self.blend = int(blend)
         self.radius = float(radius)
-        for rt in self.laws.values():
+        for rt in self._laws.values():
             rt.set_observer(observer_polynomial(rt.S, self.radius))
         self.active = active
         self._source = None          # RuntimeLaw or float the command is leaving
         self._j = 0                  # samples into the transfer
+        self._bank = None            # LatentBank of the laws tracked together, or None
+
+    @property
+    def laws(self):
+        """name → RuntimeLaw, every law's memory current (the bank written back)."""
+        self._flush()
+        return self._laws
+
+    @laws.setter
+    def laws(self, laws):
+        self._flush()
+        self._laws = dict(laws)
+
+    def _flush(self):
+        if self._bank is not None:
+            self._bank.flush()
+            self._bank = None
 
     @property
     def law(self):
         """The RuntimeLaw driving the actuator (after a transfer, alone)."""
-        return self.laws[self.active]
+        return self._laws[self.active]
 
     def switch(self, name, law=None):
         """Start a transfer to ``name`` (``law``: a new RuntimeLaw for it, e.g. a reloaded
         design, conditioned already); the old law blends out over ``blend`` samples."""
+        self._flush()
         old = self.law
         if law is not None:
             law.set_observer(observer_polynomial(law.S, self.radius))
-            self.laws[name] = law
+            self._laws[name] = law
         if name == self.active and law is None:
             return
         self.active = name
@@ -111,8 +171,9 @@ class LawSwitcher:
         if name == self.active:
             self.switch(name, law=law)
         else:
+            self._flush()
             law.set_observer(observer_polynomial(law.S, self.radius))
-            self.laws[name] = law
+            self._laws[name] = law
 
     def transfer_from(self, u):
         """Start a transfer from the constant command ``u`` (a held/safe output, or the
@@ -122,8 +183,13 @@ class LawSwitcher:
     def step(self, y, w_at):
         """u(t) from the measurement y(t); every law's memory conditioned on it."""
         act = self.law
-        u = act.step(y, w_at(act.lead))
         src = self._source
+        latent = tuple(rt for rt in self._laws.values() if rt is not act and rt is not src)
+        bank = self._bank
+        if bank is None or bank.laws != latent:
+            self._flush()
+            bank = self._bank = LatentBank(latent) if latent else None
+        u = act.step(y, w_at(act.lead))
         if src is not None:
             lam = blend_weight(self._j, self.blend)
             if isinstance(src, float):
@@ -136,9 +202,8 @@ class LawSwitcher:
             self._j += 1
             if lam >= 1.0:
                 self._source = None
-        for name, rt in self.laws.items():
-            if rt is not act and rt is not src:
-                rt.track(y, w_at(rt.lead), u)
+        if bank is not None:
+            bank.track(y, w_at, u)
         if src is not None and not isinstance(src, float):
             src.applied(u)
         return u
@@ -154,10 +219,11 @@ class LawSwitcher:
 
     def hold(self, u):
         """Advance every law one sample with ``u`` applied and no new measurement."""
-        for rt in self.laws.values():
+        laws = self.laws
+        for rt in laws.values():
             rt.hold(u)
         if self._source is not None and not isinstance(self._source, float) and \
-                self._source not in self.laws.values():
+                self._source not in laws.values():
             self._source.hold(u)
         return float(u)
 
