@@ -1,4 +1,5 @@
-"""sensor_msgs/JointState in its CDR wire form, without rclpy: the loop's hot path.
+"""sensor_msgs/JointState (and rosgraph_msgs/Clock) in its CDR wire form, without rclpy:
+the loop's hot path.
 
 Per sample the controller takes one measurement and the plant one command; building and
 parsing those as rclpy message objects costs more than the rest of the sample (bench,
@@ -12,17 +13,25 @@ The format is XCDR1 little endian (encapsulation ``00 01 00 00``), as Fast DDS w
 primitives aligned to their size counted from the end of the 4-byte encapsulation header,
 strings as uint32 length (terminating NUL included) + bytes + NUL, sequences as uint32
 count + elements.  JointState = Header (Time stamp: int32 sec, uint32 nanosec; string
-frame_id), string[] name, float64[] position, velocity, effort.
+frame_id), string[] name, float64[] position, velocity, effort; Clock = Time clock
+(:func:`encode_clock`: the lock-step plant's /clock at every sample).
 """
 
 import struct
 
-__all__ = ['CdrError', 'JointStateView', 'decode_joint_state', 'JointStateLayout']
+__all__ = ['CdrError', 'JointStateView', 'decode_joint_state', 'JointStateLayout',
+           'encode_clock']
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'   # CDR, little endian
 _U32 = struct.Struct('<I')
 _TIME = struct.Struct('<iI')
 _BASE = 4                                # alignment counts from after the encapsulation
+
+
+def encode_clock(sec, nanosec):
+    """rosgraph_msgs/Clock at ``sec``, ``nanosec`` as CDR bytes (what rclpy's serializer
+    writes for it: 12 bytes)."""
+    return _ENCAPSULATION + _TIME.pack(sec, nanosec)
 
 
 class CdrError(ValueError):

@@ -10,7 +10,7 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from rgpc_ros.cdr import CdrError, JointStateLayout, decode_joint_state
+from rgpc_ros.cdr import CdrError, JointStateLayout, decode_joint_state, encode_clock
 
 LAYOUTS = [  # frame_id, names, len(position), len(velocity), len(effort)
     ('actuator', ['actuator_measured', 'actuator_true'], 2, 0, 2),
@@ -71,3 +71,15 @@ def test_unpack_reads_its_own_layout_and_nothing_else(layout):
         assert list(getattr(v, field)) == list(getattr(m, field))
     other = JointStateLayout(names + ['extra'], frame, npos + 1, nvel, neff)
     assert lay.unpack(other.pack(1, 2, [0.0] * (npos + 1), [0.0] * nvel, [0.0] * neff)) is None
+
+
+@pytest.mark.parametrize('sec, nanosec', [(0, 0), (12, 340_000_000), (2**31 - 1, 999_999_999),
+                                          (-5, 1)])
+def test_clock_bytes_are_rclpys(sec, nanosec):
+    """The plant's raw /clock is what rclpy's serializer writes for rosgraph_msgs/Clock, and
+    reads back as the same time."""
+    from rosgraph_msgs.msg import Clock
+    msg = Clock(clock=Time(sec=sec, nanosec=nanosec))
+    assert encode_clock(sec, nanosec) == serialize_message(msg)
+    back = deserialize_message(encode_clock(sec, nanosec), Clock)
+    assert (back.clock.sec, back.clock.nanosec) == (sec, nanosec)

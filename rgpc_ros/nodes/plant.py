@@ -50,6 +50,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from .. import interface, validation
+from ..cdr import encode_clock
 from ..core.plant import ContinuousPlant, ZOHSimulator, operating_point
 from ..interface import CLOCK, COMMAND, DIAGNOSTICS, DISTURBANCE, MEASUREMENT, TICK
 from ..validation import Refusals, Refused
@@ -177,7 +178,6 @@ class PlantNode(Node):
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
-        self._clock_msg = Clock()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self._cmd_layout = wire.COMMAND_LAYOUT    # the holder's, read fastest
         self.sub_cmd = self.create_subscription(
@@ -309,8 +309,8 @@ class PlantNode(Node):
         k = self.k
         self._unsent = []
         if k % self.clock_every == 0:
-            interface.set_stamp(self._clock_msg.clock, k, self.te)
-            self._unsent.append((self.pub_clock, self._clock_msg, CLOCK))
+            self._unsent.append((self.pub_clock, encode_clock(*interface.stamp_parts(k, self.te)),
+                                 CLOCK))
         if k % self.tick_every == 0:
             self._unsent.append((self.pub_tick, self._tick_message(), TICK))
         self.state = 'await_disturbance'
