@@ -177,3 +177,92 @@ def test_automatic_order_is_the_true_plant_order(plant, order):
     p, data = experiment('paper.yaml', 'command', **plant)
     m = identify(data).model
     assert (m.na, m.nb, m.nk) == order, m.order_str()
+
+
+# -- the order search, item by item (issue 27: what a mutation probe of identify() found) -----
+
+SECOND_ORDER = {'plant.num': [800.0], 'plant.den': [1.0, 12.0, 80.0]}
+
+
+def test_the_order_search_table_is_every_stable_candidate_recomputed():
+    """The candidate table ``rgpc identify --auto`` prints: every (na, nb) with 1 ≤ nb ≤ na ≤
+    na_max whose output-error fit on the first n_sel estimation samples is stable and has a
+    continuous equivalent, each with
+    its delay, parameter count and AIC = n·ln σ² + 2p, SSR = σ²·(n − p) and validation fit,
+    recomputed here from fits made in this test; the chosen model is one of them."""
+    from rgpc_ros.core.identify import ORDER_SAMPLES, continuous_equivalent, fit_pem, \
+        validate_model
+    p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
+    ident = identify(data, na_max=4)
+    u, y = np.asarray(data.u, float), np.asarray(data.y, float)
+    n_est = int(round(len(y) * (1 - 1 / 3)))
+    n_sel = min(n_est, ORDER_SAMPLES)
+    nk = ident.model.nk
+    table = {(c['na'], c['nb']): c for c in ident.candidates}
+    expected = {}
+    for na in range(1, 5):
+        for nb in range(1, na + 1):
+            m = fit_pem(u, y, na, nb, nk, data.te, n_sel)
+            try:
+                continuous_equivalent(m)           # a candidate must have one
+            except IdentificationError:
+                continue
+            if np.all(np.abs(m.poles()) < 1.0):
+                expected[(na, nb)] = m
+    assert len(expected) >= 6 and set(table) == set(expected), (sorted(table), sorted(expected))
+    for key, m in expected.items():
+        c, npar = table[key], sum(key)
+        assert (c['nk'], c['parameters']) == (nk, npar), c
+        assert c['aic'] == pytest.approx(n_sel * np.log(m.sigma2) + 2 * npar, rel=1e-9)
+        assert c['ssr'] == pytest.approx(m.sigma2 * (n_sel - npar), rel=1e-9)
+        assert c['fit_pct'] == pytest.approx(
+            validate_model(m, u, y, n_est)['fit_pct'], rel=1e-9)
+    assert (ident.model.na, ident.model.nb) in table
+    assert ident.method == 'PEM, output-error noise model, open loop'
+
+
+def test_a_long_record_chooses_on_its_start_and_fits_on_all_of_it():
+    """A record whose estimation part is longer than ORDER_SAMPLES: the order is chosen on
+    the first ORDER_SAMPLES samples, and the model given is the fit of that order on the
+    whole estimation part (not the shorter fit of the search)."""
+    from rgpc_ros.core.identify import ORDER_SAMPLES, fit_pem
+    p, data = experiment('paper.yaml', 'command', **SECOND_ORDER,
+                         **{'scenario.duration': 1.5 * ORDER_SAMPLES * 0.01 * 1.05})
+    n_est = int(round(len(data.y) * (1 - 1 / 3)))
+    assert n_est > ORDER_SAMPLES
+    ident = identify(data)
+    m = ident.model
+    assert (m.na, m.nb, m.nk) == (2, 2, 1), m.order_str()
+    whole = fit_pem(data.u, data.y, 2, 2, 1, data.te, n_est)
+    start = fit_pem(data.u, data.y, 2, 2, 1, data.te, ORDER_SAMPLES)
+    assert np.array_equal(m.A, whole.A) and np.array_equal(m.Bq, whole.Bq)
+    assert not np.allclose(m.Bq, start.Bq, rtol=1e-9, atol=0)   # (the two fits differ)
+    assert ident.n_est == n_est
+
+
+@pytest.mark.parametrize('order, ok', [((1, 1, 1), True), ((2, 2, 1), True), ((1, 1, 3), True),
+                                       ((0, 1, 1), False), ((1, 2, 1), False),
+                                       ((1, 0, 1), False), ((1, 1, 0), False),
+                                       ((-1, 1, 1), False)])
+def test_an_explicit_order_is_checked_in_words(order, ok):
+    """``--order na nb nk``: 1 ≤ nb ≤ na (a model with nb > na, FIR included, has no
+    continuous equivalent under ZOH) and nk ≥ 1, each refused alone with the rule before any
+    fit; an accepted order is the model given."""
+    p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
+    if ok:
+        m = identify(data, order=order).model
+        assert (m.na, m.nb, m.nk) == order
+    else:
+        with pytest.raises(IdentificationError, match='need 1 ≤ nb ≤ na and nk ≥ 1'):
+            identify(data, order=order)
+
+
+def test_the_method_says_which_noise_model_and_which_loop():
+    """The report's method line: output error or Box–Jenkins of its order, open loop or
+    closed loop (direct)."""
+    p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
+    assert identify(data, order=(2, 2, 1), noise_order=1).method == \
+        'PEM, Box–Jenkins noise model of order 1, open loop'
+    closed = IdData(u=data.u, y=data.y, te=data.te, r=data.u)
+    assert identify(closed, order=(2, 2, 1)).method == \
+        'PEM, output-error noise model, closed loop (direct)'

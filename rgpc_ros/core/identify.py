@@ -632,8 +632,9 @@ def identify(data, order=None, nk_max=10, na_max=5, val_fraction=1 / 3, noise_or
             model = fit_pem(u, y, model.na, model.nb, nk, data.te, n_est, noise_order)
     else:
         na, nb, nk = (int(v) for v in order)
-        if na < 0 or nb < 1 or nk < 1:
-            raise IdentificationError(f'--order {na} {nb} {nk}: need na ≥ 0, nb ≥ 1, nk ≥ 1')
+        if not 1 <= nb <= na or nk < 1:
+            raise IdentificationError(f'--order {na} {nb} {nk}: need 1 ≤ nb ≤ na and nk ≥ 1 '
+                                      '(nb > na has no continuous equivalent under ZOH)')
         model = fit_pem(u, y, na, nb, nk, data.te, n_est, noise_order)
     if np.any(np.abs(model.poles()) >= 1.0):
         raise IdentificationError(f'{model.order_str()}: the identified model is unstable '
