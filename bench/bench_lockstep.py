@@ -18,8 +18,8 @@ Measured, through what the user runs:
   recording's receive times of /rgpc/command.
 
 First the per-sample costs the profile names, each measured alone (µs).  Prints the medians
-of ``--repeats`` runs and the ratios loop / JointState ping-pong (goal: ≥ 0.5
-with the recorder, ≥ 0.8 without) and loop / Float64 ping-pong.  The machine may be shared:
+of ``--repeats`` runs and the ratios loop / JointState ping-pong (issue 24's goal: ≥ 0.8
+with the recorder, ≥ 0.9 without) and loop / Float64 ping-pong.  The machine may be shared:
 compare only figures of one run.
 """
 
@@ -145,6 +145,7 @@ def per_sample_costs(n=20000):
     """µs per call of what one lock-step sample does in Python, each measured alone (the
     profile's items): {item: µs}, the least of 5 rounds of n/5 calls (a shared machine only
     ever adds time)."""
+    import copy
     import io
     import warnings
     warnings.filterwarnings('ignore')
@@ -155,7 +156,7 @@ def per_sample_costs(n=20000):
     from rgpc_ros.core.design import design_all, scenario_from
     from rgpc_ros.core.plant import ZOHSimulator
     from rgpc_ros.core.simulate import seed_at_rest
-    from rgpc_ros.core.switching import LawSwitcher
+    from rgpc_ros.core.switching import LatentBank, LawSwitcher
     from rgpc_ros.nodes.wire import MEASUREMENT_LAYOUT
     p = validate(paper_flat(5.0))
     d, sc = design_all(p), scenario_from(p)
@@ -179,6 +180,12 @@ def per_sample_costs(n=20000):
         lambda k: sw.step(0.5, lambda lead: sc.reference_preview(k, d.te, lead)))
     for name, rt in rts.items():
         out[f'  {name} alone (RuntimeLaw.step)'] = timed(lambda k, rt=rt: rt.step(0.5, 1.0))
+    latent = [copy.deepcopy(rt) for n, rt in sw.laws.items() if n != 'robustified']
+    bank = LatentBank(copy.deepcopy(latent))
+    out['  the 3 latent laws, each tracked (RuntimeLaw.track)'] = timed(
+        lambda k: [rt.track(0.5, 1.0, 0.1) for rt in latent])
+    out['  the same tracked together (LatentBank.track)'] = timed(
+        lambda k: bank.track(0.5, lambda lead: 1.0, 0.1))
     sim = ZOHSimulator(d.plant, d.te)
     out['plant: exact ZOH step (advance + output)'] = timed(
         lambda k: (sim.advance(0.1), sim.output()))
@@ -229,9 +236,9 @@ def main():
         print(f'{kind} executor, medians of {r}: ping-pong JointState {mj:7.0f} round trips/s, '
               f'Float64 {mf:7.0f}', flush=True)
         print(f'  LoopRun + recorder   {ml:7.0f} steps/s: {ml / mj:.3f} × JointState '
-              f'ping-pong (goal ≥ 0.5), {ml / mf:.3f} × Float64')
+              f'ping-pong (goal ≥ 0.8), {ml / mf:.3f} × Float64')
         print(f'  LoopRun, no recorder {ml0:7.0f} steps/s: {ml0 / mj:.3f} × JointState '
-              f'ping-pong (goal ≥ 0.8), {ml0 / mf:.3f} × Float64')
+              f'ping-pong (goal ≥ 0.9), {ml0 / mf:.3f} × Float64')
         if ep:
             me = common.median(ep)
             print(f'  rgpc_loop process + recorder {me:7.0f} steps/s (from the recording): '
