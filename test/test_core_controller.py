@@ -142,3 +142,45 @@ def test_inactive_laws_follow_the_plant_and_resume_bumplessly(law, setup):
     if law == 'hinf':
         held, steady = u[a - 1], (1.0 - 0.3) / 9.0
         assert np.all((u[a:a + 300] <= held + 1e-3) & (u[a:a + 300] >= steady - 0.01))
+
+
+def test_a_reload_joins_prepared_and_runs_on(setup):
+    """A design reloaded mid-run (every spec changed: the same laws with T scaled by 1 + 1e-9):
+    the new laws are conditioned a slice per sample, then their tracking maps are built one
+    law per sample, and only then put in — the sample they join builds nothing; the loop runs
+    on within 1e-3 of the run without the reload."""
+    from rgpc_ros.core.switching import observer_polynomial
+    specs, sc, limits, d = setup
+    n = 900
+    ref = Controller(sc, d.te, limits)
+    ref.load(specs, 'robustified')
+    u_ref = _run(ref, d, sc, n)
+    ctl = Controller(sc, d.te, limits)
+    ctl.load(specs, 'robustified')
+    sim = ZOHSimulator(d.plant, d.te)
+    t = np.arange(n) * d.te
+    dist, eta = sc.disturbance(t), sc.noise(d.te, n)
+    new = {name: dict(spec, T=[v * (1 + 1e-9) for v in spec['T']]) for name, spec in specs.items()}
+    u_held, us, joined = 0.0, [], None
+    for k in range(n):
+        if k == 300:
+            ctl.load(new)
+            reloaded = ctl.incoming
+            assert reloaded is not None
+        incoming = ctl.incoming
+        prepared = incoming is not None and all(
+            tuple(observer_polynomial(rt.S, ctl.switcher.radius)) in rt._maps
+            for rt in incoming.laws.values())
+        u_held = ctl.answer(k, sim.output() + dist[k] + eta[k], u_held)
+        if ctl.swapped_in:
+            joined = (k, set(ctl.swapped_in), prepared)
+        us.append(u_held)
+        sim.advance(u_held)
+    assert joined is not None, 'the reload never joined'
+    k_join, names, prepared = joined
+    assert names == set(specs) and prepared, joined      # every map built before the join
+    assert 300 < k_join < 400
+    assert all(ctl.switcher.laws[m] is rt for m, rt in reloaded.laws.items())
+    # the new laws' memory comes from conditioning on the history, not from the run itself:
+    # measured 2.1e-4 at most against commands of up to 14.6
+    assert np.max(np.abs(np.array(us) - u_ref)) < 1e-3

@@ -47,17 +47,23 @@ GAP_MAX = 50
 class Conditioning:
     """New runtime laws brought up to the present on the controller's history, a slice per
     sample: the same recursion as :meth:`RuntimeLaw.condition` (seeded on the oldest sample,
-    then tracking the applied u and measured y of every later one), spread over samples."""
+    then tracking the applied u and measured y of every later one), spread over samples.
+    ``prepare(law)``: what each law needs before it joins (its tracking map: one law per
+    sample once all have caught up)."""
 
-    def __init__(self, laws, history, scenario, te, per_sample=CONDITION_PER_SAMPLE):
+    def __init__(self, laws, history, scenario, te, per_sample=CONDITION_PER_SAMPLE,
+                 prepare=None):
         self.laws, self.scenario, self.te = dict(laws), scenario, te
         self.per_sample = max(1, int(per_sample))
         self._next = {n: history[0][0] for n in self.laws}   # next history sample per law
         self._seeded = set()
+        self._unprepared = list(self.laws) if prepare is not None else []
+        self._prepare = prepare
 
     def advance(self, history):
         """Condition on up to ``per_sample`` history samples (a law that has caught up takes
-        each new sample besides); True once every law has seen the newest one."""
+        each new sample besides), then prepare one law per sample; True once every law has
+        seen the newest sample and is prepared."""
         newest, oldest = history[-1][0], history[0][0]
         budget = self.per_sample
         for name, rt in self.laws.items():
@@ -78,7 +84,12 @@ class Conditioning:
                     rt.condition([u], [y], [w])
                     self._seeded.add(name)
             self._next[name] = k + n
-        return all(k > newest for k in self._next.values())
+        if not all(k > newest for k in self._next.values()):
+            return False
+        if self._unprepared:
+            self._prepare(self.laws[self._unprepared.pop(0)])
+            return False
+        return True
 
 
 class Controller:
@@ -144,7 +155,7 @@ class Controller:
                 sw.replace(n, self._conditioned(n))
         else:
             self.incoming = Conditioning({n: self._build(n) for n in changed}, self.history,
-                                         self.scenario, self.te)
+                                         self.scenario, self.te, prepare=sw.prepare)
         return False
 
     def switch(self, name):

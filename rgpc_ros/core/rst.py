@@ -97,6 +97,7 @@ class RuntimeLaw:
         self._eps_prev = 0.0
         self.saturated = False
         self._applied = 0.0
+        self._maps = {}                 # observer polynomial → its tracking_map
         self.set_observer(observer)
 
     @classmethod
@@ -171,7 +172,6 @@ class RuntimeLaw:
         self._ao = ao[1:] or [0.0]
         self._e = [0.0] * len(self._ao)      # e(t−1), e(t−2), … with e = v − u applied
         self._v = 0.0
-        self._map = None                     # tracking_map, for this observer
 
     @property
     def observer(self):
@@ -200,15 +200,19 @@ class RuntimeLaw:
         if self.q is not None:
             self.q.x = np.array(z[i + 3:])
 
-    def tracking_map(self):
+    def tracking_map(self, observer=None):
         """(F, G): one :meth:`track` as z⁺ = F z + G [y, w(t + lead), u applied], z =
-        :meth:`memory`.  Exact: track is linear in the memory and its inputs — the limits act
-        only on the command :meth:`step` returns, which the applied one replaces (only
-        :attr:`saturated` is not in z).  Probed column by column on a copy; kept until the
-        observer changes."""
-        if self._map is None:
+        :meth:`memory`, with the law's observer polynomial (or ``observer``, without setting
+        it).  Exact: track is linear in the memory and its inputs — the limits act only on
+        the command :meth:`step` returns, which the applied one replaces (only
+        :attr:`saturated` is not in z).  Probed column by column on a copy (≈ 0.1–0.5 ms), then
+        kept per observer."""
+        ao = self.observer if observer is None else [float(v) for v in observer]
+        key = tuple(ao)
+        if key not in self._maps:
             probe = copy.deepcopy(self)
-            n = len(self.memory())
+            probe.set_observer(ao)
+            n = len(probe.memory())
             F, G = np.empty((n, n)), np.empty((n, 3))
             for j in range(n + 3):
                 unit = [0.0] * (n + 3)
@@ -216,8 +220,8 @@ class RuntimeLaw:
                 probe.set_memory(unit[:n])
                 probe.track(*unit[n:])
                 (F[:, j] if j < n else G[:, j - n])[:] = probe.memory()
-            self._map = (F, G)
-        return self._map
+            self._maps[key] = (F, G)
+        return self._maps[key]
 
     def track(self, y, w_lead, u_applied):
         """One sample while another source drives the actuator: compute this law's own

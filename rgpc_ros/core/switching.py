@@ -175,6 +175,11 @@ class LawSwitcher:
             law.set_observer(observer_polynomial(law.S, self.radius))
             self._laws[name] = law
 
+    def prepare(self, law):
+        """Build ``law``'s tracking map for this switcher's observer ahead of time (a law that
+        will be put in with :meth:`replace`), so that the sample it joins does not."""
+        law.tracking_map(observer_polynomial(law.S, self.radius))
+
     def transfer_from(self, u):
         """Start a transfer from the constant command ``u`` (a held/safe output, or the
         command a restarted controller finds applied)."""
