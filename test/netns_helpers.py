@@ -176,13 +176,25 @@ class TwoHosts:
 
     def heal(self):
         """Bring the link up at both hosts, with multicast and the routes a link-down removed
-        (on one segment a multicast route; routed, the default route via the router)."""
+        (on one segment a multicast route; routed, the default route via the router), then
+        forget the neighbours (ARP) either host tried to reach meanwhile.
+
+        The ends come up one after the other; a packet sent in between (no carrier yet)
+        leaves its neighbour entry unresolved, and the kernel asks again only after
+        ``net.ipv4.neigh.*.retrans_time_ms`` (1 s): once in 16 partition runs the commands
+        were back 1.01 s after the heal, not at once.  With the entries flushed once both
+        ends are up, the next packet resolves its neighbour at once."""
         for host, dev in self._host_links():
             self._ip(host, 'link', 'set', dev, 'up', 'multicast', 'on')
             if self.routed:
                 self._ip(host, 'route', 'replace', 'default', 'via', self._gw[host])
             else:
                 self._ip(host, 'route', 'replace', '224.0.0.0/4', 'dev', dev)
+        for host, dev in self._host_links():
+            self._ip(host, 'neigh', 'flush', 'dev', dev)
+        if self.routed:
+            for _host, (_end, router_end) in self._links.items():
+                self._ip('router', 'neigh', 'flush', 'dev', router_end)
 
     # -- processes inside ----------------------------------------------------------------------
     def wrap(self, host):
