@@ -521,9 +521,11 @@ def test_demo_live_serves_every_run(tmp_path):
     first, second = set(ks[:starts[0]]), set(ks[starts[0]:])
     # The first run began when the view did; the viewer sees it from its subscription on (on a
     # fast machine some 70 samples later), every sample from there. It was subscribed before the
-    # second run began, so that run is there from k = 0 to its end (3 s at Te = 0.01 s).
+    # second run began, and each run's plant waits for the live view node as for the recorder
+    # (its new publishers are discovered in up to ≈ 1.2 s), so that run is there from k = 0 to
+    # its end (3 s at Te = 0.01 s).
     assert len(first) >= 0.95 * (max(first) - min(first) + 1), (min(first), max(first), len(first))
-    assert len(second) >= 0.95 * 301, (min(second), max(second), len(second))
+    assert min(second) == 0 and len(second) >= 0.95 * 301, (min(second), max(second), len(second))
 
 
 def test_without_websockets_the_live_view_says_how_to_install_it(tmp_path):

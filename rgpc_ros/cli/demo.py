@@ -23,13 +23,14 @@ from ..domains import claim_domain_id, exit_if_security_unavailable
 __all__ = ['main', 'run_law', 'claims']
 
 
-def run_law(flat, law, path, real_time=False, timeout=120.0):
+def run_law(flat, law, path, real_time=False, timeout=120.0, watchers=()):
     """Run one law over ROS with the recorder on; return (samples, wall seconds, the
-    plant's counters)."""
+    plant's counters).  ``watchers``: nodes the plant waits for besides the recorder (the
+    live view: every run reaches it from k = 0)."""
     from ..nodes.loop import LoopRun
     mode = 'real_time' if real_time else 'lock_step'
     try:
-        with LoopRun(flat, law=law, mode=mode,
+        with LoopRun(flat, law=law, mode=mode, watchers=watchers,
                      recorder={'path': path, 'metadata': {'law': law, 'mode': mode}}) as run:
             run.run(timeout)
             return len(run.log), run.wall, run.stats
@@ -176,7 +177,7 @@ def _parser():
     return ap
 
 
-def _run_laws(flat, laws, out_dir, real_time):
+def _run_laws(flat, laws, out_dir, real_time, watchers=()):
     """Each law's loop over ROS, recorded into ``out_dir``/<law>.mcap and read back from the
     recording alone: ({law: Run}, {law: wall seconds})."""
     from ..io.replay import load_run
@@ -185,7 +186,7 @@ def _run_laws(flat, laws, out_dir, real_time):
         path = os.path.join(out_dir, f'{law}.mcap')
         print(f'[{i}/{len(laws)}] {law}: running the loop over ROS '
               f'({"real time" if real_time else "lock-step"}) …', flush=True)
-        n, wall, stats = run_law(flat, law, path, real_time)
+        n, wall, stats = run_law(flat, law, path, real_time, watchers=watchers)
         walls[law] = wall
         extra = ''
         if real_time:
@@ -211,9 +212,11 @@ def main(argv=None):
         os.environ['ROS_DOMAIN_ID'] = str(claim_domain_id())
     stop_live = None
     try:
+        watchers = ()
         if args.live is not None:
-            from ..nodes.live_view import start_in_thread
+            from ..nodes.live_view import NODE_NAME, start_in_thread
             stop_live = start_in_thread(args.live)
+            watchers = (NODE_NAME,)        # every run reaches the view from k = 0
             print(f'live view: connect Foxglove or Lichtblick to ws://127.0.0.1:{args.live} '
                   '(layout: config/foxglove-layout.json)', flush=True)
         from . import flat_params
@@ -228,7 +231,7 @@ def main(argv=None):
         laws = [n for n in (args.law or list(LAW_NAMES)) if n in design.laws]
         for n, why in design.failures.items():
             print(f'{n}: not served by this design — {why}', flush=True)
-        runs, walls = _run_laws(flat, laws, out_dir, args.real_time)
+        runs, walls = _run_laws(flat, laws, out_dir, args.real_time, watchers)
         print('writing the report …', flush=True)
         report, metrics, cl = _report(out_dir, design, runs, walls, args.real_time)
     except RgpcError as exc:

@@ -35,11 +35,13 @@ from . import parameters, runtime
 from .qos import LATCHED_QOS, LOOP_QOS
 from .recorder import msg_class
 
-__all__ = ['LiveViewNode', 'ParameterBridge', 'VIEW_QOS', 'start_in_thread', 'main']
+__all__ = ['LiveViewNode', 'NODE_NAME', 'ParameterBridge', 'VIEW_QOS', 'start_in_thread', 'main']
 
 #: the live view's subscriptions: best effort, so a reliable loop writer never waits for it
 VIEW_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
                       history=HistoryPolicy.KEEP_LAST)
+#: the node's default name (what a plant told to wait for the live view names)
+NODE_NAME = 'live_view'
 #: wall seconds between two looks at the graph for new topics
 DISCOVERY_PERIOD = 1.0
 #: wall seconds between two diagnostics messages
@@ -250,7 +252,7 @@ async def _wait(rclpy_future):
 class LiveViewNode(Node):
     """See module docstring; ``port`` etc. may be given as keywords (parameter defaults)."""
 
-    def __init__(self, name='live_view', port=DEFAULT_PORT, **kwargs):
+    def __init__(self, name=NODE_NAME, port=DEFAULT_PORT, **kwargs):
         super().__init__(name, **kwargs)
         param = parameters.node_param
         port = int(param(self, 'port', int(port), 'TCP port of the Foxglove WebSocket server'))

@@ -34,9 +34,11 @@ NODE_NAMES = ('design_server', 'disturbance', 'controller', 'plant')
 DRAIN_TIMEOUT = 5.0
 
 
-def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
+def build_loop(context=None, overrides=None, recorder=None, open_loop=False, watchers=()):
     """The four loop nodes (and a recorder when ``recorder`` is a dict of its options);
-    ``overrides`` maps node name → rclpy ``Parameter`` list.
+    ``overrides`` maps node name → rclpy ``Parameter`` list; ``watchers``: names of nodes
+    outside the loop (a live view) that the plant waits for as for the recorder, so that they
+    too get every sample from k = 0.
 
     ``open_loop``: the identification experiment with the excitation on the command —
     excitation_node (key ``excitation``) replaces the design server and the controller."""
@@ -47,12 +49,14 @@ def build_loop(context=None, overrides=None, recorder=None, open_loop=False):
     from .plant import PlantNode
     kw = {'context': context} if context is not None else {}
     ov = dict(overrides or {})
-    if recorder is not None:
+    wait_for = ([recorder.get('name', 'recorder')] if recorder is not None else []) + \
+        list(watchers)
+    if wait_for:
         # the plant starts only when the recorder subscribes (and is matched): k = 0 is in the file
         from rclpy.parameter import Parameter
         plant_ov = list(ov.get('plant', []))
         if not any(p.name == 'wait_for_nodes' for p in plant_ov):
-            plant_ov.append(Parameter('wait_for_nodes', value=[recorder.get('name', 'recorder')]))
+            plant_ov.append(Parameter('wait_for_nodes', value=wait_for))
         ov['plant'] = plant_ov
     classes = {'design_server': DesignServer, 'disturbance': DisturbanceNode,
                'controller': ControllerNode, 'plant': PlantNode}
@@ -101,10 +105,11 @@ class LoopRun:
     """
 
     def __init__(self, flat=None, law=None, mode=None, recorder=None, context=None,
-                 executor='events', overrides=None, open_loop=False, **per_node):
+                 executor='events', overrides=None, open_loop=False, watchers=(), **per_node):
         if overrides is None and flat is not None:
             overrides = loop_overrides(flat, law, mode, **per_node)
         self._overrides, self._recorder, self._open_loop = overrides, recorder, open_loop
+        self._watchers = tuple(watchers)
         self._executor_kind, self.context = executor, context
         self.nodes, self.executor, self.wall = {}, None, None
         self.side_executor, self._side_thread = None, None
@@ -117,7 +122,7 @@ class LoopRun:
             self.context.init()
         try:
             self.nodes = build_loop(self.context, self._overrides, self._recorder,
-                                    self._open_loop)
+                                    self._open_loop, self._watchers)
             self.executor = make_executor(self._executor_kind, self.context)
             for name, n in self.nodes.items():
                 if name != 'design_server':
