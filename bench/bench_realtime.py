@@ -20,7 +20,9 @@ priority P (doc/ros-interface.md, "Two loop modes"); by default both run at norm
 Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback);
 rttest-style, the latency of each sample after its instant on the timer's schedule
 (min/mean/p99/max) and the page faults (minor/major, getrusage) of this process during each
-part — the nodes do not ``mlockall``: the figures say whether the run faults.  A
+part — the nodes do not ``mlockall``: the figures say whether the run faults.  CPU % of
+each process over the sampling (user + system, /proc): the bare timer's process (timer and
+subscriber), the loop's one process, or each node's process (the plant here).  A
 sample whose command did not arrive before the next sample instant is a missed deadline
 (counted by the plant).  Prints each run and the medians: p99 jitter loop / bare timer
 (goal ≤ 1) and missed deadlines (goal at 10 ms: 0 in every run; at 1 ms: ≤ the bare timer's
@@ -66,15 +68,37 @@ def bare_timer(te, seconds, kind='events'):
             return
         start_timer.cancel()
         _same_scheduling_as_the_loop()
+        _cpu_from()
         node.create_timer(te, tick)
     ex = common.executor(kind, ctx)
     ex.add_node(node)
     start_timer = node.create_timer(0.02, start)
     ex.spin_until_future_complete(done, timeout_sec=seconds + 10)
+    CPU.clear()
+    CPU.update(_cpu_to())
     node.destroy_node()
     ex.shutdown()
     ctx.try_shutdown()
     return np.diff(stamps)
+
+
+#: CPU % per process of the last bare timer or loop run: {process: %}
+CPU = {}
+_CPU_FROM = {}
+
+
+def _cpu_from(procs=()):
+    """Start timing CPU: this process and ``procs`` ((name, pid) pairs)."""
+    _CPU_FROM.clear()
+    _CPU_FROM.update({name: (pid, common.cpu_seconds(pid)) for name, pid in
+                      [('this process', None)] + list(procs)}, t=time.monotonic())
+
+
+def _cpu_to():
+    t = _CPU_FROM.pop('t')
+    wall = time.monotonic() - t
+    return {name: (common.cpu_seconds(pid) - c0) / wall * 100
+            for name, (pid, c0) in _CPU_FROM.items()}
 
 
 def _same_scheduling_as_the_loop():
@@ -107,17 +131,21 @@ def one_process(te, seconds, law, during=None):
         stop = _start_when_sampling(run.executor, run['plant'], run.context.get_domain_id(),
                                     during)
         run.spin(timeout=seconds * 3 + 120)
+        CPU.clear()
+        CPU.update(_cpu_to())
+        CPU['every node'] = CPU.pop('this process')
         if stop:
             stop()
         return np.asarray(run.stats['periods']), run.stats['late_commands'], run['plant'].k
 
 
-def _start_when_sampling(executor, plant, arg, during):
-    if during is None:
-        return None
+def _start_when_sampling(executor, plant, arg, during, procs=()):
+    """Spin until the plant samples; then start timing CPU (this process and ``procs``) and
+    call ``during(arg)`` (None: nothing), returning what it returns."""
     while plant.k < 10:
         executor.spin_once(timeout_sec=0.01)
-    return during(arg)
+    _cpu_from(procs)
+    return during(arg) if during is not None else None
 
 
 def processes(te, seconds, law, during=None):
@@ -135,14 +163,18 @@ def processes(te, seconds, law, during=None):
         params['gpc.n2'] = flat['gpc.n2']
     try:
         with common.NodeProcesses(['design_server', 'disturbance', 'controller'], domain,
-                                  params):
+                                  params) as nodes:
             ov = loop_overrides(flat, mode='real_time',
                                 plant={'realtime_priority': PRIORITY['value']})['plant']
             plant = PlantNode(parameter_overrides=ov, context=ctx)
             ex = common.executor('events', ctx)
             ex.add_node(plant)
-            stop = _start_when_sampling(ex, plant, domain, during)
+            stop = _start_when_sampling(ex, plant, domain, during,
+                                        [(n, p.pid) for n, p in zip(nodes.names, nodes.procs)])
             spin_until(ex, plant.finished, ctx, timeout=seconds * 3 + 120)
+            CPU.clear()
+            CPU.update(_cpu_to())
+            CPU['plant'] = CPU.pop('this process')
             if stop:
                 stop()
             out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], plant.k
@@ -234,17 +266,21 @@ def main():
             for setup in args.setups:
                 f0 = page_faults()
                 base = bare_timer(te, args.seconds)
+                cpu_bare = CPU['this process']
                 f1 = page_faults()
                 per, late, n = SETUPS[setup](te, args.seconds, law)
                 f2 = page_faults()
+                cpu = ', '.join(f'{name} {pct:.1f} %' for name, pct in CPU.items())
                 res[setup].append((jitter_p99(base, te), jitter_p99(per, te), late, n,
                                    share_over(base, te)))
                 print(f'Te = {te * 1e3:g} ms, run {r + 1}, {setup}, law {law}: bare timer '
                       f'{_stats(base, te)}; page faults minor/major {f1[0] - f0[0]}/'
-                      f'{f1[1] - f0[1]} | loop {_stats(per, te)}; page faults of this process '
-                      f'(the plant{"" if setup == "processes" else " and every node"}, start '
-                      f'and design included) {f2[0] - f1[0]}/{f2[1] - f1[1]}; missed '
-                      f'deadlines {late} of {n} ({late / max(n, 1) * 100:.2f} %)', flush=True)
+                      f'{f1[1] - f0[1]}; CPU {cpu_bare:.1f} % | loop {_stats(per, te)}; page '
+                      f'faults of this process (the plant'
+                      f'{"" if setup == "processes" else " and every node"}, start and design '
+                      f'included) {f2[0] - f1[0]}/{f2[1] - f1[1]}; CPU per process: {cpu}; '
+                      f'missed deadlines {late} of {n} ({late / max(n, 1) * 100:.2f} %)',
+                      flush=True)
         for setup, rows in res.items():
             print(_summary(te, setup, rows, args.seconds), flush=True)
 

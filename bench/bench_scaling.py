@@ -203,14 +203,6 @@ def bench_sweep(quick):
 
 
 # -- loops ---------------------------------------------------------------------------------------
-def _cpu_seconds(pid):
-    """User + system CPU seconds of a process (and its waited-for children) so far."""
-    with open(f'/proc/{pid}/stat') as fh:
-        f = fh.read().rsplit(')', 1)[1].split()
-    tick = os.sysconf('SC_CLK_TCK')
-    return (int(f[11]) + int(f[12]) + int(f[13]) + int(f[14])) / tick
-
-
 def run_loops(count, seconds):
     """``count`` namespaced real-time loops at once; per loop (late commands, CPU %)."""
     from rgpc_ros.domains import claim_domain_id
@@ -250,7 +242,7 @@ def run_loops(count, seconds):
 
 
 def _loop_cpu(lp):
-    return sum(_cpu_seconds(p.proc.pid) for p in lp.procs.values())
+    return sum(common.cpu_seconds(p.proc.pid) for p in lp.procs.values())
 
 
 def _count(log, key):
@@ -296,9 +288,9 @@ def bare_ping_pong_cpu(seconds, domain, kind):
              for side in ('b', 'a')]
     try:
         time.sleep(4.0)
-        c0, t0 = sum(_cpu_seconds(p.pid) for p in procs), time.monotonic()
+        c0, t0 = sum(common.cpu_seconds(p.pid) for p in procs), time.monotonic()
         time.sleep(max(1.0, seconds - 4.0))
-        c1, wall = sum(_cpu_seconds(p.pid) for p in procs), time.monotonic() - t0
+        c1, wall = sum(common.cpu_seconds(p.pid) for p in procs), time.monotonic() - t0
     finally:
         for p in procs:
             p.kill()

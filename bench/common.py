@@ -26,6 +26,15 @@ def median(xs):
     return statistics.median(xs)
 
 
+def cpu_seconds(pid=None):
+    """User + system CPU seconds of a process (``None``: this one; with its waited-for
+    children) so far, from /proc/<pid>/stat."""
+    with open(f'/proc/{pid or os.getpid()}/stat') as fh:
+        f = fh.read().rsplit(')', 1)[1].split()
+    tick = os.sysconf('SC_CLK_TCK')
+    return (int(f[11]) + int(f[12]) + int(f[13]) + int(f[14])) / tick
+
+
 def paper_design():
     """``design_all`` of config/paper.yaml (every law, the plant, the analysis model)."""
     from rgpc_ros.core.config import load_yaml, validate
