@@ -219,6 +219,11 @@ def test_the_order_search_table_is_every_stable_candidate_recomputed():
             validate_model(m, u, y, n_est)['fit_pct'], rel=1e-9)
     assert (ident.model.na, ident.model.nb) in table
     assert ident.method == 'PEM, output-error noise model, open loop'
+    # the chosen model's validation is on the last third, the samples no fit saw
+    assert ident.validation['fit_pct'] == pytest.approx(
+        validate_model(ident.model, u, y, n_est)['fit_pct'], rel=1e-12)
+    assert ident.validation['fit_pct'] != pytest.approx(
+        validate_model(ident.model, u, y, 0)['fit_pct'], rel=1e-6)
 
 
 def test_a_long_record_chooses_on_its_start_and_fits_on_all_of_it():
@@ -248,12 +253,20 @@ def test_an_explicit_order_is_checked_in_words(order, ok):
     """``--order na nb nk``: 1 ≤ nb ≤ na (a model with nb > na, FIR included, has no
     continuous equivalent under ZOH) and nk ≥ 1, each refused alone with the rule before any
     fit; an accepted order is the model given."""
+    import re
+    from rgpc_ros.core.identify import fit_pem
     p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
     if ok:
         m = identify(data, order=order).model
         assert (m.na, m.nb, m.nk) == order
+        # fitted on the estimation part (the first 2/3), the rest kept for the validation
+        est = fit_pem(data.u, data.y, *order, data.te, int(round(len(data.y) * 2 / 3)))
+        assert np.array_equal(m.A, est.A) and np.array_equal(m.Bq, est.Bq)
     else:
-        with pytest.raises(IdentificationError, match='need 1 ≤ nb ≤ na and nk ≥ 1'):
+        na, nb, nk = order
+        with pytest.raises(IdentificationError, match=re.escape(
+                f'--order {na} {nb} {nk}: need 1 ≤ nb ≤ na and nk ≥ 1 (nb > na has no '
+                'continuous equivalent under ZOH)')):
             identify(data, order=order)
 
 
@@ -261,8 +274,9 @@ def test_the_method_says_which_noise_model_and_which_loop():
     """The report's method line: output error or Box–Jenkins of its order, open loop or
     closed loop (direct)."""
     p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
-    assert identify(data, order=(2, 2, 1), noise_order=1).method == \
-        'PEM, Box–Jenkins noise model of order 1, open loop'
+    bj = identify(data, order=(2, 2, 1), noise_order=1)
+    assert bj.method == 'PEM, Box–Jenkins noise model of order 1, open loop'
+    assert len(bj.model.C) == len(bj.model.D) == 2          # the noise model is of order 1
     closed = IdData(u=data.u, y=data.y, te=data.te, r=data.u)
     assert identify(closed, order=(2, 2, 1)).method == \
         'PEM, output-error noise model, closed loop (direct)'
