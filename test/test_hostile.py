@@ -44,7 +44,10 @@ pytestmark = pytest.mark.timeout(240)
 
 class Observer:
     """The foreign peer: watches the loop (true y, commands per sample, diagnostics) and
-    publishes hostile messages on its topics.  Spun on a thread of its own."""
+    publishes hostile messages on its topics.  Spun on a thread of its own.
+    ``measurement_qos``: its reader of the measurements (None: reliable, depth 1000)."""
+
+    measurement_qos = None
 
     def __init__(self, domain):
         self.ctx = rclpy.Context()
@@ -57,7 +60,8 @@ class Observer:
         self.last_cmd = None
         self.diag = {}                  # status name → {key: value}
         n = self.node
-        n.create_subscription(JointState, MEASUREMENT, self._on_meas, deep)
+        n.create_subscription(JointState, MEASUREMENT, self._on_meas,
+                              self.measurement_qos or deep)
         n.create_subscription(JointState, COMMAND, self._on_cmd, deep)
         n.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, deep)
         self.pub = {}

@@ -7,6 +7,7 @@ import json
 import time
 
 import pytest
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rgpc_ros.io.recording import read_messages, stamp_ns_of_cdr
 from rgpc_ros.interface import COMMAND, MEASUREMENT, sample_of, sample_of_ns
@@ -26,7 +27,15 @@ TE = 0.01
 
 class Watcher(Observer):
     """test_hostile's foreign peer, watching only: true y by sample, every command's sender
-    identity by sample, each node's last diagnostics (level and message too)."""
+    identity by sample, each node's last diagnostics (level and message too).
+
+    Its measurement reader is reliable keep-all, as the recorder's: the tests compare every
+    sample with the offline run, and a lock-step plant then waits for it instead of it losing
+    samples (at ≈ 2000 samples/s its Python executor fell 186 of 13 014 behind a depth of
+    1000)."""
+
+    measurement_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                 reliability=ReliabilityPolicy.RELIABLE)
 
     def _on_cmd(self, m):
         k = sample_of(m.header.stamp, TE)
