@@ -124,8 +124,11 @@ def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     bound = max(0.01, 1.5 * du_ordinary)
     assert abs(after[0] - u_before) < bound, (after[0], u_before, bound)
     assert np.max(np.abs(np.diff(after[:50]))) < bound
+    # and no bump in y: it moves no further from w than the inactive second left it (the rig
+    # held the last command meanwhile: from a u still settling y drifted, 0.12 in 1 s once)
     y = y_after(rig, t_act, t_act + 0.5)
-    assert np.max(np.abs(y - 1.0)) < max(0.02, 1.5 * e_ordinary)
+    assert np.max(np.abs(y - 1.0)) < abs(y[0] - 1.0) + max(0.02, 1.5 * e_ordinary), \
+        (y[0], y.min(), y.max())
 
 
 def test_activate_after_the_rig_moved_resumes_from_its_present(rig_loop):
