@@ -29,6 +29,7 @@ import re
 import shutil
 import signal
 import subprocess
+import time
 
 import pytest
 
@@ -110,6 +111,7 @@ class TwoHosts:
             self.addr = {'rig': '10.231.0.1', 'ctl': '10.231.0.2'}
             self._links = {'rig': (f'{short}a', f'{short}b')}
         self._up = False
+        self.links_up_ns = None
 
     # -- making and removing -------------------------------------------------------------------
     def _ip(self, host, *args):
@@ -190,6 +192,9 @@ class TwoHosts:
                 self._ip(host, 'route', 'replace', 'default', 'via', self._gw[host])
             else:
                 self._ip(host, 'route', 'replace', '224.0.0.0/4', 'dev', dev)
+        #: when the links and routes were back (time.time_ns), before the flush: what a test
+        #: takes as the heal
+        self.links_up_ns = time.time_ns()
         for host, dev in self._host_links():
             self._ip(host, 'neigh', 'flush', 'dev', dev)
         if self.routed:

@@ -155,6 +155,8 @@ def run_real_time(net, d, fault, static_peers=False):
         cut_ns = time.time_ns()
         fault(net, rig, ctl)
         heal_ns = time.time_ns()
+        if net.links_up_ns is not None and net.links_up_ns > cut_ns:
+            heal_ns = net.links_up_ns      # (the links back, not after the neighbour flush)
         done = plant.wait_log('run complete:', timeout=RT_SECONDS + 30)
         died = {m: c for m, c in {**rig.ended(), **ctl.ended()}.items() if m != 'controller'}
         rig.stop('recorder')

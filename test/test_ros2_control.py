@@ -128,7 +128,7 @@ def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     # held the last command meanwhile: from a u still settling y drifted, 0.12 in 1 s once)
     y = y_after(rig, t_act, t_act + 0.5)
     assert np.max(np.abs(y - 1.0)) < abs(y[0] - 1.0) + max(0.02, 1.5 * e_ordinary), \
-        (y[0], y.min(), y.max())
+        (y[0], y.min(), y.max(), after[:60].tolist(), ctl_log(ctl)[-3000:])
 
 
 def test_activate_after_the_rig_moved_resumes_from_its_present(rig_loop):
