@@ -74,8 +74,7 @@ def bare_timer(te, seconds, kind='events'):
     ex.add_node(node)
     start_timer = node.create_timer(0.02, start)
     ex.spin_until_future_complete(done, timeout_sec=seconds + 10)
-    CPU.clear()
-    CPU.update(_cpu_to())
+    _cpu_to('bare timer')
     node.destroy_node()
     ex.shutdown()
     ctx.try_shutdown()
@@ -84,21 +83,23 @@ def bare_timer(te, seconds, kind='events'):
 
 #: CPU % per process of the last bare timer or loop run: {process: %}
 CPU = {}
-_CPU_FROM = {}
+_cpu_start = {'wall': 0.0, 'procs': {}}   # since _cpu_from: wall time, name → (pid, CPU s)
 
 
 def _cpu_from(procs=()):
-    """Start timing CPU: this process and ``procs`` ((name, pid) pairs)."""
-    _CPU_FROM.clear()
-    _CPU_FROM.update({name: (pid, common.cpu_seconds(pid)) for name, pid in
-                      [('this process', None)] + list(procs)}, t=time.monotonic())
+    """Start timing CPU: this process (pid None) and ``procs`` ((name, pid) pairs)."""
+    _cpu_start['wall'] = time.monotonic()
+    _cpu_start['procs'] = {name: (pid, common.cpu_seconds(pid))
+                           for name, pid in [(None, None)] + list(procs)}
 
 
-def _cpu_to():
-    t = _CPU_FROM.pop('t')
-    wall = time.monotonic() - t
-    return {name: (common.cpu_seconds(pid) - c0) / wall * 100
-            for name, (pid, c0) in _CPU_FROM.items()}
+def _cpu_to(this):
+    """CPU % of each process since :func:`_cpu_from` into :data:`CPU`, this process named
+    ``this``."""
+    wall = time.monotonic() - _cpu_start['wall']
+    CPU.clear()
+    CPU.update({this if name is None else name: (common.cpu_seconds(pid) - c0) / wall * 100
+                for name, (pid, c0) in _cpu_start['procs'].items()})
 
 
 def _same_scheduling_as_the_loop():
@@ -131,9 +132,7 @@ def one_process(te, seconds, law, during=None):
         stop = _start_when_sampling(run.executor, run['plant'], run.context.get_domain_id(),
                                     during)
         run.spin(timeout=seconds * 3 + 120)
-        CPU.clear()
-        CPU.update(_cpu_to())
-        CPU['every node'] = CPU.pop('this process')
+        _cpu_to('every node')
         if stop:
             stop()
         return np.asarray(run.stats['periods']), run.stats['late_commands'], run['plant'].k
@@ -172,9 +171,7 @@ def processes(te, seconds, law, during=None):
             stop = _start_when_sampling(ex, plant, domain, during,
                                         [(n, p.pid) for n, p in zip(nodes.names, nodes.procs)])
             spin_until(ex, plant.finished, ctx, timeout=seconds * 3 + 120)
-            CPU.clear()
-            CPU.update(_cpu_to())
-            CPU['plant'] = CPU.pop('this process')
+            _cpu_to('plant')
             if stop:
                 stop()
             out = np.asarray(plant.stats['periods']), plant.stats['late_commands'], plant.k
@@ -266,7 +263,7 @@ def main():
             for setup in args.setups:
                 f0 = page_faults()
                 base = bare_timer(te, args.seconds)
-                cpu_bare = CPU['this process']
+                cpu_bare = CPU['bare timer']
                 f1 = page_faults()
                 per, late, n = SETUPS[setup](te, args.seconds, law)
                 f2 = page_faults()
