@@ -184,6 +184,12 @@ def test_automatic_order_is_the_true_plant_order(plant, order):
 SECOND_ORDER = {'plant.num': [800.0], 'plant.den': [1.0, 12.0, 80.0]}
 
 
+def _estimation_samples(n):
+    """The documented split (config/identify_experiment.yaml): the first 2/3 of n samples
+    estimate, the last 1/3 validate."""
+    return int(round(n * (1 - 1 / 3)))
+
+
 def test_the_order_search_table_is_every_stable_candidate_recomputed():
     """The candidate table ``rgpc identify --auto`` prints: every (na, nb) with 1 ≤ nb ≤ na ≤
     na_max whose output-error fit on the first n_sel estimation samples is stable and has a
@@ -195,7 +201,7 @@ def test_the_order_search_table_is_every_stable_candidate_recomputed():
     p, data = experiment('paper.yaml', 'command', **SECOND_ORDER)
     ident = identify(data, na_max=4)
     u, y = np.asarray(data.u, float), np.asarray(data.y, float)
-    n_est = int(round(len(y) * (1 - 1 / 3)))
+    n_est = _estimation_samples(len(y))
     n_sel = min(n_est, ORDER_SAMPLES)
     nk = ident.model.nk
     table = {(c['na'], c['nb']): c for c in ident.candidates}
@@ -233,7 +239,7 @@ def test_a_long_record_chooses_on_its_start_and_fits_on_all_of_it():
     from rgpc_ros.core.identify import ORDER_SAMPLES, fit_pem
     p, data = experiment('paper.yaml', 'command', **SECOND_ORDER,
                          **{'scenario.duration': 1.5 * ORDER_SAMPLES * 0.01 * 1.05})
-    n_est = int(round(len(data.y) * (1 - 1 / 3)))
+    n_est = _estimation_samples(len(data.y))
     assert n_est > ORDER_SAMPLES
     ident = identify(data)
     m = ident.model
@@ -260,7 +266,7 @@ def test_an_explicit_order_is_checked_in_words(order, ok):
         m = identify(data, order=order).model
         assert (m.na, m.nb, m.nk) == order
         # fitted on the estimation part (the first 2/3), the rest kept for the validation
-        est = fit_pem(data.u, data.y, *order, data.te, int(round(len(data.y) * 2 / 3)))
+        est = fit_pem(data.u, data.y, *order, data.te, _estimation_samples(len(data.y)))
         assert np.array_equal(m.A, est.A) and np.array_equal(m.Bq, est.Bq)
     else:
         na, nb, nk = order
