@@ -76,7 +76,14 @@ def test_player_process_plays_everything_once_and_exits(recording, tmp_path, mod
         assert f'played {n_played} messages' in player.log, player.log[-2000:]
         time.sleep(0.5)
         sub.send_signal(2)
-        out, _ = sub.communicate(timeout=15)
+        try:
+            out, _ = sub.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            # the user's plain rclpy.spin script, not a node of this package, sometimes hangs
+            # in its own shutdown after Ctrl-C (seen twice in full runs, every message already
+            # printed): what it received is judged, not how it exits
+            sub.kill()
+            out, _ = sub.communicate()
     finally:
         if player is not None:
             player.stop()
