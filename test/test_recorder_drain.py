@@ -10,12 +10,14 @@ plays that tail: it is sent late, after the drain has begun, and must be in the 
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from rgpc_ros.io.recording import read_messages
-from rgpc_ros.interface import CLOCK, COMMAND, MEASUREMENT, sample_of_ns, set_stamp
+from rgpc_ros.interface import (CLOCK, COMMAND, DIAGNOSTICS, MEASUREMENT, PLANT_STATUS,
+                                sample_of_ns, set_stamp)
 from rgpc_ros.nodes.qos import qos_for
 from rgpc_ros.nodes.recorder import REPAIR_QUIET, RecorderNode
 
@@ -34,6 +36,18 @@ class Source:
         self.pub = {t: self.node.create_publisher(JointState if t != CLOCK else Clock, t,
                                                   qos_for(t)) for t in (MEASUREMENT, COMMAND,
                                                                         CLOCK)}
+        self.diag = self.node.create_publisher(DiagnosticArray, DIAGNOSTICS,
+                                               qos_for(DIAGNOSTICS))
+
+    def send_done(self, samples):
+        """The plant's report that its run of ``samples`` samples is complete (stamped with
+        the sample after its last, as the plant does)."""
+        st = DiagnosticStatus(name=PLANT_STATUS, message=f'run complete: {samples} samples',
+                              values=[KeyValue(key='state', value='done'),
+                                      KeyValue(key='samples', value=str(samples))])
+        arr = DiagnosticArray(status=[st])
+        set_stamp(arr.header.stamp, samples, TE)
+        self.diag.publish(arr)
 
     def send(self, topic, k):
         if topic == CLOCK:
@@ -47,13 +61,19 @@ class Source:
 
 def _rig(tmp_path):
     ctx = new_context()
-    rec = RecorderNode(path=str(tmp_path / 'run.mcap'), topics=[MEASUREMENT, COMMAND, CLOCK],
-                       context=ctx)
+    rec = RecorderNode(path=str(tmp_path / 'run.mcap'),
+                       topics=[MEASUREMENT, COMMAND, CLOCK, DIAGNOSTICS], context=ctx)
     src = Source(ctx)
     ex = executor_for(ctx, [rec, src.node])
     assert wait_for(ex, lambda: all(p.get_subscription_count() >= 1
-                                    for p in src.pub.values()), 10)
+                                    for p in [*src.pub.values(), src.diag]), 10)
     return ctx, rec, src, ex
+
+
+def _send_all(src, ks):
+    for k in ks:
+        for t in (MEASUREMENT, COMMAND, CLOCK):
+            src.send(t, k)
 
 
 def _timed_drain(ctx, rec, ex):
@@ -141,3 +161,35 @@ def test_a_topic_held_back_from_its_first_sample_is_waited_for(tmp_path):
     took = _timed_drain(ctx, rec, ex)
     assert _samples(tmp_path / 'run.mcap', COMMAND) == list(range(100))
     assert 2.0 <= took <= 2.0 + REPAIR_QUIET + 1.0, took
+
+
+def test_what_waits_in_the_queues_when_the_drain_begins_is_recorded(tmp_path):
+    """Seen in CI (six 6000-sample runs of five processes): /rgpc/measurement 5997…5999
+    missing.  The drain aimed at the newest sample the recorder had *written*, which a busy
+    recorder is behind by what its queues hold; it stopped once that was reached, with the
+    last samples delivered but not taken."""
+    ctx, rec, src, ex = _rig(tmp_path)
+    _send_all(src, range(50))
+    assert wait_for(ex, lambda: rec.counts.get(COMMAND) == 50 and
+                    rec.counts.get(MEASUREMENT) == 50 and rec.counts.get(CLOCK) == 50, 10)
+    _send_all(src, range(50, 100))    # delivered to the recorder's queues, not yet taken
+    time.sleep(0.3)
+    took = _timed_drain(ctx, rec, ex)
+    for topic in (MEASUREMENT, COMMAND, CLOCK):
+        assert _samples(tmp_path / 'run.mcap', topic) == list(range(100)), topic
+    assert took < 2.0, took
+
+
+def test_a_run_reported_complete_is_recorded_to_its_last_sample(tmp_path):
+    """The plant's 'run complete' can reach the recorder before its last samples (another
+    writer: no order between them).  The drain that it starts takes the run to its last
+    sample — and ends as soon as it has it, not after the repair quiet."""
+    ctx, rec, src, ex = _rig(tmp_path)
+    _send_all(src, range(50))
+    src.send_done(100)
+    assert wait_for(ex, lambda: rec.run_complete and rec.counts.get(MEASUREMENT) == 50, 10)
+    late = src.node.create_timer(1.0, lambda: _send_all(src, range(50, 100)) or late.cancel())
+    took = _timed_drain(ctx, rec, ex)
+    for topic in (MEASUREMENT, COMMAND, CLOCK):
+        assert _samples(tmp_path / 'run.mcap', topic) == list(range(100)), topic
+    assert 1.0 <= took < 1.0 + REPAIR_QUIET - 1.0, took

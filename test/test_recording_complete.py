@@ -76,7 +76,8 @@ def check_complete(path, logs, steps=STEPS):
         ks = [round(ns / TE_NS) for ns in stamps[topic]]
         assert ks == list(range(steps)), (
             f'{topic}: {len(ks)} samples, missing {sorted(set(range(steps)) - set(ks))[:20]}, '
-            f'duplicated {len(ks) - len(set(ks))}')
+            f'duplicated {len(ks) - len(set(ks))}\n--- recorder\n' + logs['recorder'][-3000:]
+            + '\n--- plant\n' + logs.get('plant', '')[-1500:])
     bag = yaml.safe_load(res.metadata['rosbag2']['serialized_metadata'])
     custom = bag['rosbag2_bagfile_information']['custom_data']
     assert custom['messages_lost'] == '0', custom

@@ -141,7 +141,9 @@ class RecorderNode(Node):
         self.runs = [self.path]      #: the files of this recording, one per run
         self._closed_meta = []       # rosbag2 metadata of the files closed so far
         self._run_stamps = {}        # RUN_START_TOPICS → last stamp in this file [ns]
-        self.run_complete = False    #: the plant reported its run complete
+        #: the stamp of the plant's report that its run is complete (``state: done``, stamped
+        #: with the sample after its last) [ns], None until then and in a new run
+        self.run_end_ns = None
         self.snapshots = Snapshots.attach(self, self._meta)   # snapshot mode, or None
         self.failed = None
         #: per-sample topic → (last stamp, the step between its last two stamps) in ns
@@ -199,7 +201,7 @@ class RecorderNode(Node):
                 self._new_run(f'{topic} stamp 0 after '
                               f'{self._run_stamps[topic] / 1e9:.9g} s: the plant restarted')
             self._run_stamps[topic] = pub
-        elif topic == DIAGNOSTICS and not self.run_complete:
+        elif topic == DIAGNOSTICS and self.run_end_ns is None:
             self._note_run_complete(data)
         if pub is not None and topic in PER_SAMPLE_TOPICS:
             last = self.tails.get(topic)
@@ -221,7 +223,8 @@ class RecorderNode(Node):
         for st in arr.status:
             if st.name == PLANT_STATUS and any(kv.key == 'state' and kv.value == 'done'
                                                for kv in st.values):
-                self.run_complete = True
+                self.run_end_ns = arr.header.stamp.sec * 1_000_000_000 + \
+                    arr.header.stamp.nanosec
                 if self.stop_after_run:
                     self.get_logger().info('the plant reports its run complete: taking the '
                                            'rest, then closing the recording')
@@ -253,6 +256,7 @@ class RecorderNode(Node):
         self.rec = rec
         self.runs.append(path)
         self.tails, self._tail_at, self._run_stamps = {}, {}, {}
+        self.run_end_ns = None
         self.get_logger().warning(f'{reason}: run {n - 1} closed in {old.path} '
                                   f'({sum(t.count for t in old.topics.values())} messages); '
                                   f'run {n} records to {path}')
@@ -268,6 +272,11 @@ class RecorderNode(Node):
     def _fail(self, exc):
         self.failed = str(exc)
         closing_logger(self).error(f'{exc} — recording stopped, the loop goes on')
+
+    @property
+    def run_complete(self):
+        """Whether the plant reported this run complete."""
+        return self.run_end_ns is not None
 
     @property
     def counts(self):
@@ -294,18 +303,29 @@ class RecorderNode(Node):
     def drain(self, executor):
         """Spin until what was sent before the call is written, at most ``drain_timeout`` s.
 
-        With per-sample topics: until each has reached the newest sample any of them had at
-        the start, while the loop still runs (a topic silent for :data:`REPAIR_QUIET` s is
-        not waited for); once nothing new arrives on them (a finished run) only after
-        :data:`REPAIR_QUIET` s of silence, so that a tail the middleware holds back for a
-        repair is in the file.  Without: until nothing arrives for :data:`QUIET` s."""
+        Every message already waiting in the subscriptions' queues is written first
+        (:meth:`take_queued`): the newest sample *written* is not the newest *sent*, a busy
+        recorder is behind by what its queues hold.  Then, with per-sample topics:
+
+        * the plant reported its run complete (:attr:`run_end_ns`): until each has reached
+          the run's last sample — no wait once they have, however long the run took to end;
+        * while the loop still runs: until each has reached the newest sample any of them
+          had at the start (a topic silent for :data:`REPAIR_QUIET` s is not waited for);
+        * a finished run whose end nobody reported: after :data:`REPAIR_QUIET` s of silence,
+          so that a tail the middleware holds back for a repair is in the file.
+
+        Without per-sample topics: until nothing arrives for :data:`QUIET` s."""
         def newest():
             return max((stamp for stamp, _ in self.tails.values()), default=None)
 
         t_end = time.monotonic() + self.drain_timeout
+        self.take_queued(executor, t_end)
         target = newest()
         last, quiet_since = self.total, time.monotonic()
         while time.monotonic() < t_end:
+            if self.run_end_ns is not None and self.tails and \
+                    self.tails_reach(self.run_end_ns - 1):
+                return                 # the next sample of every topic would be past the end
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if self.total != last:
@@ -318,8 +338,19 @@ class RecorderNode(Node):
             silent = now - max(self._tail_at.values())
             if silent >= REPAIR_QUIET:
                 return
-            if silent < QUIET and self.tails_reach(target, now):
+            if silent < QUIET and self.run_end_ns is None and self.tails_reach(target, now):
+                self.take_queued(executor, t_end)
                 return
+
+    def take_queued(self, executor, t_end):
+        """Write the messages already waiting in the subscriptions' queues (until two spins
+        in a row find nothing to write: one may run a timer instead), at most until
+        ``t_end`` (monotonic)."""
+        idle = 0
+        while idle < 2 and time.monotonic() < t_end:
+            before = self.total
+            executor.spin_once(timeout_sec=0)
+            idle = idle + 1 if self.total == before else 0
 
     def close(self):
         """Finish the file (idempotent) and say what is in it."""
