@@ -100,7 +100,9 @@ def test_tracks_a_reference_step_and_deactivate_activate(rig_loop, trigger):
     assert 0.8 < n_cmd / n_state < 1.02, (n_cmd, n_state)
     u_before = cm[-1, 1]
     # the ordinary sample-to-sample change of u and error of y just before (timer mode:
-    # the rig's and the controller's clocks beat, samples are now and then taken twice)
+    # the rig's and the controller's clocks beat; a tick before the rig's state of the same
+    # instant takes that state when it comes — test_rig_io: before, it took the previous one
+    # again, and after the activate u swung by 0.36–0.77 per sample, in 2 of 6 runs at load)
     du_ordinary = np.max(np.abs(np.diff(cm[-100:, 1])))
     e_ordinary = np.max(np.abs(y_after(rig, cm[-1, 0] - 1.0, cm[-1, 0]) - 1.0))
     ok, t_req, t_done = op.transition(Transition.TRANSITION_DEACTIVATE)

@@ -54,11 +54,17 @@ class RigIO:
 
     ``on_sample(y, step)`` is called once per sample with the controlled joint's value (NaN
     for a non-finite or out-of-bounds value: the caller holds its command) and the samples
-    since the last one (``trigger: measurement``: from the stamps, :func:`rgpc_ros.rig.
-    sample_step`, > 1 when state messages were lost; ``timer``: 1); a message without the joint
-    is refused, counted in ``refusals`` (:class:`rgpc_ros.validation.Refusals`) and not a
-    sample.  ``stale_after`` > 0: the timer takes no sample from a state older than that [s]
-    (the caller's silence handling takes over).  Nothing is subscribed before :meth:`start`.
+    since the last one, by the state stamps whatever the trigger (:func:`rgpc_ros.rig.
+    sample_step`: > 1 when state messages were lost); a message without the joint is refused,
+    counted in ``refusals`` (:class:`rgpc_ros.validation.Refusals`) and not a sample.
+
+    ``trigger: timer`` takes a sample only from a state newer than the last sample's: a tick
+    that finds none (the rig's state due at the same instant, a rig stalled by load) takes the
+    sample when that state comes — a state used twice would be a sample of y one period old,
+    which the laws, designed for Te, answer with a sample-to-sample swing of u (seen: 0.77 per
+    sample after a re-activation, on a 100 Hz rig under load).  ``stale_after`` > 0: no sample
+    from a state older than that [s] (the caller's silence handling takes over).  Nothing is
+    subscribed before :meth:`start`.
     """
 
     def __init__(self, node, te, y_abs_max, refusals, on_sample, reference=None,
@@ -92,7 +98,9 @@ class RigIO:
             raise ValueError(f'command_joints {self.command_joints!r} do not name joint '
                              f'{self.joint!r}')
         self.period = rig.PeriodMonitor(te)
-        self.newest = None             # (monotonic receive time, y) of the newest state
+        self.newest = None             # (monotonic receive time, y, stamp [ns]) of the newest
+        self._used = None              # trigger timer: the newest when it was last sampled
+        self._due = False              # trigger timer: a tick found no new state, it is due
         self.samples = 0
         self._sub = self._ref_sub = self._timer = None
         msg_type = Float64MultiArray if self.command_type == 'float64_multi_array' \
@@ -140,21 +148,36 @@ class RigIO:
             if y is None:
                 return
             now = time.monotonic()
-            self.newest = (now, y)
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.newest = (now, y, ns)
             line = self.period.add(now)        # the rig's period, whatever the trigger
             if line:
                 self.node.get_logger().warning(line)
             if self.trigger == 'measurement':
-                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 step = rig.sample_step(self._last_stamp_ns, ns, self.te)
                 self._last_stamp_ns = ns
                 self._sample(y, step)
+            elif self._due:
+                self._timer_sample()
         except Exception as exc:  # noqa: BLE001 - nothing raises out of a callback
             self.node.get_logger().error(f'state message not handled: {exc}')
 
     def _on_timer(self):
-        if self.newest is not None and not (0 < self.stale_after < self.state_age):
-            self._sample(self.newest[1], 1)
+        if self.newest is None or 0 < self.stale_after < self.state_age:
+            return
+        if self.newest is self._used:          # nothing new since the last sample
+            self._due = True
+            return
+        self._timer_sample()
+
+    def _timer_sample(self):
+        """A sample of ``trigger: timer`` from the newest state, counted by the state stamps
+        since the last sample's (:func:`rgpc_ros.rig.sample_step`: the rig's clock, not this
+        node's — a stall of this node, or of the rig, moves both by the same samples)."""
+        _, y, ns = self.newest
+        step = rig.sample_step(self._last_stamp_ns, ns, self.te)
+        self._used, self._due, self._last_stamp_ns = self.newest, False, ns
+        self._sample(y, step)
 
     def _sample(self, y, step):
         self.samples += 1
