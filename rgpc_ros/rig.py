@@ -21,7 +21,8 @@ from .validation import Refused
 
 __all__ = ['PROFILES', 'STATE_TOPIC', 'COMMAND_TOPIC', 'STATE_INTERFACES', 'COMMAND_TYPES',
            'TRIGGERS', 'TE_MISMATCH',
-           'PERIOD_WINDOW', 'GAP_MAX', 'joint_value', 'command_vector', 'sample_step',
+           'PERIOD_WINDOW', 'GAP_MAX', 'joint_value', 'command_vector', 'command_value',
+           'sample_step',
            'PeriodMonitor', 'HeldReference']
 
 #: the controller's I/O profiles: this package's own topics, or a ros2_control rig's
@@ -75,6 +76,19 @@ def command_vector(command_joints, joint, u, hold):
     out = [float(hold[i]) if i < len(hold) else 0.0 for i in range(len(command_joints))]
     out[list(command_joints).index(joint)] = float(u)
     return out
+
+
+def command_value(data, command_joints, joint):
+    """u from the ``data`` of a Float64MultiArray command, as a forward_command_controller of
+    ``command_joints`` (its ``joints``, in order; empty: ``joint`` alone) reads it: the entry
+    at ``joint``'s place.  Raises :class:`~rgpc_ros.validation.Refused` (reason ``lengths``)
+    when ``data`` has not one entry per joint (the controller refuses such a command too).
+    The value is returned as it is: the caller checks it against the actuator's limits."""
+    joints = list(command_joints) or [joint]
+    if len(data) != len(joints):
+        raise Refused('lengths', f'command data has {len(data)} entries, the joints '
+                      f'{joints!r} need {len(joints)}')
+    return float(data[joints.index(joint)])
 
 
 def sample_step(prev_ns, ns, te):

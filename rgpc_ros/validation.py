@@ -29,6 +29,7 @@ from .interface import ACTUATOR, D_NAME, ETA_NAME, Y_MEASURED, Y_TRUE, sample_of
 __all__ = ['Refused', 'Refusals', 'SampleGate', 'k_max', 'REAL_TIME_WINDOW',
            'DISTURBANCE_AHEAD_MAX', 'RESYNC_AFTER', 'LOG_THROTTLE', 'REASONS',
            'LAYOUT_REASONS', 'sample_index', 'measurement', 'measurement_values', 'command',
+           'command_value',
            'disturbance', 'disturbance_window', 'accepted_measurement', 'accepted_command',
            'verdict', 'DESIGN_MAX_BYTES', 'DESIGN_MAX_DEPTH', 'DESIGN_ID_MAX', 'json_depth',
            'design_announcement']
@@ -118,7 +119,13 @@ def command(names, position, effort, u_min, u_max, u_abs_max):
     limits (``u_min`` ≤ u ≤ ``u_max``, |u| ≤ ``u_abs_max``)."""
     _layout('command', names, {'position': position, 'effort': effort}, (ACTUATOR,),
             {'position': 1, 'effort': 1})
-    u = float(effort[0])
+    return command_value(effort[0], u_min, u_max, u_abs_max)
+
+
+def command_value(u, u_min, u_max, u_abs_max):
+    """A command's u, finite and within the actuator's limits (``u_min`` ≤ u ≤ ``u_max``,
+    |u| ≤ ``u_abs_max``), or :class:`Refused` — whatever message carried it."""
+    u = float(u)
     _bounded('command', {'u': u}, u_abs_max)
     if not u_min <= u <= u_max:
         raise Refused('out_of_bounds', f'command u = {u:.6g} outside the actuator limits '

@@ -16,9 +16,10 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from rgpc_ros.interface import set_stamp
-from rgpc_ros.nodes.rig_io import RIG_STATE_QOS, RigIO
+from rgpc_ros.nodes.rig_io import RIG_COMMAND_QOS, RIG_STATE_QOS, RigEnd, RigIO
 from rgpc_ros.validation import Refusals
 
 from ros_helpers import executor_for, new_context, wait_for
@@ -91,3 +92,35 @@ def test_measurement_takes_every_state(bench):
     for k in (0, 1, 3):
         bench.state(k)
     assert bench.samples == [(0.0, 1), (1.0, 1), (3.0, 2)]
+
+
+def test_the_rig_end_takes_checked_commands_at_the_joints_place():
+    """plant_node's profile (RigEnd): u at the joint's place of ``command_joints``; a command
+    of the wrong length, a NaN, one beyond the limits is refused, counted by reason, and the
+    rig holds the last good one (nothing reaches the plant)."""
+    ctx = new_context()
+    try:
+        node = Node('rig_end_test', context=ctx, parameter_overrides=[
+            Parameter('joint', value='boom'), Parameter('command_joints', value=['grip', 'boom'])])
+        got, refusals = [], Refusals()
+        end = RigEnd(node, 0.01, (-5.0, 5.0, 10.0), refusals, got.append)
+        ctl = Node('controller', context=ctx)
+        pub = ctl.create_publisher(Float64MultiArray, '/effort_controller/commands',
+                                   RIG_COMMAND_QOS)
+        ex = executor_for(ctx, [node, ctl])
+        assert wait_for(ex, lambda: pub.get_subscription_count() >= 1, 10)
+        for data in ([0.25, 1.5], [1.5], [0.25, 1.5, 0.0], [0.25, float('nan')],
+                     [0.25, 7.0], [0.3, -2.0]):
+            pub.publish(Float64MultiArray(data=data))
+        assert wait_for(ex, lambda: len(got) == 2 and refusals.total == 4, 5), \
+            (got, refusals.as_dict())
+        assert got == [1.5, -2.0]
+        assert {k: v for k, v in refusals.as_dict().items() if v} == {
+            'refused.command.lengths': 2, 'refused.command.non_finite': 1,
+            'refused.command.out_of_bounds': 1}
+        msg = end.state(3, 0.9, 1.5)
+        assert (list(msg.name), msg.position[0], msg.effort[0]) == (['boom'], 0.9, 1.5)
+        assert (msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec) - end.t0_ns == \
+            30_000_000
+    finally:
+        ctx.try_shutdown()

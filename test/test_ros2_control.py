@@ -1,7 +1,8 @@
 """The controller in the ros2_control profile, as separate processes, around a rig written in
 the test from the ros2_control conventions only (test/rig_node.py: /joint_states with the
 controlled joint not first, ROS-time stamps, Float64MultiArray commands ordered as the effort
-controller's joints), and its lifecycle through the standard services.
+controller's joints), and its lifecycle through the standard services; and plant_node in
+the same profile, the whole loop in a rig's conventions.
 
 The rig simulates the paper's plant G(s) = 9000/(s³ + 30 s² + 700 s + 1000) under ZOH at its
 own rate (scipy, not this package); the laws come from the design server on
@@ -16,8 +17,13 @@ import time
 import numpy as np
 import pytest
 from lifecycle_msgs.msg import State, Transition
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
 
-from process_helpers import PAPER, ROOT, NodeProcess, node_env, remaps
+from rgpc_ros.cdr import decode_joint_state
+from rgpc_ros.io.recording import read_messages
+
+from process_helpers import PAPER, ROOT, LoopProcesses, NodeProcess, node_env, remaps
 from rig_helpers import Operator, Rig, wait, y_after
 
 pytestmark = pytest.mark.timeout(400)
@@ -213,3 +219,65 @@ def test_lifecycle_through_the_standard_services(rig_loop):
     assert op.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)[0]
     assert op.state() == 'finalized'
     assert State.PRIMARY_STATE_FINALIZED == 4
+
+
+def test_plant_node_in_the_rig_conventions_closes_the_loop(tmp_path):
+    """plant_node with ``interface: ros2_control`` — the whole demo in a rig's conventions:
+    it publishes its joint on a JointState topic stamped in ROS time and takes the
+    Float64MultiArray commands of an effort controller of two joints; the controller in the
+    same profile closes the paper's scenario around it (real time, 5 s), and the recorder in
+    that profile has every state and command.  Judged from the recording: the state's layout
+    and stamps (ROS time, exactly Te apart), the command's (u at the joint's place, the other
+    joint's hold value), and y on the scenario's reference before the load step and after it
+    is rejected."""
+    prefix = f'r2cplant{os.getpid()}'
+    state, command = f'/{prefix}/joint_states', f'/{prefix}/effort_controller/commands'
+    profile = ['interface:=ros2_control', 'joint:=boom_cylinder', f'state_topic:={state}',
+               f'command_topic:={command}', 'command_joints:=[gripper, boom_cylinder]']
+    path = tmp_path / 'rig.mcap'
+    with LoopProcesses(tmp_path, prefix=prefix) as procs:
+        procs.start('recorder', 'interface:=ros2_control', f'path:={path}',
+                    f'topics:=[{state}, {command}, /rgpc/diagnostics]')
+        procs.start('design_server')
+        procs.start('controller', *profile, 'command_hold:=[0.25]')
+        procs.start('disturbance')
+        plant = procs.start('plant', *profile, 'wait_for_nodes:=[recorder]',
+                            'start_timeout:=120.0')
+        done = plant.wait_log('run complete:', timeout=180)
+        procs['recorder'].wait_exit(30)
+        logs = procs.logs()
+        assert done, '\n'.join(f'--- {n}\n{log[-2000:]}' for n, log in logs.items())
+    res = read_messages(str(path))
+    assert res.complete, res.note
+    states = [decode_joint_state(m[4]) for m in res.messages if m[0] == state]
+    cmds = [deserialize_message(bytes(m[4]), Float64MultiArray)
+            for m in res.messages if m[0] == command]
+    n = int(re.search(r'run complete: (\d+) samples', logs['plant']).group(1))
+    assert n == 501 and len(states) == n, (n, len(states))
+    assert all(list(s.name) == ['boom_cylinder'] for s in states)
+    ns = np.array([s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec
+                   for s in states])
+    assert abs(ns[0] / 1e9 - time.time()) < 600, ns[0]           # ROS time, not k·Te from 0
+    assert np.all(np.diff(ns) == 10_000_000)
+    data = np.array([list(c.data) for c in cmds])
+    assert data.shape[1] == 2 and np.all(data[:, 0] == 0.25)
+    y = np.array([s.position[0] for s in states])
+    held = np.array([s.effort[0] for s in states])
+    late = int(re.search(r'late_commands (\d+)', logs['plant']).group(1))
+    before, after = np.max(np.abs(y[80:150] - 1)), np.max(np.abs(y[220:250] - 1))
+    print(f'plant_node ros2_control: {n} samples, {len(cmds)} commands, late {late}; '
+          f'max |y − w| 0.8–1.5 s {before:.4f}, 2.2–2.5 s {after:.4f}')
+    assert set(np.round(held[1:], 12)) <= set(np.round(data[:, 1], 12)) | {0.0}
+    assert before < 0.05 and after < 0.05, (before, after)
+    assert late <= 0.05 * n, logs['plant'][-1500:]
+
+
+def test_plant_node_in_the_rig_conventions_refuses_lock_step():
+    """A rig does not wait for its commands: lock-step in that profile is refused with the
+    reason, exit 2, before any topic exists."""
+    out = subprocess.run([sys.executable, '-m', 'rgpc_ros.nodes.plant', '--ros-args',
+                          '--params-file', PAPER, '-p', 'interface:=ros2_control', '-p',
+                          'mode:=lock_step'], cwd=ROOT, env=node_env(), capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert 'a rig does not wait for its commands' in out.stderr, out.stderr[-2000:]

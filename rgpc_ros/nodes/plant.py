@@ -27,6 +27,12 @@ of the loop's time), in both modes.  Disturbance samples come in windows (one me
 /rgpc/tick, every ``tick_every`` samples): per sample only the measurement goes out and the
 command comes in.
 
+``interface: ros2_control`` (doc/ros2-control.md): the plant is a rig's end — its state on
+``state_topic`` as a ``joint_state_broadcaster`` gives it (the joint alone, stamped in ROS
+time), commands from an effort ``forward_command_controller``'s Float64MultiArray
+(:class:`~rgpc_ros.nodes.rig_io.RigEnd`); real time only, a command answering the state
+published last.
+
 Start: sample 0 goes out only when the controller (and the disturbance node) are there, matched
 both ways, every subscriber seen on the plant's own topics is matched, and every node named in
 ``wait_for_nodes`` (e.g. the recorder) subscribes to every topic of ``wait_for_topics`` — all of
@@ -57,6 +63,7 @@ from ..validation import Refusals, Refused
 from . import parameters, runtime, wire
 from .commander import CLAIM_TIMEOUT, CommandClaim
 from .graph import full_name
+from .rig_io import RigEnd, declare_profile
 from .qos import LOOP_QOS, WINDOW_QOS, loop_qos
 
 __all__ = ['PlantNode', 'main']
@@ -110,6 +117,7 @@ class PlantNode(Node):
     def __init__(self, name='plant', **kwargs):
         super().__init__(name, **kwargs)
         window = self._declare_parameters(parameters.shared_params(self, _SHARED))
+        self.refusals = Refusals()
         self._create_endpoints()
         self._start_state(window)
 
@@ -117,8 +125,14 @@ class PlantNode(Node):
         """The node's parameters (and the shared ones, ``p``) into attributes; returns how
         many samples the log keeps."""
         param = parameters.node_param
-        self.mode = param(self, 'mode', 'lock_step', 'lock_step or real_time',
+        self.profile = declare_profile(self)
+        rig_profile = self.profile == 'ros2_control'
+        self.mode = param(self, 'mode', 'real_time' if rig_profile else 'lock_step',
+                          'lock_step or real_time (interface ros2_control: real_time only)',
                           ('lock_step', 'real_time'))
+        if rig_profile and self.mode != 'real_time':
+            raise ValueError('mode lock_step with interface ros2_control: a rig does not wait '
+                             'for its commands, its loop runs in real time (mode:=real_time)')
         steps = param(self, 'steps', 0,
                       'samples to run; 0 = scenario.duration/Te + 1, −1 = for ever')
         self.use_dist = param(self, 'use_disturbance', True,
@@ -147,7 +161,8 @@ class PlantNode(Node):
             'sample 0 (e.g. [recorder]: the record is complete from k = 0)')
         self.wait_topics = self._string_array(
             'wait_for_topics', 'topics each wait_for_nodes node must subscribe to (empty = '
-            f'{MEASUREMENT}, {COMMAND}, /clock)') or [MEASUREMENT, COMMAND, CLOCK]
+            f'{MEASUREMENT}, {COMMAND}, /clock; interface ros2_control: state_topic, '
+            'command_topic)')
         self.start_timeout = float(param(self, 'start_timeout', 0.0, 'wall seconds to wait '
                                          'for the peers before giving up (0 = wait for ever)'))
         self.start_settle = float(param(self, 'start_settle', 0.25, 'wall seconds the peers '
@@ -172,17 +187,28 @@ class PlantNode(Node):
             self.n_steps if self.n_steps >= 0 else LOG_WINDOW)
 
     def _create_endpoints(self):
-        """Publishers and subscriptions of the loop's topics, the command claim."""
-        self.pub_meas = self.create_publisher(JointState, MEASUREMENT,
-                                              loop_qos(self.mode, reader=False))
+        """Publishers and subscriptions of the loop's topics (``interface: ros2_control``:
+        the rig's state and command, :class:`~rgpc_ros.nodes.rig_io.RigEnd`), the command
+        claim."""
+        self.rig = None
+        if self.profile == 'ros2_control':
+            self.rig = RigEnd(self, self.te, self._u_bounds, self.refusals, self._on_rig_command)
+            self.pub_meas, self.sub_cmd = self.rig.pub, self.rig.sub
+            self.loop_topics = (self.rig.state_topic, self.rig.command_topic)
+        else:
+            self.pub_meas = self.create_publisher(JointState, MEASUREMENT,
+                                                  loop_qos(self.mode, reader=False))
+            self.sub_cmd = self.create_subscription(
+                JointState, COMMAND,
+                self._on_command_data, loop_qos(self.mode, reader=True), raw=True)
+            self.loop_topics = (MEASUREMENT, COMMAND)
+        self.wait_topics = self.wait_topics or (
+            list(self.loop_topics) + ([] if self.rig else [CLOCK]))
         self.pub_tick = self.create_publisher(Header, TICK, LOOP_QOS)
         self._tick_msg = Header()
         self.pub_clock = self.create_publisher(Clock, CLOCK, LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, LOOP_QOS)
         self._cmd_layout = wire.COMMAND_LAYOUT    # the holder's, read fastest
-        self.sub_cmd = self.create_subscription(
-            JointState, COMMAND,
-            self._on_command_data, loop_qos(self.mode, reader=True), raw=True)
         self.claim = CommandClaim(self._command_publishers, self.claim_timeout)
         self._held_foreign = None    # lock-step: a second commander's answer to the sample
         self.sub_dist = self.create_subscription(JointState, DISTURBANCE, self._on_disturbance,
@@ -194,7 +220,6 @@ class PlantNode(Node):
         self.u = 0.0                 # command held by the actuator
         self.dist = {}               # sample → (d, η), at most DISTURBANCE_AHEAD_MAX ahead
         self._last_dist = (0.0, 0.0)  # last good (d, η): used when a sample is missing
-        self.refusals = Refusals()
         self._diag_sent = {}
         # starting | await_disturbance | await_command (lock-step) | running (real time) | done
         # | failed (a peer never came: the run did not start)
@@ -240,20 +265,21 @@ class PlantNode(Node):
         volatile topic before its writer matched a reader is lost to that reader, and in
         lock-step a lost tick, disturbance or command would stall the loop."""
         missing = []
+        state_topic, command_topic = self.loop_topics
         if self.sub_cmd.get_publisher_count() == 0:
-            missing.append(f'a publisher of {COMMAND} (controller)')
+            missing.append(f'a publisher of {command_topic} (controller)')
         if self.use_dist and self.sub_dist.get_publisher_count() == 0:
             missing.append(f'a publisher of {DISTURBANCE} (disturbance node)')
         # a node that answers the plant subscribes to what it sends it (a foreign publisher
         # on the answer topic that does not listen — a logger, a hostile peer — is no peer
         # and must not hold the start up)
-        peers = [(COMMAND, MEASUREMENT)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
+        peers = [(command_topic, state_topic)] + ([(DISTURBANCE, TICK)] if self.use_dist else [])
         for answer, ask in peers:
             subs = self.get_subscriptions_info_by_topic(ask)
             pubs = [full_name(p) for p in self.get_publishers_info_by_topic(answer)]
             if pubs and not any(_is_node(i, name) for name in pubs for i in subs):
                 missing.append(f'{" or ".join(pubs)} (subscription on {ask})')
-        own = {MEASUREMENT: self.pub_meas, CLOCK: self.pub_clock, TICK: self.pub_tick}
+        own = {state_topic: self.pub_meas, CLOCK: self.pub_clock, TICK: self.pub_tick}
         for topic, pub in own.items():
             seen = len(self.get_subscriptions_info_by_topic(topic))
             if pub.get_subscription_count() < seen:
@@ -357,6 +383,9 @@ class PlantNode(Node):
         y = self.sim.output() + d
         ym = math.nan if self.k in self.nan_samples else y + eta
         self._pending_y = (ym, y)
+        if self.rig is not None:          # effort: the command the actuator holds
+            return self._publish(self.pub_meas, self.rig.state(self.k, ym, self.u),
+                                 self.rig.state_topic)
         sec, nanosec = interface.stamp_parts(self.k, self.te)
         # effort: the command the actuator holds, u(k − 1)
         return self._publish(self.pub_meas, wire.MEASUREMENT_LAYOUT.pack(
@@ -501,6 +530,12 @@ class PlantNode(Node):
             self._latest_cmd = (k, u)
             return
         self._apply_and_advance(u)
+
+    def _on_rig_command(self, u):
+        """A checked command of the ros2_control profile: no stamp, no identity (a
+        forward_command_controller holds the last one) — it answers the state published
+        last, and is on time when it came before the next sample."""
+        self._latest_cmd = (self.k - 1, u)
 
     def _apply_and_advance(self, u):
         self.u = u

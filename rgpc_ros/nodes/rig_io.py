@@ -25,11 +25,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import rig
+from .. import interface, rig, validation
 from ..validation import Refused
 from . import parameters
 
-__all__ = ['RIG_STATE_QOS', 'RIG_COMMAND_QOS', 'RigIO', 'declare_profile']
+__all__ = ['RIG_STATE_QOS', 'RIG_COMMAND_QOS', 'RigIO', 'RigEnd', 'declare_profile',
+           'declare_topics']
 
 #: state in: matches reliable and best-effort publishers; only the newest sample matters
 RIG_STATE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -47,6 +48,20 @@ def declare_profile(node):
         node, 'interface', 'rgpc', 'I/O profile: rgpc (this package\'s /rgpc topics) or '
         'ros2_control (a rig: JointState in, Float64MultiArray out; doc/ros2-control.md)',
         rig.PROFILES)
+
+
+def declare_topics(node):
+    """Declare the parameters both ends of a ros2_control loop share and return them:
+    ``joint``, ``state_topic``, ``command_topic``, ``command_joints`` (empty entries dropped)."""
+    param = parameters.node_param
+    joint = param(node, 'joint', 'actuator', 'the controlled joint (by name)')
+    state_topic = param(node, 'state_topic', rig.STATE_TOPIC,
+                        'ros2_control: sensor_msgs/JointState with the joint')
+    command_topic = param(node, 'command_topic', rig.COMMAND_TOPIC,
+                          'ros2_control: where the command goes')
+    joints = param(node, 'command_joints', [''], 'ros2_control: the downstream controller\'s '
+                   'joints, in order ([\'\'] = only the controlled joint)')
+    return joint, state_topic, command_topic, [j for j in joints if j]
 
 
 class RigIO:
@@ -74,20 +89,13 @@ class RigIO:
         self.stale_after = float(stale_after)
         self._last_stamp_ns = None
         self.refusals, self.on_sample, self.reference = refusals, on_sample, reference
-        self.joint = param(node, 'joint', 'actuator', 'the controlled joint (by name)')
-        self.state_topic = param(node, 'state_topic', rig.STATE_TOPIC,
-                                 'ros2_control: sensor_msgs/JointState with the joint')
+        self.joint, self.state_topic, self.command_topic, self.command_joints = \
+            declare_topics(node)
         self.state_interface = param(node, 'state_interface', 'position',
                                      'ros2_control: which JointState array is measured',
                                      rig.STATE_INTERFACES)
-        self.command_topic = param(node, 'command_topic', rig.COMMAND_TOPIC,
-                                   'ros2_control: where the command goes')
         self.command_type = param(node, 'command_type', 'float64_multi_array',
                                   'ros2_control: the command message', rig.COMMAND_TYPES)
-        self.command_joints = list(param(node, 'command_joints', [''],
-                                         'ros2_control: the downstream controller\'s joints, '
-                                         'in order ([\'\'] = only the controlled joint)'))
-        self.command_joints = [j for j in self.command_joints if j]
         self.command_hold = list(param(node, 'command_hold', [0.0],
                                        'ros2_control: the value sent to each other joint of '
                                        'command_joints (same order; missing entries 0.0)'))
@@ -214,3 +222,55 @@ class RigIO:
         return {'interface': 'ros2_control', 'trigger': self.trigger,
                 'sampling_period_ms': '' if math.isnan(p) else f'{p * 1e3:.3f}',
                 'te_mismatch': self.period.mismatch}
+
+
+class RigEnd:
+    """The rig's end of the ros2_control topics (``plant_node``'s profile), as a rig's
+    ``joint_state_broadcaster`` and effort ``forward_command_controller`` give them.
+
+    :meth:`state` is the joint's state for ``state_topic`` (sensor_msgs/JointState, the
+    joint alone: position = the measured y, velocity 0, effort = the command held; reliable,
+    depth 10, the broadcaster's default) stamped in ROS time: the node's clock at the first
+    sample + k·Te — the instant the simulated plant was sampled, as a rig's stamp says when
+    it read its sensors.  Commands (std_msgs/Float64MultiArray on ``command_topic``, u at the
+    joint's place in ``command_joints``) go to ``on_command(u)`` once checked against the
+    actuator's ``u_bounds`` (u_min, u_max, u_abs_max); a refused one is counted in
+    ``refusals`` and logged (throttled), and the rig holds the last good one.
+    """
+
+    def __init__(self, node, te, u_bounds, refusals, on_command):
+        self.node, self.te, self.u_bounds = node, float(te), tuple(u_bounds)
+        self.refusals, self.on_command = refusals, on_command
+        self.joint, self.state_topic, self.command_topic, self.command_joints = \
+            declare_topics(node)
+        if self.command_joints and self.joint not in self.command_joints:
+            raise ValueError(f'command_joints {self.command_joints!r} do not name joint '
+                             f'{self.joint!r}')
+        self.pub = node.create_publisher(JointState, self.state_topic, 10)
+        self.sub = node.create_subscription(Float64MultiArray, self.command_topic,
+                                            self._on_command, RIG_COMMAND_QOS)
+        self._msg = JointState(name=[self.joint], position=[0.0], velocity=[0.0],
+                               effort=[0.0])
+        self.t0_ns = None               #: ROS time of sample 0 [ns]
+
+    def state(self, k, y, u_held):
+        """The state message of sample ``k`` (measured ``y``, the command ``u_held`` held),
+        for :attr:`pub` — one message, refilled each sample."""
+        if self.t0_ns is None:
+            self.t0_ns = self.node.get_clock().now().nanoseconds
+        msg = self._msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+            self.t0_ns + interface.stamp_ns(k, self.te), 1_000_000_000)
+        msg.position[0], msg.effort[0] = float(y), float(u_held)
+        return msg
+
+    def _on_command(self, msg):
+        try:
+            u = validation.command_value(
+                rig.command_value(msg.data, self.command_joints, self.joint), *self.u_bounds)
+        except Refused as exc:
+            line = self.refusals.refuse('command', exc)
+            if line:
+                self.node.get_logger().warning(line)
+            return
+        self.on_command(u)
