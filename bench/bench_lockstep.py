@@ -13,7 +13,8 @@ Measured, through what the user runs:
 
 * ``LoopRun`` (what rgpc_loop, the demo and the tests run): the paper's loop (plant,
   disturbance, design server, controller) with and without the recorder, steps/s from the
-  plant's sample count over wall time;
+  plant's sample count over wall time; and with ``recorder_node`` in a process of its own
+  (events executor; the recorder's work off the loop's core and GIL);
 * ``rgpc_loop`` as a process (``RGPC_LOOP_RECORD=1``, events executor): steps/s from the
   recording's receive times of /rgpc/command.
 
@@ -115,6 +116,39 @@ def loop(kind, duration, record=True):
         if record:
             run.drain_recorder()
         return rate
+
+
+def loop_recorder_process(duration):
+    """Steps/s of a LoopRun whose recorder is ``recorder_node`` in a process of its own (the
+    plant waits for it as for an in-process one), so that the recorder's callbacks and MCAP
+    writes run on the other core, outside the loop's GIL."""
+    from rgpc_ros.nodes.loop import LoopRun
+    tmp = tempfile.mkdtemp()
+    ctx = common.context()
+    with open(os.path.join(tmp, 'recorder.log'), 'w') as log:
+        rec = subprocess.Popen(
+            [sys.executable, '-m', 'rgpc_ros.nodes.recorder', '--ros-args', '--params-file',
+             os.path.join(ROOT, 'config', 'paper.yaml'), '-p', f'path:={tmp}/bench.mcap'],
+            env=dict(os.environ, ROS_DOMAIN_ID=str(ctx.get_domain_id()),
+                     PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', '')),
+            cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            with LoopRun(paper_flat(duration), context=ctx, watchers=('recorder',)) as run:
+                plant = run['plant']
+                while plant.k == 0:
+                    run.executor.spin_once(timeout_sec=0.01)
+                t0, k0 = time.monotonic(), plant.k
+                run.spin(timeout=600)
+                rate = (plant.k - k0) / (time.monotonic() - t0)
+            rec.wait(timeout=120)      # it closes its file on the plant's run complete
+        finally:
+            if rec.poll() is None:
+                rec.kill()
+    with open(os.path.join(tmp, 'recorder.log')) as fh:
+        text = fh.read()
+    if 'messages lost: 0' not in text:
+        raise RuntimeError(f'the recorder process lost messages or failed:\n{text[-1500:]}')
+    return rate
 
 
 def entry_point(duration):
@@ -224,12 +258,14 @@ def main():
     r = args.repeats
     for kind in args.executors:
         # interleaved, so that a change of the machine's load hits every figure alike
-        pj, pf, lp, lp0, ep = [], [], [], [], []
+        pj, pf, lp, lp0, ep, lpp = [], [], [], [], [], []
         for _ in range(r):
             pj.append(ping_pong(kind, args.seconds, joint_state=True))
             pf.append(ping_pong(kind, args.seconds))
             lp.append(loop(kind, args.duration))
             lp0.append(loop(kind, args.duration, record=False))
+            if kind == 'events':
+                lpp.append(loop_recorder_process(args.duration))
             if kind == 'events' and not args.no_entry_point:
                 ep.append(entry_point(args.duration))
         mj, mf, ml, ml0 = (common.median(x) for x in (pj, pf, lp, lp0))
@@ -239,12 +275,17 @@ def main():
               f'ping-pong (goal ≥ 0.8), {ml / mf:.3f} × Float64')
         print(f'  LoopRun, no recorder {ml0:7.0f} steps/s: {ml0 / mj:.3f} × JointState '
               f'ping-pong (goal ≥ 0.9), {ml0 / mf:.3f} × Float64')
+        if lpp:
+            mp = common.median(lpp)
+            print(f'  LoopRun + recorder_node process {mp:7.0f} steps/s: {mp / mj:.3f} × '
+                  f'JointState ping-pong ({mp / ml:.3f} × the in-process recorder)')
         if ep:
             me = common.median(ep)
             print(f'  rgpc_loop process + recorder {me:7.0f} steps/s (from the recording): '
                   f'{me / mj:.3f} × JointState ping-pong, {me / mf:.3f} × Float64')
         print(f'  runs: JointState {[round(x) for x in pj]}, Float64 {[round(x) for x in pf]}, '
               f'loop+rec {[round(x) for x in lp]}, loop {[round(x) for x in lp0]}'
+              + (f', loop+recorder process {[round(x) for x in lpp]}' if lpp else '')
               + (f', rgpc_loop {[round(x) for x in ep]}' if ep else ''), flush=True)
 
 
