@@ -101,18 +101,23 @@ def paper_flat(duration):
     return dict(load_yaml(config_path('paper.yaml')), **{'scenario.duration': duration})
 
 
+def _run_rate(run):
+    """Spin a LoopRun to its end; its steps/s from its first sample on."""
+    plant = run['plant']
+    while plant.k == 0:
+        run.executor.spin_once(timeout_sec=0.01)
+    t0, k0 = time.monotonic(), plant.k
+    run.spin(timeout=600)
+    return (plant.k - k0) / (time.monotonic() - t0)
+
+
 def loop(kind, duration, record=True):
     """Steps/s of a LoopRun of the paper's loop (the rate from its first sample on)."""
     tmp = tempfile.mkdtemp()
     with common.loop_run(paper_flat(duration),
                          executor='single_threaded' if kind == 'single' else kind,
                          recorder={'path': f'{tmp}/bench.mcap'} if record else None) as run:
-        plant = run['plant']
-        while plant.k == 0:
-            run.executor.spin_once(timeout_sec=0.01)
-        t0, k0 = time.monotonic(), plant.k
-        run.spin(timeout=600)
-        rate = (plant.k - k0) / (time.monotonic() - t0)
+        rate = _run_rate(run)
         if record:
             run.drain_recorder()
         return rate
@@ -134,12 +139,7 @@ def loop_recorder_process(duration):
             cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
         try:
             with LoopRun(paper_flat(duration), context=ctx, watchers=('recorder',)) as run:
-                plant = run['plant']
-                while plant.k == 0:
-                    run.executor.spin_once(timeout_sec=0.01)
-                t0, k0 = time.monotonic(), plant.k
-                run.spin(timeout=600)
-                rate = (plant.k - k0) / (time.monotonic() - t0)
+                rate = _run_rate(run)
             rec.wait(timeout=120)      # it closes its file on the plant's run complete
         finally:
             if rec.poll() is None:
