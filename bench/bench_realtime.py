@@ -20,7 +20,8 @@ priority P (doc/ros-interface.md, "Two loop modes"); by default both run at norm
 Jitter = |period − Te| of successive plant samples (wall clock, at the timer callback);
 rttest-style, the latency of each sample after its instant on the timer's schedule
 (min/mean/p99/max) and the page faults (minor/major, getrusage) of this process during each
-part — the nodes do not ``mlockall``: the figures say whether the run faults.  CPU % of
+part (with ``--priority`` the nodes and the bare timer ``mlockall`` where permitted, the
+scheduling line says so: runtime.lock_memory).  CPU % of
 each process over the sampling (user + system, /proc): the bare timer's process (timer and
 subscriber), the loop's one process, or each node's process (the plant here).  A
 sample whose command did not arrive before the next sample instant is a missed deadline

@@ -17,12 +17,14 @@ from ..domains import (claim_domain_id, ensure_local_discovery, exit_if_security
 
 __all__ = ['EXECUTORS', 'SPIN_SLICE', 'claimed_context', 'make_executor', 'spin_while_ok',
            'spin_until', 'stop_on_signals', 'ignore_signals_while_leaving', 'run', 'shutdown',
-           'prepare_real_time']
+           'prepare_real_time', 'lock_memory']
 
 #: executor kinds: rclpy's EventsExecutor (fastest here) or the single-threaded one
 EXECUTORS = ('events', 'single_threaded')
 #: longest time [s] one spin call may keep Python from noticing a shutdown or a deadline
 SPIN_SLICE = 0.1
+#: mlockall(2) flags (Linux) and the capability that lifts RLIMIT_MEMLOCK
+MCL_CURRENT, MCL_FUTURE, CAP_IPC_LOCK = 1, 2, 14
 
 
 def claimed_context():
@@ -200,7 +202,9 @@ def prepare_real_time(priority=0):
     * ``priority`` > 0: every thread of the process (the executor's and the middleware's)
       gets SCHED_FIFO at that priority, with SCHED_RESET_ON_FORK so processes started later
       (the design worker) do not inherit it.  Needs CAP_SYS_NICE or an rtprio limit
-      (``ulimit -r``); without it the note says so and the loop runs at normal priority.
+      (``ulimit -r``); without it the note says so and the loop runs at normal priority;
+    * ``priority`` > 0: the process's memory is locked (:func:`lock_memory`), or the note
+      says why not.
     """
     gc.collect()
     gc.freeze()
@@ -210,6 +214,37 @@ def prepare_real_time(priority=0):
     try:
         for tid in os.listdir('/proc/self/task'):
             os.sched_setscheduler(int(tid), policy, os.sched_param(int(priority)))
+        note = f'SCHED_FIFO priority {priority} for every thread of this process'
     except (OSError, ValueError) as exc:
-        return f'real-time priority {priority} not granted ({exc}): normal scheduling'
-    return f'SCHED_FIFO priority {priority} for every thread of this process'
+        note = f'real-time priority {priority} not granted ({exc}): normal scheduling'
+    return f'{note}; {lock_memory()}'
+
+
+def _has_capability(bit):
+    """Whether this process's effective capabilities hold ``bit`` (/proc/self/status)."""
+    try:
+        with open('/proc/self/status') as fh:
+            for line in fh:
+                if line.startswith('CapEff:'):
+                    return bool(int(line.split()[1], 16) >> bit & 1)
+    except OSError:
+        pass
+    return False
+
+
+def lock_memory():
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page of this process is paged out or
+    faulted in lazily during the run (rttest's advice for a real-time loop).  Only where it
+    cannot make a later allocation fail: with CAP_IPC_LOCK or an unlimited
+    RLIMIT_MEMLOCK (``ulimit -l unlimited``) — under a finite limit a locked process whose
+    heap grows past it gets no memory at all.  Returns what was done, in words."""
+    import ctypes
+    import resource
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if not _has_capability(CAP_IPC_LOCK) and soft != resource.RLIM_INFINITY:
+        return (f'memory not locked: RLIMIT_MEMLOCK is {soft // 1024} KiB (needs '
+                '`ulimit -l unlimited` or CAP_IPC_LOCK)')
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        return f'memory not locked: mlockall: {os.strerror(ctypes.get_errno())}'
+    return 'memory locked (mlockall)'
