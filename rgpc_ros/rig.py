@@ -21,7 +21,7 @@ from .validation import Refused
 
 __all__ = ['PROFILES', 'STATE_TOPIC', 'COMMAND_TOPIC', 'STATE_INTERFACES', 'COMMAND_TYPES',
            'TRIGGERS', 'TE_MISMATCH',
-           'PERIOD_WINDOW', 'GAP_MAX', 'joint_value', 'command_vector', 'command_value',
+           'PERIOD_WINDOW', 'GAP_MAX', 'joint_value', 'command_vector', 'joint_command',
            'sample_step',
            'PeriodMonitor', 'HeldReference']
 
@@ -78,7 +78,7 @@ def command_vector(command_joints, joint, u, hold):
     return out
 
 
-def command_value(data, command_joints, joint):
+def joint_command(data, command_joints, joint):
     """u from the ``data`` of a Float64MultiArray command, as a forward_command_controller of
     ``command_joints`` (its ``joints``, in order; empty: ``joint`` alone) reads it: the entry
     at ``joint``'s place.  Raises :class:`~rgpc_ros.validation.Refused` (reason ``lengths``)

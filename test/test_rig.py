@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rgpc_ros.core.design import scenario_from
-from rgpc_ros.rig import (GAP_MAX, HeldReference, PeriodMonitor, command_vector, joint_value,
-                          sample_step)
+from rgpc_ros.rig import (GAP_MAX, HeldReference, PeriodMonitor, command_vector,
+                          joint_command, joint_value, sample_step)
 from rgpc_ros.validation import Refused
 
 NAMES = ['base_joint', 'boom_cylinder', 'gripper']
@@ -42,6 +42,17 @@ def test_nan_is_returned_for_the_caller_to_hold():
     (['a', 'boom_cylinder', 'b'], [], [0.0, 0.5, 0.0])])
 def test_command_vector(joints, hold, data):
     assert command_vector(joints, 'boom_cylinder', 0.5, hold) == data
+
+
+@pytest.mark.parametrize('joints, hold', [
+    ([], []), (['gripper', 'boom_cylinder'], [0.25]), (['boom_cylinder', 'gripper', 'stick'],
+                                                       [9.0, 0.1, 0.2])])
+def test_joint_command_reads_what_command_vector_packs(joints, hold):
+    data = command_vector(joints, 'boom_cylinder', -1.75, hold)
+    assert joint_command(data, joints, 'boom_cylinder') == -1.75
+    with pytest.raises(Refused) as err:
+        joint_command(data + [0.0], joints, 'boom_cylinder')
+    assert err.value.reason == 'lengths'
 
 
 @pytest.mark.parametrize('prev, ns, step', [

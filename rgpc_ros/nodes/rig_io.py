@@ -267,7 +267,7 @@ class RigEnd:
     def _on_command(self, msg):
         try:
             u = validation.command_value(
-                rig.command_value(msg.data, self.command_joints, self.joint), *self.u_bounds)
+                rig.joint_command(msg.data, self.command_joints, self.joint), *self.u_bounds)
         except Refused as exc:
             line = self.refusals.refuse('command', exc)
             if line:
