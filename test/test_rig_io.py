@@ -124,3 +124,19 @@ def test_the_rig_end_takes_checked_commands_at_the_joints_place():
             30_000_000
     finally:
         ctx.try_shutdown()
+
+
+def test_command_joints_that_do_not_name_the_joint_are_refused_at_both_ends():
+    """The one check both ends share (declare_topics): a command vector without the joint's
+    place cannot be written or read."""
+    ctx = new_context()
+    try:
+        for make in (lambda n: RigIO(n, 0.01, 100.0, Refusals(), lambda y, step: None),
+                     lambda n: RigEnd(n, 0.01, (-5.0, 5.0, 10.0), Refusals(), print)):
+            node = Node('rig_end_check', context=ctx, parameter_overrides=[
+                Parameter('joint', value='boom'), Parameter('command_joints', value=['a', 'b'])])
+            with pytest.raises(ValueError, match=r"do not name joint 'boom'"):
+                make(node)
+            node.destroy_node()
+    finally:
+        ctx.try_shutdown()

@@ -52,7 +52,8 @@ def declare_profile(node):
 
 def declare_topics(node):
     """Declare the parameters both ends of a ros2_control loop share and return them:
-    ``joint``, ``state_topic``, ``command_topic``, ``command_joints`` (empty entries dropped)."""
+    ``joint``, ``state_topic``, ``command_topic``, ``command_joints`` (empty entries dropped;
+    ValueError when they do not name ``joint``)."""
     param = parameters.node_param
     joint = param(node, 'joint', 'actuator', 'the controlled joint (by name)')
     state_topic = param(node, 'state_topic', rig.STATE_TOPIC,
@@ -61,7 +62,10 @@ def declare_topics(node):
                           'ros2_control: where the command goes')
     joints = param(node, 'command_joints', [''], 'ros2_control: the downstream controller\'s '
                    'joints, in order ([\'\'] = only the controlled joint)')
-    return joint, state_topic, command_topic, [j for j in joints if j]
+    joints = [j for j in joints if j]
+    if joints and joint not in joints:
+        raise ValueError(f'command_joints {joints!r} do not name joint {joint!r}')
+    return joint, state_topic, command_topic, joints
 
 
 class RigIO:
@@ -102,9 +106,6 @@ class RigIO:
         self.trigger = param(node, 'trigger', 'measurement', 'ros2_control: a sample per '
                              'state message, or on this node\'s timer at Te with the newest',
                              rig.TRIGGERS)
-        if self.command_joints and self.joint not in self.command_joints:
-            raise ValueError(f'command_joints {self.command_joints!r} do not name joint '
-                             f'{self.joint!r}')
         self.period = rig.PeriodMonitor(te)
         self.newest = None             # (monotonic receive time, y, stamp [ns]) of the newest
         self._used = None              # trigger timer: the newest when it was last sampled
@@ -243,9 +244,6 @@ class RigEnd:
         self.refusals, self.on_command = refusals, on_command
         self.joint, self.state_topic, self.command_topic, self.command_joints = \
             declare_topics(node)
-        if self.command_joints and self.joint not in self.command_joints:
-            raise ValueError(f'command_joints {self.command_joints!r} do not name joint '
-                             f'{self.joint!r}')
         self.pub = node.create_publisher(JointState, self.state_topic, 10)
         self.sub = node.create_subscription(Float64MultiArray, self.command_topic,
                                             self._on_command, RIG_COMMAND_QOS)
