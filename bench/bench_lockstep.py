@@ -134,8 +134,7 @@ def loop_recorder_process(duration):
         rec = subprocess.Popen(
             [sys.executable, '-m', 'rgpc_ros.nodes.recorder', '--ros-args', '--params-file',
              os.path.join(ROOT, 'config', 'paper.yaml'), '-p', f'path:={tmp}/bench.mcap'],
-            env=dict(os.environ, ROS_DOMAIN_ID=str(ctx.get_domain_id()),
-                     PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', '')),
+            env=common.node_env(ctx.get_domain_id()),
             cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
         try:
             with LoopRun(paper_flat(duration), context=ctx, watchers=('recorder',)) as run:
@@ -160,8 +159,7 @@ def entry_point(duration):
     domain = claim_domain_id()
     tmp = tempfile.mkdtemp()
     try:
-        env = dict(os.environ, RGPC_LOOP_RECORD='1', ROS_DOMAIN_ID=str(domain),
-                   PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        env = common.node_env(domain, RGPC_LOOP_RECORD='1')
         subprocess.run([sys.executable, '-m', 'rgpc_ros.nodes.loop', '--ros-args',
                         '--params-file', os.path.join(ROOT, 'config', 'paper.yaml'),
                         '-p', f'scenario.duration:={float(duration)}'],

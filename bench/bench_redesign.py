@@ -31,8 +31,7 @@ def with_redesigns(every, served):
     """A ``during`` hook for bench_realtime's setups: start the client on the loop's domain;
     its stop function appends (writes, announced) to ``served``."""
     def during(domain):
-        env = dict(os.environ, PYTHONPATH=common.ROOT + os.pathsep +
-                   os.environ.get('PYTHONPATH', ''))
+        env = common.node_env()
         proc = subprocess.Popen([sys.executable, os.path.join(HERE, 'redesign_client.py'),
                                  '--domain', str(domain), '--every', str(every)],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,

@@ -60,6 +60,16 @@ def _ros_value(v):
     return str(v)
 
 
+def node_env(domain=None, **extra):
+    """The environment of a node process a bench starts: this one's, the package on
+    PYTHONPATH, ``domain`` as ROS_DOMAIN_ID (None: this process's), ``extra`` over it."""
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''),
+               **extra)
+    if domain is not None:
+        env['ROS_DOMAIN_ID'] = str(domain)
+    return env
+
+
 class NodeProcesses:
     """Loop nodes as separate processes (``python -m rgpc_ros.nodes.<name>``, as a user
     starts them) on ``domain``, with the paper's parameter file and ``params`` (-p name:=value,
@@ -72,8 +82,7 @@ class NodeProcesses:
     def __enter__(self):
         import subprocess
         import sys
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
-                   PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        env = node_env(self.domain)
         args = ['--ros-args', '--params-file', PAPER]
         for k, v in self.params.items():
             args += ['-p', f'{k}:={_ros_value(v)}']
